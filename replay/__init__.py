@@ -1,0 +1,1 @@
+"""replay: everything that reads a finished (or crashed) run: Rerun, metrics, reports."""

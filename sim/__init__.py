@@ -1,0 +1,1 @@
+"""sim: the ARIES AUV steering model, its controllers, scenarios and the SIL processes."""

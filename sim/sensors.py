@@ -1,0 +1,63 @@
+"""Plant-side sensors: what the plant measures, with optional seeded noise.
+
+Heading noise (rad), yaw-rate noise (rad/s) and position noise (m) are white Gaussian,
+drawn from one seeded generator in a fixed order, so a run is reproducible. Only the
+fields of the controller's sensor set are filled; the rest stay NaN and are not sent.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from sim.model import PlantState, wrap_angle
+from sim.wire import SENSOR_SETS, SensorPacket, f32
+
+
+@dataclass(frozen=True)
+class SensorNoise:
+    """Standard deviations of the measurement noise; zero switches a channel off."""
+
+    heading_rad: float = 0.0
+    yaw_rate_radps: float = 0.0
+    position_m: float = 0.0
+    seed: int = 0
+
+
+class Sensors:
+    """Turns the true state into the ``SensorPacket`` of one step."""
+
+    def __init__(self, sensor_set: str, noise: SensorNoise, u0_mps: float,
+                 current_ne_mps: tuple[float, float] = (0.0, 0.0)) -> None:
+        self.fields = SENSOR_SETS[sensor_set]
+        self.noise = noise
+        self.u0 = u0_mps
+        self.current = current_ne_mps
+        self._rng = np.random.default_rng(noise.seed)
+        self._noisy = noise.heading_rad > 0 or noise.yaw_rate_radps > 0 or noise.position_m > 0
+
+    def _n(self, std: float) -> float:
+        return float(self._rng.normal(0.0, std)) if std > 0 else 0.0
+
+    def measure(self, s: PlantState, step: int, t_ms: int) -> SensorPacket:
+        nz = self.noise
+        f = self.fields
+        out: dict[str, float] = {}
+        if self._noisy:
+            e_psi, e_r = self._n(nz.heading_rad), self._n(nz.yaw_rate_radps)
+            e_x, e_y = self._n(nz.position_m), self._n(nz.position_m)
+        else:
+            e_psi = e_r = e_x = e_y = 0.0
+        if "heading" in f:
+            out["yaw"] = f32(wrap_angle(s.psi + e_psi))
+        if "yaw_rate" in f:
+            out["yawspeed"] = f32(s.r + e_r)
+        if "position" in f:
+            out["x"], out["y"] = f32(s.x + e_x), f32(s.y + e_y)
+        if "velocity" in f:
+            c, sn = math.cos(s.psi), math.sin(s.psi)
+            out["vx"] = f32(self.u0 * c - s.v * sn + self.current[0])
+            out["vy"] = f32(self.u0 * sn + s.v * c + self.current[1])
+        return SensorPacket(step=step, t_ms=t_ms, **out)

@@ -1,0 +1,136 @@
+"""State-feedback sliding mode heading control (thesis section 3.1.1, eq. 3.1-3.18).
+
+Design: K places the closed-loop poles (eq. 3.9, appendix P = [0, -0.3, -0.5]); S is the
+eigenvector of (A - BK)^T for its null eigenvalue (eq. 3.16), so S^T (A - BK) = 0 and the
+sliding variable obeys sigma_dot = -eta^2 tanh(sigma / eps) exactly on the nominal model.
+
+Law (eq. 3.7/3.17 with the reference derivative term):
+
+    sigma = S^T (x - x_d)
+    delta = -K x + (S^T B)^-1 [S^T xd_dot - eta^2 tanh(sigma / eps)]
+
+with x_d = [0, psi_d_dot, psi_d] and xd_dot = [0, 0, psi_d_dot]. The heading component of
+x - x_d is wrapped to (-pi, pi] so a command across +/-180 deg turns the short way.
+
+Departures: eq. 3.22/3.28 print "+ (S^T B)^-1 eta^2 tanh" (with "+" sigma diverges; the
+test ``test_plus_sign_of_eq_3_22_diverges`` shows it). The gain on tanh is eta^2 with the
+appendix eta = 2 (so 4); the thesis uses eta and eta^2 interchangeably.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.signal import place_poles
+
+from sim.model import wrap_angle
+from sim.params import FT_TO_M, LinearModel
+
+APPENDIX_POLES = (0.0, -0.3, -0.5)
+
+
+@dataclass(frozen=True)
+class SmcGains:
+    """Tuning of the heading SMC: closed-loop poles (rad/s), eta (gain eta^2), eps (rad)."""
+
+    poles: tuple[float, float, float] = APPENDIX_POLES
+    eta: float = 2.0
+    eps: float = 1.0
+
+
+@dataclass(frozen=True, eq=False)
+class SmcDesign:
+    """K, S and S^T B of one model (in that model's units)."""
+
+    model: LinearModel
+    gains: SmcGains
+    K: np.ndarray
+    S: np.ndarray
+
+    @property
+    def StB(self) -> float:
+        """S^T B (rad/s per rad of rudder, through sigma)."""
+        return float(self.S @ self.model.B)
+
+    def closed_loop_poles(self) -> np.ndarray:
+        """eig(A - B K)."""
+        return np.linalg.eigvals(self.model.A - np.outer(self.model.B, self.K))
+
+    def to_si(self) -> SmcDesign:
+        """The same control law acting on an SI state.
+
+        With x_thesis = T^-1 x_si, T = diag(0.3048, 1, 1): K_si = K T^-1 and S_si = T^-1 S,
+        so sigma and delta are the same numbers for the same physical state.
+        """
+        if self.model.units == "si":
+            return self
+        Tinv = np.array([1.0 / FT_TO_M, 1.0, 1.0])
+        return SmcDesign(self.model.to_si(), self.gains, self.K * Tinv, self.S * Tinv)
+
+
+def place_gain(model: LinearModel, poles: tuple[float, ...]) -> np.ndarray:
+    """State-feedback gain K with eig(A - B K) = poles (eq. 3.9)."""
+    res = place_poles(model.A, model.B.reshape(3, 1), np.asarray(poles, dtype=float))
+    return np.asarray(res.gain_matrix).ravel()
+
+
+def sliding_surface(model: LinearModel, K: np.ndarray) -> np.ndarray:
+    """S: the eigenvector of (A - BK)^T for its eigenvalue nearest zero (eq. 3.16).
+
+    Normalised to unit length with S3 > 0 (the sign the appendix prints).
+    """
+    M = (model.A - np.outer(model.B, K)).T
+    w, V = np.linalg.eig(M)
+    S = np.real(V[:, int(np.argmin(np.abs(w)))])
+    S = S / np.linalg.norm(S)
+    return -S if S[2] < 0 else S
+
+
+def design_smc(model: LinearModel, gains: SmcGains = SmcGains()) -> SmcDesign:
+    """Pole placement and sliding surface for ``model`` (section 3.1.1)."""
+    K = place_gain(model, gains.poles)
+    return SmcDesign(model=model, gains=gains, K=K, S=sliding_surface(model, K))
+
+
+@dataclass(frozen=True)
+class RudderSplit:
+    """One control step: rudder (rad) split as figures 4-3/4-5/4-7 plot it, and sigma."""
+
+    nominal: float
+    """Linear part -K x (rad)."""
+    switching: float
+    """Reference and nonlinear part (S^T B)^-1 [S^T xd_dot - eta^2 tanh(sigma/eps)] (rad)."""
+    sigma: float
+
+    @property
+    def total(self) -> float:
+        return self.nominal + self.switching
+
+
+class HeadingSmc:
+    """Heading SMC law of eq. 3.17 acting on a full state estimate x = [v, r, psi] (SI).
+
+    Stateless apart from the design: the same object serves the state-feedback controller
+    (x measured) and the observer-based one (x observed, eq. 3.22/3.28).
+    """
+
+    def __init__(self, design: SmcDesign) -> None:
+        d = design.to_si()
+        self.design = d
+        # Scalars: called once per control step, so keep numpy out of the hot path.
+        self._k = tuple(float(k) for k in d.K)
+        self._s = tuple(float(s) for s in d.S)
+        self._inv_stb = 1.0 / d.StB
+        self._eta2 = d.gains.eta**2
+        self._eps = d.gains.eps
+
+    def __call__(self, v: float, r: float, psi: float, psi_d: float, psi_d_dot: float = 0.0):
+        k1, k2, k3 = self._k
+        s1, s2, s3 = self._s
+        e_psi = wrap_angle(psi - psi_d)
+        sigma = s1 * v + s2 * (r - psi_d_dot) + s3 * e_psi
+        nominal = -(k1 * v + k2 * r + k3 * e_psi)
+        switching = self._inv_stb * (s3 * psi_d_dot - self._eta2 * math.tanh(sigma / self._eps))
+        return RudderSplit(nominal=nominal, switching=switching, sigma=sigma)

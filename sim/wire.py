@@ -1,0 +1,80 @@
+"""What crosses the plant/controller boundary, and its float32 quantisation.
+
+The SIL link carries MAVLink float32 fields (ATTITUDE.yaw, LOCAL_POSITION_NED.x, ...,
+HIL_ACTUATOR_CONTROLS.controls[0]). The in-process closed loop passes the same
+``SensorPacket`` / rudder through the same quantisation at the same boundary, so the
+lockstep SIL run and the in-process run are the same computation, bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+NAN = float("nan")
+
+#: Sensor sets a controller may subscribe to.
+SENSOR_SETS = {
+    "full": ("heading", "yaw_rate", "position", "velocity"),
+    "heading": ("heading",),
+    "heading_position": ("heading", "position"),
+    "heading_rate_position": ("heading", "yaw_rate", "position"),
+}
+
+
+def f32(x: float) -> float:
+    """Round to the nearest float32, as a MAVLink float field does."""
+    return float(np.float32(x))
+
+
+@dataclass(frozen=True)
+class SensorPacket:
+    """One step's measurements as the wire carries them (float32 values, NaN = not sent).
+
+    yaw (rad, wrapped), yawspeed (rad/s), x/y north/east (m), vx/vy north/east ground
+    velocity (m/s).
+    """
+
+    step: int
+    t_ms: int
+    yaw: float = NAN
+    yawspeed: float = NAN
+    x: float = NAN
+    y: float = NAN
+    vx: float = NAN
+    vy: float = NAN
+
+    @property
+    def t_s(self) -> float:
+        return self.t_ms / 1000.0
+
+    @property
+    def sway_mps(self) -> float:
+        """Sway v from rotating the NED velocity into the body frame: v = -vx sin + vy cos.
+
+        With an ocean current this is the sway over ground, not through the water.
+        """
+        if math.isnan(self.vx) or math.isnan(self.yaw):
+            return NAN
+        return -self.vx * math.sin(self.yaw) + self.vy * math.cos(self.yaw)
+
+
+def rudder_to_wire(delta_rad: float, norm_rad: float) -> float:
+    """HIL_ACTUATOR_CONTROLS.controls[0]: rudder normalised by the rudder limit (float32).
+
+    Without saturation (thesis reproduction) the value may exceed +/-1: the field is a
+    float and the plant scales it back with the same ``norm_rad``.
+    """
+    return f32(delta_rad / norm_rad)
+
+
+def rudder_from_wire(control: float, norm_rad: float) -> float:
+    """The rudder angle (rad) the plant applies for a received controls[0]."""
+    return control * norm_rad
+
+
+def rudder_roundtrip(delta_rad: float, norm_rad: float) -> float:
+    """What the plant will apply for a commanded rudder (rad): the controller's own view."""
+    return rudder_from_wire(rudder_to_wire(delta_rad, norm_rad), norm_rad)

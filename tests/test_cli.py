@@ -1,0 +1,58 @@
+"""The auvlog command line as a user runs it: a real subprocess per command."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from auvlog.cli import build_parser
+
+
+def auvlog(*args: str, check: bool = False) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "auvlog.cli", *args], capture_output=True,
+                          text=True, timeout=120, check=check)
+
+
+def test_every_subcommand_has_help():
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
+    assert {"scenarios", "design", "simulate"} <= set(sub.choices)
+    for name in sub.choices:
+        p = auvlog(name, "--help")
+        assert p.returncode == 0 and "usage: auvlog" in p.stdout, name
+
+
+def test_scenarios_lists_names_with_descriptions():
+    out = auvlog("scenarios", check=True).stdout
+    assert "fig4-17-waypoints-rectangle" in out and "rounded rectangle" in out
+
+
+def test_design_json_has_the_appendix_numbers():
+    rep = json.loads(auvlog("design", "--json", check=True).stdout)
+    assert rep["smc"]["K_thesis"][:2] == pytest.approx([-1.0327, -9.8582], rel=5e-4)
+    assert max(re for re, _ in rep["observer"]["appendix_L_poles"]) > 9
+    assert max(re for re, _ in rep["observer"]["poles"]) < 0
+
+
+def test_design_with_perturbation_keeps_the_nominal_gains():
+    nom = json.loads(auvlog("design", "--json", check=True).stdout)
+    per = json.loads(auvlog("design", "--json", "--perturb", "all=1.2", check=True).stdout)
+    assert per["smc"]["K_thesis"] == nom["smc"]["K_thesis"]
+    assert per["A_thesis"] != nom["A_thesis"]
+    assert per["perturbation"]["Yv"] == 1.2
+
+
+def test_bad_perturb_is_one_line_exit_2():
+    p = auvlog("design", "--perturb", "Zw=1.1")
+    assert p.returncode == 2 and p.stderr.count("\n") == 1 and "Zw" in p.stderr
+
+
+def test_simulate_a_bad_scenario_file_is_one_line_exit_2(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('duration_s = 5.0\n[controller]\ntype = "smc"\n[reference]\nheading = 3\n')
+    p = auvlog("simulate", str(bad))
+    assert p.returncode == 2
+    assert p.stderr.strip().count("\n") == 0 and "reference.heading" in p.stderr
+    assert "Traceback" not in p.stderr

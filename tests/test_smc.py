@@ -1,0 +1,146 @@
+"""State-feedback SMC (section 3.1.1): design numbers and the thesis' claims, in numbers."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from sim.closedloop import run_in_process
+from sim.params import (
+    APPENDIX_A,
+    APPENDIX_B,
+    APPENDIX_K,
+    APPENDIX_S,
+    PERTURBABLE,
+    AriesParams,
+    LinearModel,
+)
+from sim.scenario import load_scenario
+from sim.smc import HeadingSmc, SmcGains, design_smc
+
+
+def sig4(x: float) -> float:
+    return float(f"{x:.4g}")
+
+
+def test_K_and_S_reproduce_the_appendix_to_4_significant_figures():
+    d = design_smc(AriesParams().linear_model())
+    assert [sig4(k) for k in d.K[:2]] == [sig4(k) for k in APPENDIX_K[:2]]
+    assert [sig4(s) for s in d.S] == [sig4(s) for s in APPENDIX_S]
+    assert abs(d.K[2]) < 1e-9
+    assert d.StB == pytest.approx(-0.04172, abs=2e-5)
+
+
+def test_design_from_the_printed_matrices_agrees_too():
+    d = design_smc(LinearModel(APPENDIX_A, APPENDIX_B, 5.0, "thesis"))
+    assert np.allclose(d.K[:2], APPENDIX_K[:2], rtol=5e-4)
+    assert np.allclose(d.S, APPENDIX_S, atol=2e-4)
+
+
+def test_S_is_the_null_left_eigenvector_so_sigma_obeys_the_reaching_law():
+    d = design_smc(AriesParams().linear_model())
+    M = d.model.A - np.outer(d.model.B, d.K)
+    assert np.allclose(d.S @ M, 0.0, atol=1e-12)
+    assert sorted(np.real(d.closed_loop_poles())) == pytest.approx([-0.5, -0.3, 0.0], abs=1e-9)
+
+
+def test_si_design_gives_the_same_rudder_for_the_same_physical_state():
+    d = design_smc(AriesParams().linear_model())
+    law_si = HeadingSmc(d)
+    v_ftps, r, psi = 0.3, 0.02, 0.1
+    th = d.gains
+    sigma_th = d.S @ np.array([v_ftps, r, psi - 0.4])
+    u_th = -d.K @ np.array([v_ftps, r, psi]) - th.eta**2 * math.tanh(sigma_th / th.eps) / d.StB
+    out = law_si(v_ftps * 0.3048, r, psi, 0.4)
+    assert out.sigma == pytest.approx(sigma_th, rel=1e-12)
+    assert out.total == pytest.approx(u_th, rel=1e-12)
+
+
+def step_25(**over):
+    base = {"duration_s": 60.0}
+    base.update(over)
+    return run_in_process(load_scenario("fig4-01-constant-heading", base)).frame
+
+
+def settled(f) -> None:
+    """The thesis' figs 4-1..4-3: heading reached, v, r and rudder -> 0 by 60 s."""
+    last = f.iloc[-1]
+    assert abs(math.degrees(last.psi_rad - math.radians(25))) < 0.05
+    assert abs(last.v_mps) < 1e-3 and abs(last.r_radps) < 1e-3
+    assert abs(last.total_rad) < 1e-3
+
+
+def test_25_deg_step_nominal():
+    f = step_25()
+    settled(f)
+    e = np.degrees(f.psi_rad - math.radians(25))
+    overshoot = e.max()
+    inside = np.abs(e) > 0.5
+    settle_t = f.index[np.nonzero(inside.to_numpy())[0][-1] + 1]
+    # NOTES.md reference simulation: ~16 s, ~6.5 deg overshoot, ~29 rad peak command
+    assert 14.0 < settle_t < 18.0
+    assert 5.5 < overshoot < 7.5
+    assert 27.0 < f.total_rad.abs().max() < 31.0
+    # rudder parts: nominal -K x and switching add up to the total
+    assert np.allclose(f.nominal_rad + f.switching_rad, f.total_rad)
+
+
+@pytest.mark.parametrize("factor", [0.8, 1.2])
+def test_25_deg_step_every_coefficient_at_plus_minus_20_percent(factor):
+    settled(step_25(vehicle={"perturb": {"all": factor}}))
+
+
+def test_25_deg_step_each_coefficient_alone_at_plus_minus_20_percent():
+    for name in PERTURBABLE:
+        for factor in (0.8, 1.2):
+            settled(step_25(vehicle={"perturb": {"factors": {name: factor}}}))
+
+
+def test_25_deg_step_50_random_draws_within_20_percent():
+    for seed in range(50):
+        settled(step_25(vehicle={"perturb": {"percent": 20.0, "seed": seed}}))
+
+
+def test_saturated_rudder_still_settles():
+    f = run_in_process(load_scenario("fig4-01-constant-heading-saturated")).frame
+    settled(f)
+    assert f.applied_rad.abs().max() <= 0.4 + 1e-12
+
+
+def test_plus_sign_of_eq_3_22_diverges():
+    """Eq. 3.22/3.28 print '+ (S^T B)^-1 eta^2 tanh': sigma then runs away."""
+    d = design_smc(AriesParams().linear_model())
+    m = d.model
+    A, B, S = m.A, m.B, d.S
+    x = np.zeros(3)
+    xd = np.array([0, 0, math.radians(25)])
+    dt = 0.01
+    sig0 = abs(S @ (x - xd))
+    for sign in (-1.0, +1.0):
+        x = np.zeros(3)
+        for _ in range(3000):
+            sigma = S @ (x - xd)
+            u = -d.K @ x + sign * d.gains.eta**2 * math.tanh(sigma) / d.StB
+            x = x + dt * (A @ x + B * u)
+        if sign < 0:
+            assert abs(S @ (x - xd)) < 1e-3 * sig0
+        else:
+            assert abs(S @ (x - xd)) > 10 * sig0
+
+
+def test_varying_heading_tracks_steps_and_ramps(run_of):
+    f = run_of("fig4-04-varying-heading").frame
+    e = np.degrees(np.angle(np.exp(1j * (f.psi_rad - f.psi_ref_rad).to_numpy())))
+    t = f.index.to_numpy()
+    assert np.abs(e[(t > 20) & (t < 40)]).max() < 0.5  # 20 s after the 20 deg step
+    assert np.abs(e[(t > 120) & (t < 140)]).max() < 0.5  # 20 s after the 40 deg step
+    # on the -1.5 deg/s ramp (40-60 s) the law of eq. 3.17 lags by about 2 s, bounded
+    assert np.abs(e[(t > 45) & (t < 60)]).max() < 2.5 * 1.5
+    assert abs(e[-1]) < 0.02
+
+
+def test_gains_are_configurable():
+    d = design_smc(AriesParams().linear_model(), SmcGains(poles=(0.0, -0.4, -0.6)))
+    assert sorted(np.real(d.closed_loop_poles())) == pytest.approx([-0.6, -0.4, 0.0], abs=1e-9)
