@@ -60,6 +60,23 @@ class Scenario:
     stop_on_complete: bool = True
     figures: tuple[str, ...] = field(default_factory=tuple)
 
+    def resolved(self) -> dict[str, Any]:
+        """The scenario data with random draws and mission files resolved (scenario.json).
+
+        Loading it gives the same scenario with no file or seed needed.
+        """
+        out = {k: v for k, v in self.raw.items()}
+        veh = dict(out.get("vehicle", {}))
+        veh["perturb"] = {"factors": dict(self.perturbation)}
+        out["vehicle"] = veh
+        if self.controller.kind == "waypoint":
+            stop = self.raw.get("mission", {}).get("stop_on_complete", True)
+            out["mission"] = {
+                "waypoints": [[w.x_m, w.y_m, w.watch_radius_m] for w in self.controller.waypoints],
+                "stop_on_complete": stop,
+            }
+        return out
+
     @property
     def steps(self) -> int:
         return round(self.duration_s / self.dt_s)
@@ -240,16 +257,20 @@ def _mission(t: _Table, file: Path) -> list[Waypoint]:
         watch = t.number("watch_radius_m", positive=True)
         wps = [Waypoint(x, y, watch) for x, y in rounded_polyline(corners, radius, step)]
     else:
-        from auvlog.mission import read_qgc_wpl  # the QGC WPL 110 reader of the link layer
+        # The QGC WPL 110 reader of the link layer; item 0 is home, the track start.
+        from auvlog.mission import MissionError, items_to_waypoints, read_qgc_wpl
 
         path = Path(t.string("file"))
         if not path.is_absolute():
             path = file.parent / path
         watch = t.number("watch_radius_m", 0.0, nonneg=True)
         try:
-            wps = read_qgc_wpl(path, default_watch_radius_m=watch or None)
-        except (OSError, ValueError) as exc:
+            got, _origin = items_to_waypoints(read_qgc_wpl(path), default_radius_m=watch or None)
+        except (OSError, ValueError, MissionError) as exc:
             t._fail(f"{t.where}.file", str(exc))
+        wps = [Waypoint(w.x_m, w.y_m, w.watch_radius_m) for w in got]
+        if wps:
+            wps.insert(0, Waypoint(0.0, 0.0, wps[0].watch_radius_m))
     if len(wps) < 2:
         t._fail(t.where, f"needs at least two waypoints (got {len(wps)})")
     for i, w in enumerate(wps):
@@ -276,14 +297,17 @@ def parse_scenario(
     text: str, file: str | Path, overrides: dict[str, Any] | None = None
 ) -> Scenario:
     """Parse and validate scenario TOML ``text``; ``file`` names it in errors."""
-    file = Path(file)
-    fname = str(file)
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{fname}: not valid TOML: {exc}") from None
-    if overrides:
-        raw = _merge(raw, overrides)
+        raise ScenarioError(f"{file}: not valid TOML: {exc}") from None
+    return scenario_from_data(_merge(raw, overrides) if overrides else raw, file)
+
+
+def scenario_from_data(raw: dict[str, Any], file: str | Path) -> Scenario:
+    """Validate parsed scenario data (TOML or the run folder's scenario.json)."""
+    file = Path(file)
+    fname = str(file)
     top = _Table(raw, "", fname)
     name = top.string("name", file.stem)
     description = top.string("description", "")

@@ -1,0 +1,409 @@
+"""Registry of the MCAP telemetry channels: topic -> protobuf class, writer, rate, field units.
+
+This is the contract the plant, the controller, the replay and the docs share. Each entry
+names the process that writes the topic (``plant`` -> ``plant.mcap``, ``controller`` ->
+``controller.mcap``), its nominal rate and a description plus units for every field.
+``docs/channels.md`` is generated from here: ``python -m auvlog.channels > docs/channels.md``.
+
+Time rule: MCAP ``log_time = publish_time = run_epoch_ns + round(t_sim_s * 1e9)`` (ns), see
+:mod:`auvlog.mcaplog`.
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass
+from typing import Literal
+
+from foxglove_schemas_protobuf.LocationFix_pb2 import LocationFix
+from foxglove_schemas_protobuf.Log_pb2 import Log
+from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
+from google.protobuf.message import Message
+
+from auvlog.proto import auvlog_pb2 as pb
+
+Writer = Literal["plant", "controller"]
+
+PLANT: Writer = "plant"
+CONTROLLER: Writer = "controller"
+WRITERS: tuple[Writer, ...] = (PLANT, CONTROLLER)
+
+#: The frame of /plant/pose and /plant/location.
+FRAME_ID = "ned"
+
+
+@dataclass(frozen=True)
+class FieldDoc:
+    """One documented field: ``name`` as in the proto (dotted for nested), units, meaning."""
+
+    name: str
+    units: str
+    description: str
+
+
+@dataclass(frozen=True)
+class ChannelSpec:
+    """One topic: its schema (protobuf class), who writes it, its rate and its fields."""
+
+    topic: str
+    message_class: type[Message]
+    writer: Writer
+    rate: str
+    description: str
+    fields: tuple[FieldDoc, ...]
+
+    @property
+    def schema_name(self) -> str:
+        """Fully qualified protobuf message name, e.g. ``auvlog.PlantState``."""
+        return str(self.message_class.DESCRIPTOR.full_name)
+
+    @property
+    def has_t_sim(self) -> bool:
+        """True when the message carries its own ``t_sim_s`` field (all auvlog messages)."""
+        return "t_sim_s" in self.message_class.DESCRIPTOR.fields_by_name
+
+    @property
+    def file_name(self) -> str:
+        """The MCAP file of the run folder that holds this topic."""
+        return f"{self.writer}.mcap"
+
+
+def _f(name: str, units: str, description: str) -> FieldDoc:
+    return FieldDoc(name, units, description)
+
+
+_T = (
+    _f("t_sim_s", "s", "sim time of the sample; sets the MCAP log_time (see the time rule)"),
+    _f("wall_time_ns", "ns since Unix epoch", "wall clock (time.time_ns()) when logged"),
+)
+
+_LINK_FIELDS = (
+    *_T,
+    _f("tx_packets", "count", "MAVLink packets sent"),
+    _f("rx_packets", "count", "MAVLink packets received and accepted"),
+    _f("tx_bytes", "bytes", "UDP payload bytes sent"),
+    _f("rx_bytes", "bytes", "UDP payload bytes received"),
+    _f("bad_crc", "count", "packets dropped for a bad CRC"),
+    _f("bad_signature", "count", "packets dropped for a bad MAVLink 2 signature"),
+    _f("unsigned_rejected", "count", "unsigned packets rejected while signing is required"),
+    _f("lost_by_sequence", "count", "packets missing according to the MAVLink sequence number"),
+    _f("unknown_msgid", "count", "packets with a message id this side does not handle"),
+    _f("oversize", "count", "datagrams or packets longer than allowed"),
+    _f("rejected_values", "count", "messages rejected for NaN/inf/out-of-range fields"),
+    _f("resent", "count", "packets sent again (retries)"),
+    _f("duplicates", "count", "packets received more than once"),
+    _f("latency_last_s", "s", "last measured one-way/loop latency; NaN when unknown"),
+    _f("latency_p50_s", "s", "median latency so far; NaN when unknown"),
+    _f("latency_max_s", "s", "largest latency so far; NaN when unknown"),
+)
+
+_EVENT_FIELDS = (
+    _f("timestamp", "google.protobuf.Timestamp (wall clock)", "wall time of the event"),
+    _f("level", "enum foxglove.Log.Level", "UNKNOWN=0 DEBUG=1 INFO=2 WARNING=3 ERROR=4 FATAL=5"),
+    _f("message", "text", "the event: waypoint reached, mode switch, failsafe, peer lost, "
+       "start, stop"),
+    _f("name", "text", '"plant" or "controller"'),
+    _f("file", "text", "source file (optional)"),
+    _f("line", "-", "source line (optional)"),
+)
+
+_MAVLINK_FIELDS = (
+    *_T,
+    _f("direction", "enum auvlog.MavlinkPacket.Direction", "DIRECTION_UNSPECIFIED=0 TX=1 RX=2"),
+    _f("data", "bytes", "one UDP datagram as sent/received (may hold several MAVLink packets)"),
+    _f("peer", "text", 'the other end, "host:port"'),
+    _f("accepted", "bool", "RX: passed CRC/signature/value checks; TX: sent without error"),
+)
+
+_SPECS: tuple[ChannelSpec, ...] = (
+    ChannelSpec(
+        "/plant/state", pb.PlantState, PLANT, "every plant step",
+        "True vehicle state after the plant step (NED).",
+        (
+            *_T,
+            _f("step", "-", "plant step index k"),
+            _f("v_mps", "m/s", "sway velocity"),
+            _f("r_radps", "rad/s", "yaw rate"),
+            _f("psi_rad", "rad", "heading from north towards east, wrapped to (-pi, pi]"),
+            _f("x_m", "m", "north position"),
+            _f("y_m", "m", "east position"),
+            _f("rudder_rad", "rad", "actual rudder angle after the actuator model"),
+            _f("rudder_cmd_rad", "rad", "rudder command as received"),
+            _f("u0_mps", "m/s", "surge (forward) speed"),
+        ),
+    ),
+    ChannelSpec(
+        "/plant/pose", PoseInFrame, PLANT, "every plant step",
+        "Vehicle pose for 3D views (Foxglove/Rerun); frame_id \"ned\".",
+        (
+            _f("timestamp", "google.protobuf.Timestamp (sim time since run epoch)",
+               "run_epoch + t_sim"),
+            _f("frame_id", "text", '"ned"'),
+            _f("pose.position.x", "m", "north"),
+            _f("pose.position.y", "m", "east"),
+            _f("pose.position.z", "m", "0 (steering plane only)"),
+            _f("pose.orientation.x", "-", "0 (yaw-only quaternion)"),
+            _f("pose.orientation.y", "-", "0"),
+            _f("pose.orientation.z", "-", "sin(psi/2)"),
+            _f("pose.orientation.w", "-", "cos(psi/2)"),
+        ),
+    ),
+    ChannelSpec(
+        "/plant/location", LocationFix, PLANT, "every plant step, only with a geodetic origin",
+        "Geodetic position from the NED position and the scenario's origin (map panels).",
+        (
+            _f("timestamp", "google.protobuf.Timestamp", "run_epoch + t_sim"),
+            _f("frame_id", "text", '"ned"'),
+            _f("latitude", "deg", "WGS 84 latitude"),
+            _f("longitude", "deg", "WGS 84 longitude"),
+            _f("altitude", "m", "altitude (0)"),
+        ),
+    ),
+    ChannelSpec(
+        "/plant/events", Log, PLANT, "on event",
+        "Plant events as text log lines (name \"plant\").", _EVENT_FIELDS,
+    ),
+    ChannelSpec(
+        "/plant/link", pb.LinkStats, PLANT, "about 1 Hz of sim time, and at the end",
+        "The plant side's MAVLink link counters, cumulative since start.", _LINK_FIELDS,
+    ),
+    ChannelSpec(
+        "/plant/latency", pb.LoopLatency, PLANT, "every step, realtime mode only",
+        "Loop latency measured on the plant: sensor message sent -> matching actuator "
+        "message received (wall clock).",
+        (
+            *_T,
+            _f("step", "-", "plant step index k the actuator answered"),
+            _f("latency_s", "s", "wall-clock loop latency"),
+        ),
+    ),
+    ChannelSpec(
+        "/plant/mavlink", pb.MavlinkPacket, PLANT, "every datagram sent or received",
+        "Raw MAVLink traffic of the plant.", _MAVLINK_FIELDS,
+    ),
+    ChannelSpec(
+        "/controller/input", pb.ControllerInput, CONTROLLER, "every controller step",
+        "What the controller received for this step (NaN where nothing arrived).",
+        (
+            *_T,
+            _f("step", "-", "controller step index (the plant step it answers)"),
+            _f("psi_rad", "rad", "measured heading, wrapped to (-pi, pi]"),
+            _f("r_radps", "rad/s", "measured yaw rate"),
+            _f("v_mps", "m/s", "sway velocity (from LOCAL_POSITION_NED)"),
+            _f("x_m", "m", "north position"),
+            _f("y_m", "m", "east position"),
+        ),
+    ),
+    ChannelSpec(
+        "/controller/estimate", pb.Estimate, CONTROLLER, "every controller step (observer on)",
+        "Observer estimate of the steering state.",
+        (
+            *_T,
+            _f("v_hat_mps", "m/s", "estimated sway velocity"),
+            _f("r_hat_radps", "rad/s", "estimated yaw rate"),
+            _f("psi_hat_rad", "rad", "estimated heading"),
+            _f("psi_err_rad", "rad", "measured psi - psi_hat, wrapped to (-pi, pi]"),
+        ),
+    ),
+    ChannelSpec(
+        "/controller/command", pb.RudderCommand, CONTROLLER, "every controller step",
+        "Sliding-mode rudder command split into its parts.",
+        (
+            *_T,
+            _f("step", "-", "controller step index"),
+            _f("nominal_rad", "rad", "nominal (equivalent control) part"),
+            _f("switching_rad", "rad", "switching part"),
+            _f("total_rad", "rad", "nominal + switching, before saturation"),
+            _f("applied_rad", "rad", "what was sent to the plant (after saturation)"),
+            _f("sigma", "rad/s", "sliding surface value"),
+            _f("psi_ref_rad", "rad", "heading reference"),
+            _f("psi_ref_rate_radps", "rad/s", "heading reference rate"),
+        ),
+    ),
+    ChannelSpec(
+        "/controller/guidance", pb.Guidance, CONTROLLER, "every controller step (waypoint mode)",
+        "Waypoint guidance state (LOS / CTE).",
+        (
+            *_T,
+            _f("wp_index", "-", "index of the active target waypoint"),
+            _f("mode", "enum auvlog.Guidance.Mode",
+               "MODE_UNSPECIFIED=0 HEADING=1 LOS=2 CTE=3 DONE=4"),
+            _f("xte_m", "m", "signed cross-track error, + to starboard of the track"),
+            _f("along_track_m", "m", "distance to go along the track"),
+            _f("wp_dist_m", "m", "distance to the active waypoint"),
+            _f("psi_cmd_rad", "rad", "commanded heading"),
+            _f("psi_track_rad", "rad", "direction of the active track"),
+            _f("sigma", "rad/s", "sliding surface value"),
+        ),
+    ),
+    ChannelSpec(
+        "/controller/mission", pb.Mission, CONTROLLER, "once, when the mission is received",
+        "The mission as received.",
+        (
+            *_T,
+            _f("waypoints", "repeated auvlog.Waypoint", "the waypoints in order"),
+            _f("waypoints.x_m", "m", "north"),
+            _f("waypoints.y_m", "m", "east"),
+            _f("waypoints.watch_radius_m", "m", "acceptance (watch) radius"),
+            _f("source", "text", "where the mission came from (scenario file, MAVLink upload)"),
+        ),
+    ),
+    ChannelSpec(
+        "/controller/events", Log, CONTROLLER, "on event",
+        "Controller events as text log lines (name \"controller\").", _EVENT_FIELDS,
+    ),
+    ChannelSpec(
+        "/controller/link", pb.LinkStats, CONTROLLER, "about 1 Hz of sim time, and at the end",
+        "The controller side's MAVLink link counters, cumulative since start.", _LINK_FIELDS,
+    ),
+    ChannelSpec(
+        "/controller/mavlink", pb.MavlinkPacket, CONTROLLER, "every datagram sent or received",
+        "Raw MAVLink traffic of the controller.", _MAVLINK_FIELDS,
+    ),
+)
+
+#: topic -> spec, in documentation order (plant topics first).
+CHANNELS: dict[str, ChannelSpec] = {s.topic: s for s in _SPECS}
+
+
+def get(topic: str) -> ChannelSpec:
+    """The spec of ``topic``; ``KeyError`` naming the known topics when it is not registered."""
+    try:
+        return CHANNELS[topic]
+    except KeyError:
+        raise KeyError(
+            f"unknown topic {topic!r}; registered topics: {', '.join(CHANNELS)}"
+        ) from None
+
+
+def topics_of(writer: Writer) -> list[str]:
+    """Topics written by ``writer`` (``"plant"`` or ``"controller"``)."""
+    return [s.topic for s in _SPECS if s.writer == writer]
+
+
+def message_classes() -> dict[str, type[Message]]:
+    """Fully qualified schema name -> protobuf class, for every registered schema."""
+    return {s.schema_name: s.message_class for s in _SPECS}
+
+
+_TIME_RULE = """\
+## Time rule
+
+Every message carries its sim time. The MCAP timestamps are derived from it:
+
+    log_time = publish_time = run_epoch_ns + round(t_sim_s * 1e9)     (ns)
+
+`run_epoch_ns` is the wall-clock start of the run, chosen once by the launcher and passed
+to both processes; each file stores it in its `auvlog.run` metadata record
+(`run_epoch_ns`). Hence
+
+- the files play back at sim speed in Foxglove and Rerun (the log_time timeline is
+  sim time shifted to the run's start date),
+- the two files of a run line up exactly: replay merges them on `log_time` (equivalently
+  on `t_sim_s`, which every auvlog message also carries as field 1),
+- the wall clock of each message is in its `wall_time_ns` field (field 2), so latency
+  and real-time behaviour can still be analysed.
+
+The Foxglove messages (`/…/events`, `/plant/pose`, `/plant/location`) have no `t_sim_s`
+field: the writer is given the sim time explicitly, and the reader recovers it as
+`(log_time - run_epoch_ns) / 1e9`. Their `timestamp` field is `run_epoch + t_sim` for
+pose/location and the wall clock for events.
+"""
+
+
+def _rate_table() -> list[str]:
+    lines = ["| topic | schema | written by | rate |", "| --- | --- | --- | --- |"]
+    for s in _SPECS:
+        lines.append(f"| `{s.topic}` | `{s.schema_name}` | {s.file_name} | {s.rate} |")
+    return lines
+
+
+def render_markdown() -> str:
+    """The full text of ``docs/channels.md`` (topics, schemas, writers, rates, fields)."""
+    out = [
+        "# Telemetry channels",
+        "",
+        "<!-- Generated by `python -m auvlog.channels > docs/channels.md`; edit",
+        "auvlog/channels.py, not this file. -->",
+        "",
+        "Each process of a SIL pair writes its own MCAP file in the run folder:",
+        "`plant.mcap` and `controller.mcap`. All channels are protobuf (message encoding",
+        "`protobuf`, schema = FileDescriptorSet), so Foxglove and Rerun decode them directly.",
+        "Project schemas live in `auvlog/proto/auvlog.proto` (package `auvlog`); the others",
+        "are Foxglove well-known schemas. Frame: NED, x north, y east, heading psi from",
+        "north towards east, angles wrapped to (-pi, pi].",
+        "",
+        *_rate_table(),
+        "",
+        _TIME_RULE,
+        "## Metadata records",
+        "",
+        "- `auvlog.run` (first record of every file): `run_epoch_ns`, `auvlog_version`, `pid`,",
+        "  plus the keys the process passes in `metadata[\"auvlog.run\"]` (e.g. `process`",
+        "  = plant/controller, scenario, seed).",
+        "- further records as the launcher passes them (e.g. the scenario and manifest).",
+        "",
+        "## Writing and crash safety",
+        "",
+        "`auvlog.mcaplog.McapLog(path, run_epoch_ns, metadata)` then",
+        "`write(topic, msg)` (Foxglove messages: `write(topic, msg, t_sim_s=...)`). Channels",
+        "are registered on first write from this registry. Chunks are zstd-compressed and",
+        "closed when they reach 512 KiB or when their oldest message is 0.5 s (wall) old, also",
+        "when the process is idle; each closed chunk goes to the OS in one write. A process",
+        "killed with SIGKILL loses at most about the last 0.5-0.75 s of messages: the file then",
+        "has no summary/footer and the reader (and `rerun mcap convert --recover`) read",
+        "everything before the break.",
+        "",
+        "## Reading",
+        "",
+        "`auvlog.mcaplog.read_run(run_dir)` gives one pandas DataFrame per topic, indexed by",
+        "`t_sim_s` (float s), columns named as the proto fields (nested fields dotted, e.g.",
+        "`pose.position.x`; enums as ints plus a categorical `<field>_name`; `Timestamp`",
+        "fields as int ns; bytes as Python bytes), plus `log_time_ns`. A file whose writer",
+        "was killed is read up to the break with a warning. `auvlog inspect RUN` prints a",
+        "summary.",
+        "",
+        "## Topics",
+        "",
+    ]
+    for s in _SPECS:
+        out += [
+            f"### `{s.topic}`",
+            "",
+            f"{s.description}",
+            "",
+            f"- schema: `{s.schema_name}`",
+            f"- written by: {s.writer} (`{s.file_name}`)",
+            f"- rate: {s.rate}",
+            "",
+            "| field | units | meaning |",
+            "| --- | --- | --- |",
+        ]
+        out += [f"| `{f.name}` | {f.units} | {f.description} |" for f in s.fields]
+        out.append("")
+    return "\n".join(out)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Print the generated ``docs/channels.md``."""
+    del argv
+    sys.stdout.write(render_markdown())
+    return 0
+
+
+__all__ = [
+    "CHANNELS",
+    "CONTROLLER",
+    "FRAME_ID",
+    "PLANT",
+    "WRITERS",
+    "ChannelSpec",
+    "FieldDoc",
+    "get",
+    "message_classes",
+    "render_markdown",
+    "topics_of",
+]
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,131 @@
+"""``auvlog inspect RUN_OR_FILE``: channels, schemas, counts, sim-time span, rates, metadata.
+
+Works on a run folder (``plant.mcap`` + ``controller.mcap``) or on one ``.mcap`` file, also
+on a file whose writer was killed (it says how far it could read). Payloads are not
+decoded, so it is quick on large files.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import math
+from pathlib import Path
+from typing import Any, TextIO
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``inspect`` subcommand to the ``auvlog`` CLI's subparsers."""
+    p = subparsers.add_parser(
+        "inspect",
+        help="summarise the MCAP files of a run (channels, counts, sim time, rates, metadata)",
+        description=__doc__.splitlines()[0] if __doc__ else None,
+    )
+    p.add_argument("path", metavar="RUN_OR_FILE",
+                   help="a run folder (plant.mcap + controller.mcap) or one .mcap file")
+    p.add_argument("--fields", action="store_true",
+                   help="also list the fields (name and type) of each channel's schema")
+    p.set_defaults(func=run)
+
+
+def _fmt_time(s: float) -> str:
+    return "-" if math.isnan(s) else f"{s:.3f}"
+
+
+def _fmt_rate(r: float) -> str:
+    return "-" if math.isnan(r) else f"{r:.2f}"
+
+
+def _fmt_size(n: int) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB"):
+        if n < 1024 or unit == "GiB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1024  # type: ignore[assignment]
+    return f"{n} B"  # pragma: no cover
+
+
+def print_summary(summary: Any, out: TextIO, fields: bool = False) -> None:
+    """Print one :class:`auvlog.mcaplog.FileSummary` (times are sim seconds)."""
+    from auvlog.mcaplog import schema_fields
+
+    s = summary
+    state = "complete" if s.complete else f"INCOMPLETE: {s.problem}"
+    comp = "/".join(c or "none" for c in s.compressions) or "-"
+    out.write(f"{s.path}\n")
+    out.write(f"  {_fmt_size(s.size_bytes)}, profile {s.profile or '-'!s}, library "
+              f"{s.library or '-'}, {s.chunks} chunks ({comp}), {state}\n")
+    if s.run_epoch_ns is not None:
+        when = _dt.datetime.fromtimestamp(s.run_epoch_ns / 1e9, tz=_dt.UTC)
+        out.write(f"  run_epoch_ns {s.run_epoch_ns} ({when.isoformat(timespec='milliseconds')})"
+                  "; t_sim = (log_time - run_epoch_ns) / 1e9\n")
+    else:
+        out.write("  no auvlog.run metadata: times below are log_time / 1e9\n")
+    firsts = [c.t_first_s for c in s.channels if c.count]
+    lasts = [c.t_last_s for c in s.channels if c.count]
+    if firsts:
+        t0, t1 = min(firsts), max(lasts)
+        out.write(f"  {s.message_count} messages, sim time {t0:.3f} .. {t1:.3f} s "
+                  f"(span {t1 - t0:.3f} s)\n")
+    else:
+        out.write(f"  {s.message_count} messages\n")
+    if s.channels:
+        wt = max(len("topic"), *(len(c.topic) for c in s.channels))
+        ws = max(len("schema"), *(len(c.schema_name) for c in s.channels))
+        out.write(f"  {'topic':<{wt}}  {'schema':<{ws}}  {'count':>8}  {'t_first_s':>10}  "
+                  f"{'t_last_s':>10}  {'rate_hz':>8}\n")
+        for c in s.channels:
+            out.write(f"  {c.topic:<{wt}}  {c.schema_name:<{ws}}  {c.count:>8}  "
+                      f"{_fmt_time(c.t_first_s):>10}  {_fmt_time(c.t_last_s):>10}  "
+                      f"{_fmt_rate(c.rate_hz):>8}\n")
+            if fields:
+                if c.schema_encoding != "protobuf" or c.message_encoding != "protobuf":
+                    out.write(f"      (encoding {c.message_encoding}/{c.schema_encoding})\n")
+                for name, typ in schema_fields(c.schema_name):
+                    out.write(f"      {name}: {typ}\n")
+    else:
+        out.write("  no channels\n")
+    if s.metadata:
+        out.write("  metadata:\n")
+        for name, meta in s.metadata:
+            items = ", ".join(f"{k}={v}" for k, v in meta.items())
+            out.write(f"    {name}: {items}\n")
+
+
+def inspect_paths(path: str | Path) -> list[Path]:
+    """The MCAP files ``inspect`` reads for ``path`` (run folder -> both files)."""
+    from auvlog.cli import CliError
+    from auvlog.mcaplog import RUN_FILES
+
+    p = Path(path)
+    if p.is_dir():
+        missing = [n for n in RUN_FILES if not (p / n).is_file()]
+        if missing:
+            raise CliError(f"{p}: run folder lacks {' and '.join(missing)}")
+        return [p / n for n in RUN_FILES]
+    if not p.exists():
+        raise CliError(f"{p}: no such file or run folder")
+    return [p]
+
+
+def run(args: argparse.Namespace) -> int:
+    """Handler of ``auvlog inspect``: prints to stdout, returns the exit code."""
+    import sys
+
+    from auvlog.cli import CliError
+    from auvlog.mcaplog import McapFormatError, summarize_file
+
+    files = inspect_paths(args.path)
+    summaries = []
+    for f in files:  # all files first: a bad one gives just the one error line
+        try:
+            summaries.append(summarize_file(f))
+        except McapFormatError as exc:
+            raise CliError(str(exc)) from None
+        except OSError as exc:
+            raise CliError(f"{f}: {exc.strerror or exc}") from None
+    out = sys.stdout
+    for i, summary in enumerate(summaries):
+        if i:
+            out.write("\n")
+        print_summary(summary, out, fields=getattr(args, "fields", False))
+    return 0

@@ -1,0 +1,156 @@
+"""One SIL process's plumbing: its MCAP log, its MAVLink link, heartbeats, events, stats.
+
+The plant and the controller processes are each a ``Node``: the same logging of raw
+datagrams, link statistics and events, so the two files read alike. A ``Node`` knows
+nothing about the vehicle; the process on top of it does.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from foxglove_schemas_protobuf.Log_pb2 import Log
+
+from auvlog.link import Heartbeat, Link, LinkStats
+from auvlog.mcaplog import McapLog
+from auvlog.proto import auvlog_pb2 as pb
+
+LEVELS = {"debug": Log.DEBUG, "info": Log.INFO, "warning": Log.WARNING, "error": Log.ERROR}
+
+
+def manifest_metadata(manifest: dict[str, Any]) -> dict[str, dict[str, str]]:
+    """The run manifest as MCAP metadata records (string values; nested parts as JSON)."""
+    return {
+        "auvlog.manifest": {
+            k: v if isinstance(v, str) else json.dumps(v, sort_keys=True)
+            for k, v in manifest.items()
+        }
+    }
+
+
+class Stop(Exception):  # noqa: N818 (a control-flow signal, not an error)
+    """SIGTERM/SIGINT arrived: finish the step, close the log, exit."""
+
+
+class Node:
+    """Log + link + heartbeat of one side (``name`` is "plant" or "controller")."""
+
+    def __init__(
+        self,
+        name: str,
+        run_dir: Path,
+        *,
+        port: int = 0,
+        host: str = "127.0.0.1",
+        peer: tuple[str, int] | None,
+        key: bytes | None,
+        system_id: int,
+        component_id: int,
+        mav_type: int,
+        log_mavlink: bool = True,
+        log_enabled: bool = True,
+    ) -> None:
+        self.name = name
+        self.run_dir = run_dir
+        manifest = json.loads((run_dir / "manifest.json").read_text())
+        self.manifest = manifest
+        self.run_epoch_ns = int(manifest["run_epoch_ns"])
+        self.t_sim_s = 0.0
+        """Sim time of the step being worked on (stamps datagrams and events)."""
+        self.log = (
+            McapLog(run_dir / f"{name}.mcap", self.run_epoch_ns, manifest_metadata(manifest))
+            if log_enabled
+            else None
+        )
+        self._pkt = pb.MavlinkPacket()
+        hook = self._on_datagram if (log_enabled and log_mavlink) else None
+        self.link = Link(host, port, peer=peer, system_id=system_id, component_id=component_id,
+                         signing_key=key, on_datagram=hook)
+        self.hb = Heartbeat(self.link, mav_type=mav_type)
+        self.rejected_values = 0
+        self.resent = 0
+        self._topic = f"/{name}/mavlink"
+        self._stopping = False
+        signal.signal(signal.SIGTERM, self._on_signal)
+        signal.signal(signal.SIGINT, self._on_signal)
+
+    def _on_signal(self, signum: int, frame: object) -> None:
+        self._stopping = True
+
+    def check_stop(self) -> None:
+        if self._stopping:
+            raise Stop()
+
+    def _on_datagram(self, direction: int, data: bytes, wall_ns: int, peer: str,
+                     accepted: bool) -> None:
+        # One message object reused: per-datagram work is the serialisation alone.
+        m = self._pkt
+        m.t_sim_s, m.wall_time_ns, m.direction, m.data = self.t_sim_s, wall_ns, direction, data
+        m.peer, m.accepted = peer, accepted
+        self.log.write(self._topic, m)  # type: ignore[union-attr]
+
+    def write(self, topic: str, msg: Any, t_sim_s: float | None = None) -> None:
+        """Log ``msg`` (its own t_sim_s, or the one given for Foxglove messages)."""
+        if self.log is not None:
+            self.log.write(topic, msg, t_sim_s)
+
+    def event(self, text: str, level: str = "info") -> None:
+        """An event on /<name>/events (and on stderr for warnings and errors)."""
+        if level in ("warning", "error"):
+            print(f"{self.name}: {text}", file=sys.stderr, flush=True)
+        if self.log is None:
+            return
+        m = Log(level=LEVELS[level], message=text, name=self.name)
+        ts = self.run_epoch_ns + round(self.t_sim_s * 1e9)
+        m.timestamp.seconds, m.timestamp.nanos = divmod(ts, 1_000_000_000)
+        self.log.write(f"/{self.name}/events", m, t_sim_s=self.t_sim_s)
+
+    def stats(self) -> LinkStats:
+        s = self.link.stats
+        s.rejected_values = self.rejected_values
+        s.resent = self.resent
+        return s
+
+    def log_stats(self, latency: tuple[float, float, float] | None = None) -> None:
+        """Link statistics on /<name>/link; latency = (last, p50, max) in s if measured."""
+        if self.log is None:
+            return
+        s = self.stats()
+        nan = float("nan")
+        last, p50, mx = latency or (nan, nan, nan)
+        self.log.write(f"/{self.name}/link", pb.LinkStats(
+            t_sim_s=self.t_sim_s, wall_time_ns=time.time_ns(), tx_packets=s.tx_packets,
+            rx_packets=s.rx_packets, tx_bytes=s.tx_bytes, rx_bytes=s.rx_bytes,
+            bad_crc=s.bad_crc, bad_signature=s.bad_signature,
+            unsigned_rejected=s.unsigned_rejected + s.replayed,
+            lost_by_sequence=s.lost_by_sequence, unknown_msgid=s.unknown_msgid,
+            oversize=s.oversize, rejected_values=s.rejected_values, resent=s.resent,
+            duplicates=s.duplicates, latency_last_s=last, latency_p50_s=p50,
+            latency_max_s=mx,
+        ))
+
+    def close(self, status: str) -> None:
+        """Final stats and status record, then close the file (footer written)."""
+        if self.log is not None and not self.log.closed:
+            self.log_stats()
+            self.log.metadata(f"auvlog.{self.name}.end", {
+                "status": status, "t_sim_s": repr(self.t_sim_s),
+                "end_wall_ns": str(time.time_ns()),
+                "link_stats": json.dumps(self.stats().as_dict()),
+            })
+            self.log.close()
+        self.link.close()
+
+
+def parse_hostport(text: str) -> tuple[str, int]:
+    """``"127.0.0.1:14550"`` or ``"udp:127.0.0.1:14550"`` -> (host, port)."""
+    t = text.removeprefix("udp:").removeprefix("udpout:")
+    host, _, port = t.rpartition(":")
+    if not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ValueError(f"expected HOST:PORT, got {text!r}")
+    return host, int(port)

@@ -1,0 +1,80 @@
+"""Run folders: ``runs/<name>/`` with the manifest, the signing key and each side's MCAP.
+
+Layout: ``manifest.json`` (everything needed to understand or redo the run),
+``scenario.json`` (the resolved scenario both processes load), ``signing.key`` (32 random
+bytes, mode 0600, absent with ``--no-signing``), ``plant.mcap``, ``controller.mcap``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import secrets
+import subprocess
+import time
+from pathlib import Path
+from typing import Any
+
+from auvlog import __version__
+
+MANIFEST = "manifest.json"
+SCENARIO = "scenario.json"
+KEY = "signing.key"
+
+
+def git_revision() -> str | None:
+    """The package's git revision, when it runs from a checkout."""
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent, timeout=5,
+            capture_output=True, text=True, check=False,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() or None if out.returncode == 0 else None
+
+
+def new_run_dir(base: Path, name: str) -> Path:
+    """A fresh folder ``base/<name>-<UTC time>-<4 hex>`` (never reuses one)."""
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    for _ in range(100):
+        p = base / f"{name}-{stamp}-{secrets.token_hex(2)}"
+        try:
+            p.mkdir(parents=True)
+            return p
+        except FileExistsError:
+            continue
+    raise RuntimeError(f"cannot create a run folder under {base}")
+
+
+def write_key(run_dir: Path) -> bytes:
+    """A fresh random 32-byte signing key, stored with mode 0600."""
+    key = secrets.token_bytes(32)
+    fd = os.open(run_dir / KEY, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    with os.fdopen(fd, "wb") as f:
+        f.write(key)
+    return key
+
+
+def read_key(run_dir: Path) -> bytes | None:
+    p = run_dir / KEY
+    return p.read_bytes() if p.exists() else None
+
+
+def write_json(path: Path, data: dict[str, Any]) -> None:
+    """Write atomically (temp file + rename): a reader never sees half a manifest."""
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2, sort_keys=True, default=str) + "\n")
+    os.replace(tmp, path)
+
+
+def base_manifest(**fields: Any) -> dict[str, Any]:
+    return {"auvlog_version": __version__, "git_revision": git_revision(), **fields}
+
+
+def update_manifest(run_dir: Path, **fields: Any) -> dict[str, Any]:
+    p = run_dir / MANIFEST
+    data = json.loads(p.read_text()) if p.exists() else {}
+    data.update(fields)
+    write_json(p, data)
+    return data

@@ -1,0 +1,110 @@
+"""Subcommands of the SIL pair: ``sil`` (the launcher), ``plant`` and ``controller``.
+
+``plant`` and ``controller`` are what ``sil`` starts; they can be started by hand too
+(each prints ``READY host:port`` once its socket is bound).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from auvlog.errors import CliError
+
+
+def _scenario_of_run(run_dir: Path):
+    from sim.scenario import ScenarioError, scenario_from_data
+
+    p = run_dir / "scenario.json"
+    try:
+        import json
+
+        return scenario_from_data(json.loads(p.read_text()), p)
+    except (OSError, ValueError, ScenarioError) as exc:
+        raise CliError(f"{p}: {exc}") from None
+
+
+def _peer(text: str | None):
+    from auvlog.node import parse_hostport
+
+    if text is None:
+        return None
+    try:
+        return parse_hostport(text)
+    except ValueError as exc:
+        raise CliError(f"--peer: {exc}") from None
+
+
+def cmd_plant(args: argparse.Namespace) -> int:
+    from auvlog.runfolder import read_key
+    from sim import plant
+
+    run_dir = Path(args.run)
+    return plant.run(run_dir, _scenario_of_run(run_dir), peer=_peer(args.peer), port=args.port,
+                     key=read_key(run_dir), mode=args.mode, speed=args.speed,
+                     peer_timeout_s=args.peer_timeout, resend_s=args.resend,
+                     progress=args.progress, log=not args.no_log)
+
+
+def cmd_controller(args: argparse.Namespace) -> int:
+    from auvlog.runfolder import read_key
+    from sim import controller
+
+    run_dir = Path(args.run)
+    return controller.run(run_dir, _scenario_of_run(run_dir), port=args.port,
+                          key=read_key(run_dir), peer_timeout_s=args.peer_timeout,
+                          log=not args.no_log)
+
+
+def cmd_sil(args: argparse.Namespace) -> int:
+    from auvlog.commands import load
+    from sim.launcher import run_sil
+
+    sc = load(args.scenario)  # validated before anything is created
+    if args.speed <= 0:
+        raise CliError(f"--speed: must be > 0 (got {args.speed})")
+    code, run_dir = run_sil(sc, out=Path(args.out) if args.out else None,
+                            mode=args.mode, speed=args.speed, signing=not args.no_signing,
+                            peer_timeout_s=args.peer_timeout, progress=not args.quiet)
+    print(f"run folder: {run_dir}")
+    return code
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--run", required=True, help="run folder (manifest.json, scenario.json)")
+    p.add_argument("--port", type=int, default=0, help="UDP port to bind on 127.0.0.1 "
+                   "(default 0: ephemeral)")
+    p.add_argument("--peer-timeout", type=float, default=5.0, metavar="S",
+                   help="fail safe after S s of wall time without a packet from the peer")
+    p.add_argument("--no-log", action="store_true", help="write no MCAP (benchmarks only)")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("sil", help="run a scenario as a SIL pair over UDP",
+                       description="Start the plant and controller processes, upload the "
+                       "mission, run, and leave a run folder with plant.mcap, "
+                       "controller.mcap and manifest.json.")
+    p.add_argument("scenario", help="built-in name (auvlog scenarios) or TOML path")
+    p.add_argument("--out", help="run folder (default: a new folder under runs/)")
+    p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("--speed", type=float, default=1.0, help="real-time scaling (realtime)")
+    p.add_argument("--no-signing", action="store_true", help="MAVLink 2 signing off")
+    p.add_argument("--peer-timeout", type=float, default=5.0, metavar="S")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.set_defaults(func=cmd_sil)
+
+    p = sub.add_parser("plant", help="the plant process (started by sil)",
+                       description="ARIES dynamics answering a controller over MAVLink/UDP.")
+    _common(p)
+    p.add_argument("--peer", required=True, help="controller HOST:PORT")
+    p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("--speed", type=float, default=1.0)
+    p.add_argument("--resend", type=float, default=0.05, metavar="S",
+                   help="lockstep: re-send a step's sensors after S s without an answer")
+    p.add_argument("--progress", action="store_true", help="print progress lines on stdout")
+    p.set_defaults(func=cmd_plant)
+
+    p = sub.add_parser("controller", help="the controller process (started by sil)",
+                       description="SMC / observer-SMC / LOS+CTE autopilot over MAVLink/UDP.")
+    _common(p)
+    p.set_defaults(func=cmd_controller)

@@ -1,0 +1,205 @@
+"""The controller process: an ``Autopilot`` answering the plant's sensors over MAVLink/UDP.
+
+It takes its mission over the MAVLink mission protocol (from the launcher or a ground
+station) before the first step, answers each step's sensors with one
+HIL_ACTUATOR_CONTROLS, answers a repeated step with the command already computed (no
+double state update), and ignores stale or invalid sensor bundles (counted). When the
+plant says it is powering off the controller closes its log and exits 0; when the plant
+falls silent for ``peer_timeout_s`` it stops commanding, logs it and exits 3.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+from auvlog.link import mavlink2
+from auvlog.mission import MissionServer
+from auvlog.node import Node, Stop
+from auvlog.proto import auvlog_pb2 as pb
+from sim.autopilot import Autopilot, ControlStep, is_finite_packet
+from sim.guidance import Waypoint
+from sim.scenario import Scenario
+from sim.wire import (
+    CONTROLLER_COMPID,
+    PLANT_COMPID,
+    SENSOR_SETS,
+    VEHICLE_SYSID,
+    SensorPacket,
+    actuator_message,
+    packet_from_messages,
+    rudder_to_wire,
+)
+
+EXIT_OK, EXIT_PEER_LOST, EXIT_STOPPED = 0, 3, 130
+MODES = {"HEADING": pb.Guidance.HEADING, "LOS": pb.Guidance.LOS, "CTE": pb.Guidance.CTE,
+         "DONE": pb.Guidance.DONE}
+#: Plausible magnitudes of received fields (rad, m): beyond them a bundle is rejected.
+MAX_ABS = {"yaw": math.pi + 1e-3, "yawspeed": 10.0, "x": 1e7, "y": 1e7, "vx": 100.0,
+           "vy": 100.0}
+
+
+class ControllerProcess:
+    def __init__(self, sc: Scenario, node: Node, peer_timeout_s: float) -> None:
+        self.sc, self.node, self.peer_timeout_s = sc, node, peer_timeout_s
+        self.dt_ms = round(sc.dt_s * 1000)
+        self.fields = SENSOR_SETS[sc.controller.sensor_set]
+        self.needs_mission = sc.controller.kind == "waypoint"
+        self.mission = MissionServer(system_id=VEHICLE_SYSID, component_id=CONTROLLER_COMPID,
+                                     stats=node.link.stats)
+        self.ap: Autopilot | None = None if self.needs_mission else Autopilot(sc.controller)
+        self.plant_peer: tuple[str, int] | None = None
+        self.last_step = -1
+        self.last_reply: list = []
+        self.last_wp = -1
+        self.finished = False
+        self.heard_plant = False
+        self._msgs = {name: cls() for name, cls in (
+            ("in", pb.ControllerInput), ("cmd", pb.RudderCommand), ("gd", pb.Guidance),
+            ("est", pb.Estimate))}
+        self._stats_every = max(1, round(1.0 / sc.dt_s))
+
+    # ---------------------------------------------------------------- mission
+    def start_mission(self) -> None:
+        wps = [Waypoint(w.x_m, w.y_m, w.watch_radius_m) for w in self.mission.waypoints]
+        cfg = self.sc.controller
+        from dataclasses import replace
+
+        self.ap = Autopilot(replace(cfg, waypoints=tuple(wps)))
+        m = pb.Mission(t_sim_s=self.node.t_sim_s, wall_time_ns=time.time_ns(),
+                       source="MAVLink mission upload")
+        for w in wps:
+            m.waypoints.add(x_m=w.x_m, y_m=w.y_m, watch_radius_m=w.watch_radius_m)
+        self.node.write("/controller/mission", m)
+        self.node.event(f"mission received: {len(wps)} waypoints")
+
+    # ---------------------------------------------------------------- logging
+    def log_step(self, p: SensorPacket, c: ControlStep) -> None:
+        node, M = self.node, self._msgs
+        wall = time.time_ns()
+        t = p.t_s
+        mi = M["in"]
+        mi.t_sim_s, mi.wall_time_ns, mi.step = t, wall, p.step
+        mi.psi_rad, mi.r_radps, mi.v_mps, mi.x_m, mi.y_m = p.yaw, p.yawspeed, p.sway_mps, p.x, p.y
+        node.write("/controller/input", mi)
+        mc = M["cmd"]
+        mc.t_sim_s, mc.wall_time_ns, mc.step = t, wall, p.step
+        mc.nominal_rad, mc.switching_rad, mc.total_rad = c.nominal_rad, c.switching_rad, c.total_rad
+        mc.applied_rad, mc.sigma = c.applied_rad, c.sigma
+        mc.psi_ref_rad, mc.psi_ref_rate_radps = c.psi_ref_rad, c.psi_ref_rate_radps
+        node.write("/controller/command", mc)
+        if c.estimate is not None:
+            me = M["est"]
+            me.t_sim_s, me.wall_time_ns = t, wall
+            me.v_hat_mps, me.r_hat_radps, me.psi_hat_rad = c.estimate
+            me.psi_err_rad = c.psi_err_rad
+            node.write("/controller/estimate", me)
+        if self.sc.controller.kind == "waypoint":
+            mg = M["gd"]
+            mg.t_sim_s, mg.wall_time_ns, mg.wp_index, mg.mode = t, wall, c.wp_index, MODES[c.mode]
+            mg.xte_m, mg.along_track_m, mg.wp_dist_m = c.xte_m, c.along_track_m, c.wp_dist_m
+            mg.psi_cmd_rad, mg.psi_track_rad, mg.sigma = c.psi_ref_rad, c.psi_track_rad, c.sigma
+            node.write("/controller/guidance", mg)
+        for e in c.events:
+            node.event(e)
+        if p.step % self._stats_every == 0:
+            node.log_stats()
+
+    # ---------------------------------------------------------------- steps
+    def valid(self, p: SensorPacket) -> bool:
+        if not is_finite_packet(p, self.fields):
+            return False
+        names = {"heading": ("yaw",), "yaw_rate": ("yawspeed",), "position": ("x", "y"),
+                 "velocity": ("vx", "vy")}
+        return all(abs(getattr(p, n)) <= MAX_ABS[n] for s in self.fields for n in names[s])
+
+    def on_sensors(self, p: SensorPacket) -> None:
+        node = self.node
+        if p.step == self.last_step and self.last_reply:
+            node.link.send(self.last_reply, peer=self.plant_peer)  # repeat: same command
+            node.resent += 1
+            return
+        if p.step < self.last_step or self.ap is None:
+            return  # stale (reordered or replayed bundle), or no mission yet
+        if not self.valid(p):
+            node.rejected_values += 1
+            return
+        node.t_sim_s = p.t_s
+        c = self.ap.step(p)
+        self.log_step(p, c)
+        reply = [actuator_message(p.t_ms, rudder_to_wire(c.total_rad,
+                                                         self.sc.controller.rudder_norm_rad),
+                                  c.done)]
+        if c.wp_index != self.last_wp and c.wp_index >= 0:
+            if self.last_wp >= 0:
+                # seq counts the home item at 0, so waypoint i is item i + 1
+                reply.append(mavlink2.MAVLink_mission_item_reached_message(self.last_wp + 1))
+            reply.append(self.mission.set_current(c.wp_index + 1))
+            self.last_wp = c.wp_index
+        self.last_step, self.last_reply = p.step, reply
+        node.link.send(reply + node.hb.poll(time.monotonic()), peer=self.plant_peer)
+
+    def handle(self, dg) -> None:
+        node = self.node
+        sensors = []
+        for msg in dg.messages:
+            t = msg.get_type()
+            src = (msg.get_srcSystem(), msg.get_srcComponent())
+            if t.startswith("MISSION_"):
+                replies = self.mission.handle(msg, time.monotonic())
+                if replies:
+                    node.link.send(replies, peer=dg.peer)
+                if self.needs_mission and self.ap is None and self.mission.waypoints and \
+                        self.mission.last_result == mavlink2.MAV_MISSION_ACCEPTED:
+                    self.start_mission()
+            elif src == (VEHICLE_SYSID, PLANT_COMPID):
+                self.plant_peer = dg.peer
+                self.heard_plant = True
+                if t == "HEARTBEAT" and msg.system_status == mavlink2.MAV_STATE_POWEROFF:
+                    self.finished = True
+                sensors.append(msg)
+        if sensors:
+            p = packet_from_messages(sensors, self.dt_ms)
+            if p is not None:
+                self.on_sensors(p)
+
+    def run(self) -> None:
+        node, link = self.node, self.node.link
+        while not self.finished:
+            node.check_stop()
+            dg = link.recv(0.1)
+            if dg is not None and dg.messages:
+                self.handle(dg)
+            now = time.monotonic()
+            out = self.mission.poll(now)
+            if out:
+                link.send(out)
+            if self.heard_plant and node.hb.peer_silent_for(now) > self.peer_timeout_s:
+                raise TimeoutError
+            if self.plant_peer and node.hb.due(now):
+                link.send(node.hb.poll(now), peer=self.plant_peer)
+
+
+def run(run_dir: Path, sc: Scenario, *, port: int, key: bytes | None, peer_timeout_s: float,
+        log: bool = True) -> int:
+    """The controller process body; returns its exit code."""
+    node = Node("controller", run_dir, port=port, peer=None, key=key, system_id=VEHICLE_SYSID,
+                component_id=CONTROLLER_COMPID, mav_type=mavlink2.MAV_TYPE_SUBMARINE,
+                log_enabled=log)
+    print(f"READY {node.link.address[0]}:{node.link.address[1]}", flush=True)
+    c = ControllerProcess(sc, node, peer_timeout_s)
+    status, code = "completed", EXIT_OK
+    node.event(f"controller start: {sc.name}, {sc.controller.kind}")
+    try:
+        c.run()
+    except TimeoutError:
+        status, code = "peer lost", EXIT_PEER_LOST
+        node.event(f"plant lost: nothing for {peer_timeout_s:.1f} s after t = "
+                   f"{node.t_sim_s:.2f} s; stopped commanding", "error")
+    except Stop:
+        status, code = "stopped", EXIT_STOPPED
+        node.event(f"stopped by signal at t = {node.t_sim_s:.2f} s", "warning")
+    finally:
+        node.close(status)
+    return code

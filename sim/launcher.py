@@ -1,0 +1,214 @@
+"""``auvlog sil``: start the controller and plant processes, upload the mission, wait.
+
+Order: validate the scenario (nothing is created if it is bad), make the run folder with
+its manifest, resolved scenario and signing key, start the controller, upload the
+mission to it over the MAVLink mission protocol, start the plant, show progress, forward
+Ctrl-C to both, and record exit statuses in the manifest. Exit code 0 when both sides
+finished; otherwise non-zero with a line naming the side that failed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+from auvlog.runfolder import (
+    MANIFEST,
+    SCENARIO,
+    base_manifest,
+    new_run_dir,
+    update_manifest,
+    write_json,
+    write_key,
+)
+from sim.autopilot import Autopilot
+from sim.scenario import Scenario
+from sim.wire import CONTROLLER_COMPID, GCS_COMPID, GCS_SYSID, VEHICLE_SYSID
+
+READY_TIMEOUT_S = 30.0
+
+
+class LaunchError(RuntimeError):
+    """A side failed to start or the mission could not be uploaded."""
+
+
+def _cmd(*args: str) -> list[str]:
+    return [sys.executable, "-m", "auvlog.cli", *args]
+
+
+class Side:
+    """One child process and the lines it prints on stdout."""
+
+    def __init__(self, name: str, argv: list[str], on_line=None) -> None:
+        self.name = name
+        self.proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stdin=subprocess.DEVNULL,
+                                     text=True, bufsize=1, start_new_session=True)
+        self.ready = threading.Event()
+        self.address: tuple[str, int] | None = None
+        self.last_line = ""
+        self._on_line = on_line
+        self._t = threading.Thread(target=self._read, daemon=True)
+        self._t.start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            line = line.strip()
+            if line.startswith("READY "):
+                host, _, port = line[6:].rpartition(":")
+                self.address = (host, int(port))
+                self.ready.set()
+            elif self._on_line is not None:
+                self._on_line(line)
+            self.last_line = line
+        self.ready.set()
+
+    def wait_ready(self) -> tuple[str, int]:
+        if not self.ready.wait(READY_TIMEOUT_S) or self.address is None:
+            raise LaunchError(f"{self.name} did not start (exit {self.proc.poll()})")
+        return self.address
+
+    def signal(self, sig: int) -> None:
+        if self.proc.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(self.proc.pid, sig)
+
+    def wait(self, timeout: float | None = None) -> int:
+        try:
+            return self.proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self.signal(signal.SIGKILL)
+            return self.proc.wait()
+
+
+class Progress:
+    """Progress of the plant: a live line on a terminal, occasional lines otherwise."""
+
+    def __init__(self, enabled: bool) -> None:
+        self.enabled = enabled
+        self.tty = sys.stderr.isatty()
+        self._last_pct = -10.0
+
+    def __call__(self, line: str) -> None:
+        if not self.enabled or not line.startswith("progress "):
+            return
+        t, total, rate = (float(x) for x in line.split()[1:4])
+        pct = 100.0 * t / total if total else 0.0
+        msg = f"sim {t:8.2f} / {total:.2f} s  ({pct:5.1f} %)  {rate:7.0f} steps/s"
+        if self.tty:
+            print("\r" + msg, end="", file=sys.stderr, flush=True)
+        elif pct - self._last_pct >= 10.0:
+            self._last_pct = pct
+            print(msg, file=sys.stderr, flush=True)
+
+    def end(self) -> None:
+        if self.enabled and self.tty:
+            print(file=sys.stderr)
+
+
+def prepare(sc: Scenario, out: Path | None, runs_base: Path, *, mode: str, speed: float,
+            signing: bool) -> tuple[Path, bytes | None]:
+    """The run folder with manifest, resolved scenario and key (before any process)."""
+    run_dir = out if out is not None else new_run_dir(runs_base, sc.name)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    key = write_key(run_dir) if signing else None
+    write_json(run_dir / SCENARIO, sc.resolved())
+    ap = Autopilot(sc.controller)
+    write_json(run_dir / MANIFEST, base_manifest(
+        run_epoch_ns=time.time_ns(), scenario_name=sc.name, scenario_source=sc.source,
+        scenario=sc.resolved(), model_parameters=asdict(sc.params),
+        perturbation=sc.perturbation, seeds={"sensor_noise": sc.noise.seed,
+                                             "perturb": sc.raw.get("vehicle", {}).get(
+                                                 "perturb", {}).get("seed")},
+        controller_design=ap.design_summary(), mode=mode, speed=speed, signing=signing,
+        start_wall_time=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    ))
+    return run_dir, key
+
+
+def upload(sc: Scenario, address: tuple[str, int], key: bytes | None) -> None:
+    """The scenario's waypoints to the controller, as a ground station would."""
+    from auvlog.link import Link
+    from auvlog.mission import MissionError, upload_mission
+    from auvlog.mission import Waypoint as WireWaypoint
+
+    wps = [WireWaypoint(w.x_m, w.y_m, w.watch_radius_m) for w in sc.controller.waypoints]
+    with Link(peer=address, system_id=GCS_SYSID, component_id=GCS_COMPID,
+              signing_key=key) as gcs:
+        try:
+            upload_mission(gcs, wps, target_system=VEHICLE_SYSID,
+                           target_component=CONTROLLER_COMPID, timeout_s=1.0, retries=5)
+        except MissionError as exc:
+            raise LaunchError(f"mission upload to the controller failed: {exc}") from None
+
+
+def run_sil(sc: Scenario, *, out: Path | None = None, runs_base: Path = Path("runs"),
+            mode: str = "lockstep", speed: float = 1.0, signing: bool = True,
+            peer_timeout_s: float = 5.0, progress: bool = True,
+            extra_plant: list[str] | None = None,
+            extra_controller: list[str] | None = None) -> tuple[int, Path]:
+    """Run the SIL pair; returns (exit code, run folder)."""
+    run_dir, _key = prepare(sc, out, runs_base, mode=mode, speed=speed, signing=signing)
+    key = _key
+    common = ["--run", str(run_dir), "--peer-timeout", str(peer_timeout_s)]
+    show = Progress(progress)
+    ctl = Side("controller", _cmd("controller", *common, *(extra_controller or [])))
+    sides = [ctl]
+    codes: dict[str, int | None] = {}
+    interrupted = False
+
+    def forward(signum: int, frame: object) -> None:
+        nonlocal interrupted
+        interrupted = True
+        for s in sides:
+            s.signal(signal.SIGINT)
+
+    old = signal.signal(signal.SIGINT, forward)
+    try:
+        try:
+            caddr = ctl.wait_ready()
+            if sc.controller.kind == "waypoint":
+                upload(sc, caddr, key)
+            plant = Side("plant", _cmd("plant", *common, "--peer", f"{caddr[0]}:{caddr[1]}",
+                                       "--mode", mode, "--speed", str(speed), "--progress",
+                                       *(extra_plant or [])), on_line=show)
+            sides.append(plant)
+            paddr = plant.wait_ready()
+            update_manifest(run_dir, ports={"controller": caddr[1], "plant": paddr[1]},
+                            pids={"controller": ctl.proc.pid, "plant": plant.proc.pid},
+                            launcher_pid=os.getpid())
+        except LaunchError as exc:
+            for s in sides:
+                s.signal(signal.SIGTERM)
+            for s in sides:
+                codes[s.name] = s.wait(10)
+            update_manifest(run_dir, exit_status=codes, error=str(exc),
+                            end_wall_time=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
+            print(f"auvlog sil: {exc}", file=sys.stderr)
+            return 1, run_dir
+        codes["plant"] = plant.proc.wait()
+        # The plant tells the controller it is done; give it time to close its log.
+        codes["controller"] = ctl.wait(peer_timeout_s + 10)
+    finally:
+        signal.signal(signal.SIGINT, old)
+        show.end()
+    update_manifest(run_dir, exit_status=codes,
+                    end_wall_time=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
+    failed = [n for n, c in codes.items() if c != 0]
+    if interrupted:
+        print("auvlog sil: interrupted; both logs closed", file=sys.stderr)
+        return 130, run_dir
+    if failed:
+        why = {3: "lost its peer", 130: "was stopped", -9: "was killed"}
+        text = "; ".join(f"{n} exited {codes[n]}" + (f" ({why[codes[n]]})"
+                                                    if codes[n] in why else "") for n in failed)
+        print(f"auvlog sil: {text}", file=sys.stderr)
+        return 1, run_dir
+    return 0, run_dir

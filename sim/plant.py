@@ -1,0 +1,224 @@
+"""The plant process: ARIES dynamics stepping against a controller over MAVLink/UDP.
+
+Lockstep (default): publish the sensors of step k (stamped t_k), wait for the
+HIL_ACTUATOR_CONTROLS stamped t_k, integrate to t_k+1. Deterministic; a lost datagram is
+re-sent after ``resend_s`` (re-encoded, so it passes the peer's replay check); the
+controller answers a repeated step with the command it already computed.
+
+Real time: steps tick on the wall clock (scaled by ``speed``); the rudder is the last
+command received (zero-order hold); the loop latency (sensors sent -> matching actuator
+received) is measured per step. If the controller falls silent for ``peer_timeout_s`` the
+rudder is centred (real time) or the run stops with an error (lockstep).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+from auvlog.link import mavlink2
+from auvlog.node import Node, Stop
+from auvlog.proto import auvlog_pb2 as pb
+from sim.closedloop import Vehicle
+from sim.model import wrap_angle
+from sim.scenario import Scenario
+from sim.wire import (
+    FLAG_MISSION_COMPLETE,
+    PLANT_COMPID,
+    VEHICLE_SYSID,
+    sensor_messages,
+)
+
+EXIT_OK, EXIT_PEER_LOST, EXIT_STOPPED = 0, 3, 130
+
+
+class PeerLost(Exception):  # noqa: N818 (control flow)
+    pass
+
+
+class PlantProcess:
+    def __init__(self, sc: Scenario, node: Node, *, mode: str, speed: float,
+                 peer_timeout_s: float, resend_s: float, progress: bool) -> None:
+        self.sc, self.node, self.mode, self.speed = sc, node, mode, speed
+        self.peer_timeout_s, self.resend_s = peer_timeout_s, resend_s
+        self.veh = Vehicle(sc)
+        self.progress = progress
+        self._state = pb.PlantState(u0_mps=self.veh.plant.model.u0)
+        self._pose_every = max(1, round(0.1 / sc.dt_s))  # foxglove pose at 10 Hz sim
+        self._stats_every = max(1, round(1.0 / sc.dt_s))  # link stats at 1 Hz sim
+        self.latencies: list[float] = []
+        self.complete = False
+        self._t0 = time.monotonic()
+        self._last_progress = 0.0
+
+    # ---------------------------------------------------------------- logging
+    def log_state(self) -> None:
+        v, s, node = self.veh, self.veh.state, self.node
+        m = self._state
+        m.t_sim_s, m.wall_time_ns, m.step = v.t_ms / 1000.0, time.time_ns(), v.step
+        m.v_mps, m.r_radps, m.psi_rad, m.x_m, m.y_m = s.v, s.r, wrap_angle(s.psi), s.x, s.y
+        m.rudder_rad, m.rudder_cmd_rad = s.rudder, v.rudder_cmd
+        node.write("/plant/state", m)
+        if v.step % self._pose_every == 0:
+            self.log_pose()
+        if v.step % self._stats_every == 0:
+            node.log_stats(self.latency_summary())
+
+    def log_pose(self) -> None:
+        from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
+
+        s, node = self.veh.state, self.node
+        p = PoseInFrame(frame_id="ned")
+        ts = node.run_epoch_ns + self.veh.t_ms * 1_000_000
+        p.timestamp.seconds, p.timestamp.nanos = divmod(ts, 1_000_000_000)
+        p.pose.position.x, p.pose.position.y = s.x, s.y
+        p.pose.orientation.z, p.pose.orientation.w = math.sin(s.psi / 2), math.cos(s.psi / 2)
+        node.write("/plant/pose", p, self.veh.t_ms / 1000.0)
+
+    def latency_summary(self) -> tuple[float, float, float] | None:
+        if not self.latencies:
+            return None
+        srt = sorted(self.latencies[-1000:])
+        return self.latencies[-1], srt[len(srt) // 2], max(self.latencies)
+
+    def show_progress(self) -> None:
+        now = time.monotonic()
+        if self.progress and now - self._last_progress > 0.5:
+            self._last_progress = now
+            rate = self.veh.step / max(now - self._t0, 1e-9)
+            print(f"progress {self.veh.t_ms / 1000.0:.2f} {self.sc.duration_s:.2f} {rate:.0f}",
+                  flush=True)
+
+    # ---------------------------------------------------------------- stepping
+    def _actuator_for(self, msgs, t_ms: int) -> float | None:
+        """controls[0] of the HIL_ACTUATOR_CONTROLS answering t_ms, if valid."""
+        for msg in msgs:
+            if msg.get_type() != "HIL_ACTUATOR_CONTROLS" or msg.time_usec != t_ms * 1000:
+                continue
+            c = msg.controls[0]
+            if not math.isfinite(c) or abs(c) > 1e3:
+                self.node.rejected_values += 1
+                continue
+            if msg.flags & FLAG_MISSION_COMPLETE:
+                self.complete = True
+            return c
+        return None
+
+    def run_lockstep(self) -> None:
+        veh, node, link = self.veh, self.node, self.node.link
+        while not veh.finished:
+            node.check_stop()
+            node.t_sim_s = veh.t_ms / 1000.0
+            t_ms = veh.t_ms
+            msgs = sensor_messages(veh.measure())
+            link.send(msgs + node.hb.poll(time.monotonic()))
+            resend_at = time.monotonic() + self.resend_s
+            control = None
+            while control is None:
+                dg = link.recv(max(resend_at - time.monotonic(), 0.0))
+                if dg is not None and dg.messages:
+                    control = self._actuator_for(dg.messages, t_ms)
+                now = time.monotonic()
+                if control is None and now >= resend_at:
+                    if node.hb.peer_silent_for(now) > self.peer_timeout_s:
+                        raise PeerLost()
+                    node.check_stop()
+                    link.send(msgs + node.hb.poll(now))
+                    node.resent += 1
+                    resend_at = now + self.resend_s
+            self.log_state()
+            veh.advance(control)
+            self.show_progress()
+            if self.complete and self.sc.stop_on_complete:
+                node.event(f"mission complete at t = {veh.t_ms / 1000.0:.2f} s")
+                break
+
+    def run_realtime(self) -> None:
+        veh, node, link = self.veh, self.node, self.node.link
+        period = self.sc.dt_s / self.speed
+        sent_at: dict[int, float] = {}
+        control = 0.0
+        centred = False
+        next_tick = time.monotonic()
+        while not veh.finished:
+            node.check_stop()
+            node.t_sim_s = veh.t_ms / 1000.0
+            link.send(sensor_messages(veh.measure()) + node.hb.poll(time.monotonic()))
+            sent_at[veh.t_ms] = time.monotonic()
+            next_tick += period
+            # Collect commands until the next tick; the newest one is held (ZOH).
+            while (wait := next_tick - time.monotonic()) > 0:
+                dg = link.recv(wait)
+                if dg is None or not dg.messages:
+                    continue
+                for msg in dg.messages:
+                    if msg.get_type() != "HIL_ACTUATOR_CONTROLS":
+                        continue
+                    t_ms = msg.time_usec // 1000
+                    c = self._actuator_for([msg], t_ms)
+                    t_sent = sent_at.pop(t_ms, None)
+                    if c is None or t_sent is None:
+                        continue
+                    control = c
+                    lat = time.monotonic() - t_sent
+                    self.latencies.append(lat)
+                    node.write("/plant/latency", pb.LoopLatency(
+                        t_sim_s=t_ms / 1000.0, wall_time_ns=dg.wall_time_ns,
+                        step=t_ms // veh.dt_ms, latency_s=lat))
+            for k in [k for k in sent_at if k < veh.t_ms - 5000]:
+                del sent_at[k]  # answers older than 5 s of sim are not waited for
+            silent = node.hb.peer_silent_for(time.monotonic()) > self.peer_timeout_s
+            if silent and not centred:
+                node.event("controller lost: rudder centred (fail safe)", "warning")
+                centred = True
+            elif not silent and centred:
+                node.event("controller back: following its commands again")
+                centred = False
+            self.log_state()
+            veh.advance(0.0 if centred else control)
+            self.show_progress()
+            if self.complete and self.sc.stop_on_complete:
+                node.event(f"mission complete at t = {veh.t_ms / 1000.0:.2f} s")
+                break
+
+    def finish(self) -> None:
+        """Log the final state and tell the controller the run is over."""
+        self.node.t_sim_s = self.veh.t_ms / 1000.0
+        self.log_state()
+        hb = self.node.hb.message()
+        hb.system_status = mavlink2.MAV_STATE_POWEROFF
+        for _ in range(3):
+            self.node.link.send([hb])
+
+
+def run(run_dir: Path, sc: Scenario, *, peer: tuple[str, int], port: int, key: bytes | None,
+        mode: str, speed: float, peer_timeout_s: float, resend_s: float,
+        progress: bool, log: bool = True) -> int:
+    """The plant process body; returns its exit code."""
+    node = Node("plant", run_dir, port=port, peer=peer, key=key, system_id=VEHICLE_SYSID,
+                component_id=PLANT_COMPID, mav_type=mavlink2.MAV_TYPE_SUBMARINE,
+                log_enabled=log)
+    print(f"READY {node.link.address[0]}:{node.link.address[1]}", flush=True)
+    p = PlantProcess(sc, node, mode=mode, speed=speed, peer_timeout_s=peer_timeout_s,
+                     resend_s=resend_s, progress=progress)
+    status, code = "completed", EXIT_OK
+    node.event(f"plant start: {sc.name}, {mode}, dt = {sc.dt_s} s")
+    try:
+        if mode == "lockstep":
+            p.run_lockstep()
+        else:
+            p.run_realtime()
+        p.finish()
+    except PeerLost:
+        status, code = "peer lost", EXIT_PEER_LOST
+        node.event(f"controller lost: no answer for {p.peer_timeout_s:.1f} s at t = "
+                   f"{node.t_sim_s:.2f} s; stopping (lockstep)", "error")
+    except Stop:
+        status, code = "stopped", EXIT_STOPPED
+        node.event(f"stopped by signal at t = {node.t_sim_s:.2f} s", "warning")
+    finally:
+        node.close(status)
+    print(f"done {status} {p.veh.t_ms / 1000.0:.3f} {p.veh.step}", flush=True)
+    return code
+
