@@ -1,8 +1,16 @@
-"""Shared fixtures: scenarios and in-process runs are cached per session (they are pure)."""
+"""Shared fixtures.
+
+In-process runs are cached per session (they are pure). ``sil_run`` runs the real SIL
+pair (``auvlog sil`` in a subprocess: launcher, plant and controller processes over UDP on
+127.0.0.1) once per scenario and options per session, into a temporary run folder.
+"""
 
 from __future__ import annotations
 
 import functools
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 
@@ -18,3 +26,27 @@ def cached_run(name: str) -> Result:
 @pytest.fixture
 def run_of():
     return cached_run
+
+
+def auvlog_cmd(*args: str, timeout: float = 300, check: bool = False,
+               cwd: Path | None = None) -> subprocess.CompletedProcess:
+    """``auvlog ARGS`` as a real subprocess (text output captured)."""
+    return subprocess.run([sys.executable, "-m", "auvlog.cli", *args], capture_output=True,
+                          text=True, timeout=timeout, check=check, cwd=cwd)
+
+
+@pytest.fixture(scope="session")
+def sil_run(tmp_path_factory):
+    """``sil_run(scenario, *extra_args) -> Path``: a finished SIL run folder (cached)."""
+    cache: dict[tuple[str, ...], Path] = {}
+
+    def make(scenario: str, *extra: str) -> Path:
+        key = (scenario, *extra)
+        if key not in cache:
+            out = tmp_path_factory.mktemp("sil") / "run"
+            p = auvlog_cmd("sil", scenario, "--out", str(out), "--quiet", *extra)
+            assert p.returncode == 0, f"auvlog sil {key} failed:\n{p.stdout}\n{p.stderr}"
+            cache[key] = out
+        return cache[key]
+
+    return make
