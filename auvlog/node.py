@@ -62,8 +62,14 @@ class Node:
         self.run_epoch_ns = int(manifest["run_epoch_ns"])
         self.t_sim_s = 0.0
         """Sim time of the step being worked on (stamps datagrams and events)."""
+        # Crash loss bound: a chunk is handed to the OS after flush_s of wall time. In real
+        # time that must stay under 1 s of *sim* time at any --speed.
+        flush_s = 0.5
+        if manifest.get("mode") == "realtime":
+            flush_s = min(0.5, 0.4 / float(manifest.get("speed", 1.0)))
         self.log = (
-            McapLog(run_dir / f"{name}.mcap", self.run_epoch_ns, manifest_metadata(manifest))
+            McapLog(run_dir / f"{name}.mcap", self.run_epoch_ns, manifest_metadata(manifest),
+                    flush_interval_s=flush_s)
             if log_enabled
             else None
         )

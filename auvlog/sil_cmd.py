@@ -61,10 +61,12 @@ def cmd_sil(args: argparse.Namespace) -> int:
     from sim.launcher import run_sil
 
     sc = load(args.scenario)  # validated before anything is created
-    if args.speed <= 0:
-        raise CliError(f"--speed: must be > 0 (got {args.speed})")
+    speed = sc.speed if args.speed is None else args.speed
+    if speed <= 0:
+        raise CliError(f"--speed: must be > 0 (got {speed})")
     code, run_dir = run_sil(sc, out=Path(args.out) if args.out else None,
-                            mode=args.mode, speed=args.speed, signing=not args.no_signing,
+                            mode=args.mode or sc.mode, speed=speed,
+                            signing=not args.no_signing,
                             peer_timeout_s=args.peer_timeout, progress=not args.quiet)
     print(f"run folder: {run_dir}")
     return code
@@ -86,8 +88,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "controller.mcap and manifest.json.")
     p.add_argument("scenario", help="built-in name (auvlog scenarios) or TOML path")
     p.add_argument("--out", help="run folder (default: a new folder under runs/)")
-    p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
-    p.add_argument("--speed", type=float, default=1.0, help="real-time scaling (realtime)")
+    p.add_argument("--mode", choices=("lockstep", "realtime"),
+                   help="timing (default: the scenario's [run] mode, else lockstep)")
+    p.add_argument("--speed", type=float, help="real-time scaling, sim s per wall s "
+                   "(default: the scenario's [run] speed, else 1)")
     p.add_argument("--no-signing", action="store_true", help="MAVLink 2 signing off")
     p.add_argument("--peer-timeout", type=float, default=5.0, metavar="S")
     p.add_argument("--quiet", action="store_true", help="no progress output")

@@ -9,15 +9,16 @@ trajectory equals the lockstep SIL run's.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import pandas as pd
 
 from sim.autopilot import Autopilot, ControlStep
+from sim.guidance import Waypoint
 from sim.model import Plant, PlantState, wrap_angle
 from sim.scenario import Scenario
 from sim.sensors import Sensors
-from sim.wire import SensorPacket, rudder_from_wire, rudder_to_wire
+from sim.wire import SensorPacket, rudder_from_wire, rudder_to_wire, waypoint_roundtrip
 
 
 class Vehicle:
@@ -80,7 +81,13 @@ def step_row(t_s: float, s: PlantState, c: ControlStep) -> dict:
 def run_in_process(sc: Scenario) -> Result:
     """Plant and controller in one process, lockstep, quantised like the wire."""
     veh = Vehicle(sc)
-    ap = Autopilot(sc.controller)
+    cfg = sc.controller
+    if cfg.kind == "waypoint":
+        # the mission crosses the wire too (MISSION_ITEM_INT), with its rounding
+        wps = tuple(Waypoint(*waypoint_roundtrip(w.x_m, w.y_m, w.watch_radius_m))
+                    for w in cfg.waypoints)
+        cfg = replace(cfg, waypoints=wps)
+    ap = Autopilot(cfg)
     rows: list[dict] = []
     completed = False
     norm = sc.controller.rudder_norm_rad

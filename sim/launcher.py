@@ -113,6 +113,22 @@ class Progress:
             print(file=sys.stderr)
 
 
+def supervise(plant: Side, ctl: Side, peer_timeout_s: float) -> tuple[int, int]:
+    """Wait for both sides; if the controller dies first, stop the plant once it has
+    noticed (its fail safe is logged), so a real-time run does not go on unattended."""
+    while plant.proc.poll() is None:
+        if ctl.proc.poll() is not None and ctl.proc.returncode != 0:
+            try:
+                plant.proc.wait(peer_timeout_s + 1.0)
+            except subprocess.TimeoutExpired:
+                plant.signal(signal.SIGINT)
+            break
+        time.sleep(0.05)
+    code_plant = plant.wait(30)
+    # The plant tells the controller it is done; give it time to close its log.
+    return code_plant, ctl.wait(peer_timeout_s + 10)
+
+
 def prepare(sc: Scenario, out: Path | None, runs_base: Path, *, mode: str, speed: float,
             signing: bool) -> tuple[Path, bytes | None]:
     """The run folder with manifest, resolved scenario and key (before any process)."""
@@ -193,9 +209,7 @@ def run_sil(sc: Scenario, *, out: Path | None = None, runs_base: Path = Path("ru
                             end_wall_time=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
             print(f"auvlog sil: {exc}", file=sys.stderr)
             return 1, run_dir
-        codes["plant"] = plant.proc.wait()
-        # The plant tells the controller it is done; give it time to close its log.
-        codes["controller"] = ctl.wait(peer_timeout_s + 10)
+        codes["plant"], codes["controller"] = supervise(plant, ctl, peer_timeout_s)
     finally:
         signal.signal(signal.SIGINT, old)
         show.end()

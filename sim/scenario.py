@@ -59,6 +59,10 @@ class Scenario:
     controller: ControllerConfig
     stop_on_complete: bool = True
     figures: tuple[str, ...] = field(default_factory=tuple)
+    mode: str = "lockstep"
+    """Default SIL timing ("lockstep" or "realtime"); ``auvlog sil --mode`` overrides it."""
+    speed: float = 1.0
+    """Default real-time scaling (sim seconds per wall second)."""
 
     def resolved(self) -> dict[str, Any]:
         """The scenario data with random draws and mission files resolved (scenario.json).
@@ -318,6 +322,11 @@ def scenario_from_data(raw: dict[str, Any], file: str | Path) -> Scenario:
     if abs(dt * 1000 - round(dt * 1000)) > 1e-9:
         top._fail("dt_s", f"must be a whole number of milliseconds (got {dt})")
 
+    run_t = top.table("run")
+    mode = run_t.string("mode", "lockstep", ("lockstep", "realtime"))
+    speed = run_t.number("speed", 1.0, positive=True)
+    run_t.done()
+
     veh = top.table("vehicle")
     ini = veh.table("initial")
     initial = PlantState(
@@ -477,7 +486,7 @@ def scenario_from_data(raw: dict[str, Any], file: str | Path) -> Scenario:
         noise=noise,
         controller=ctl_cfg,
         stop_on_complete=stop,
-        figures=figures,
+        figures=figures, mode=mode, speed=speed,
     )
 
 

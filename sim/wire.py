@@ -132,3 +132,17 @@ def actuator_message(t_ms: int, control: float, complete: bool):
     return m.MAVLink_hil_actuator_controls_message(
         t_ms * 1000, controls, m.MAV_MODE_AUTO_ARMED, FLAG_MISSION_COMPLETE if complete else 0
     )
+
+
+#: MISSION_ITEM_INT carries local-frame x/y as int32 in 1e-4 m (MAVLink spec).
+LOCAL_INT_SCALE = 1e4
+
+
+def waypoint_roundtrip(x_m: float, y_m: float, watch_radius_m: float) -> tuple[float, float, float]:
+    """A waypoint as the controller receives it over the mission protocol.
+
+    x/y are rounded to 0.1 mm (int32 in 1e-4 m) and the watch radius (param2) to float32;
+    the in-process loop applies the same rounding so it matches the SIL run exactly.
+    """
+    return (round(x_m * LOCAL_INT_SCALE) / LOCAL_INT_SCALE,
+            round(y_m * LOCAL_INT_SCALE) / LOCAL_INT_SCALE, f32(watch_radius_m))

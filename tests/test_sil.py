@@ -1,0 +1,221 @@
+"""End to end: the real SIL pair (two OS processes, UDP on 127.0.0.1, MAVLink 2, MCAP files).
+
+Each test runs ``auvlog sil`` (or the plant/controller by hand) as real subprocesses and
+checks what they wrote, against the in-process closed loop where the issue asks for it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import stat
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as mav
+
+from auvlog.mcaplog import read_file, read_run
+from tests.conftest import auvlog_cmd, cached_run
+
+EQUAL_SCENARIOS = [
+    "fig4-01-constant-heading",
+    "fig4-12-observer-estimation-error",
+    "fig4-13-waypoints-offset",
+    "fig4-17-waypoints-rectangle",
+]
+
+
+@pytest.mark.parametrize("name", EQUAL_SCENARIOS)
+def test_lockstep_sil_equals_the_in_process_loop(sil_run, name):
+    run = read_run(sil_run(name))
+    assert not run.warnings
+    st = run.topics["/plant/state"]
+    ref = cached_run(name)
+    f = ref.frame
+    n = len(f)
+    # one plant state per step plus the final one
+    assert len(st) == n + 1
+    sil = st.iloc[:n]
+    assert np.array_equal(sil.index.to_numpy(), f.index.to_numpy())
+    dpsi = np.abs(np.angle(np.exp(1j * (sil.psi_rad.to_numpy() - f.psi_rad.to_numpy()))))
+    dpos = np.hypot(sil.x_m.to_numpy() - f.x_m.to_numpy(), sil.y_m.to_numpy() - f.y_m.to_numpy())
+    assert dpsi.max() < 1e-9
+    assert dpos.max() < 1e-6
+    last = f.attrs["final_state"]
+    assert abs(st.x_m.iloc[-1] - last.x) < 1e-6 and abs(st.y_m.iloc[-1] - last.y) < 1e-6
+    cmd = run.topics["/controller/command"]
+    assert np.abs(cmd.total_rad.to_numpy() - f.total_rad.to_numpy()).max() < 1e-9
+
+
+def test_waypoint_missions_complete_over_sil(sil_run):
+    for name in ("fig4-13-waypoints-offset", "fig4-17-waypoints-rectangle"):
+        run_dir = sil_run(name)
+        run = read_run(run_dir)
+        manifest = json.loads((run_dir / "manifest.json").read_text())
+        n_wp = len(manifest["scenario"]["mission"]["waypoints"])
+        gd = run.topics["/controller/guidance"]
+        assert sorted(set(gd.wp_index)) == list(range(1, n_wp))
+        events = " | ".join(run.topics["/controller/events"].message)
+        assert "mission complete" in events and "mission received" in events
+        assert manifest["exit_status"] == {"plant": 0, "controller": 0}
+
+
+def test_observer_smc_gets_heading_only(sil_run):
+    run = read_run(sil_run("fig4-12-observer-estimation-error"))
+    inp = run.topics["/controller/input"]
+    assert inp.psi_rad.notna().all()
+    assert inp.r_radps.isna().all() and inp.v_mps.isna().all() and inp.x_m.isna().all()
+    # and on the wire: the plant sent ATTITUDE (yawspeed NaN) and no position message
+    pkts = run.topics["/plant/mavlink"]
+    parser = mav.MAVLink(None)
+    kinds: set[str] = set()
+    for data in pkts[pkts.direction == 1].data.iloc[:200]:
+        for m in parser.parse_buffer(data) or []:
+            kinds.add(m.get_type())
+            if m.get_type() == "ATTITUDE":
+                assert math.isnan(m.yawspeed)
+    assert "ATTITUDE" in kinds and "LOCAL_POSITION_NED" not in kinds
+
+
+def test_signing_key_is_private_and_packets_are_signed(sil_run):
+    run_dir = sil_run("fig4-01-constant-heading")
+    key = run_dir / "signing.key"
+    assert key.stat().st_size == 32
+    assert stat.S_IMODE(key.stat().st_mode) == 0o600
+    pkts = read_run(run_dir).topics["/controller/mavlink"]
+    first = pkts.data.iloc[0]
+    assert first[0] == 0xFD and first[2] & mav.MAVLINK_IFLAG_SIGNED
+
+
+def test_no_signing_runs_unsigned(sil_run):
+    run_dir = sil_run("fig4-01-constant-heading", "--no-signing")
+    assert not (run_dir / "signing.key").exists()
+    pkts = read_run(run_dir).topics["/plant/mavlink"]
+    assert all(d[2] & mav.MAVLINK_IFLAG_SIGNED == 0 for d in pkts.data.iloc[:50])
+
+
+def test_heartbeats_both_ways(sil_run):
+    run = read_run(sil_run("fig4-17-waypoints-rectangle"))
+    for topic in ("/plant/mavlink", "/controller/mavlink"):
+        pkts = run.topics[topic]
+        tx = pkts[pkts.direction == 1]
+        parser = mav.MAVLink(None)
+        hb = [w for d, w in zip(tx.data, tx.wall_time_ns, strict=True)
+              for m in parser.parse_buffer(d) or [] if m.get_type() == "HEARTBEAT"]
+        span_s = (tx.wall_time_ns.iloc[-1] - tx.wall_time_ns.iloc[0]) / 1e9
+        assert len(hb) >= span_s - 1 and len(hb) <= span_s + 5
+
+
+def test_realtime_rectangle_reaches_every_waypoint_and_measures_latency(sil_run):
+    run_dir = sil_run("fig4-17-waypoints-rectangle-realtime")  # [run] realtime, 20x
+    run = read_run(run_dir)
+    assert json.loads((run_dir / "manifest.json").read_text())["mode"] == "realtime"
+    gd = run.topics["/controller/guidance"]
+    wps = json.loads((run_dir / "manifest.json").read_text())["scenario"]["mission"]["waypoints"]
+    assert sorted(set(gd.wp_index)) == list(range(1, len(wps)))
+    lat = run.topics["/plant/latency"].latency_s
+    assert len(lat) > 0.9 * len(run.topics["/plant/state"])
+    assert 0 < lat.median() < 0.05
+
+
+def test_bad_scenario_refused_before_anything_starts(tmp_path: Path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('duration_s = 5.0\n[actuator]\nrudder_limit_deg = -1.0\n'
+                   '[controller]\ntype = "smc"\n[reference]\nheading = [[0.0, 10.0]]\n')
+    out = tmp_path / "out"
+    p = auvlog_cmd("sil", str(bad), "--out", str(out), cwd=tmp_path)
+    assert p.returncode == 2
+    assert p.stderr.strip() == (f"auvlog sil: error: {bad}: actuator.rudder_limit_deg: "
+                                "must be > 0 (got -1.0)")
+    assert not out.exists() and not (tmp_path / "runs").exists()
+
+
+def _start_sil(tmp_path: Path, *args: str) -> tuple[subprocess.Popen, Path]:
+    out = tmp_path / "run"
+    p = subprocess.Popen([sys.executable, "-m", "auvlog.cli", "sil", *args, "--out", str(out),
+                          "--quiet", "--peer-timeout", "2"], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    return p, out
+
+
+def _pids(run_dir: Path, timeout_s: float = 30) -> dict[str, int]:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        try:
+            m = json.loads((run_dir / "manifest.json").read_text())
+            if "pids" in m:
+                return m["pids"]
+        except (OSError, ValueError):
+            pass
+        time.sleep(0.05)
+    raise AssertionError("the launcher did not record the pids")
+
+
+def test_ctrl_c_is_forwarded_and_both_logs_close_cleanly(tmp_path: Path):
+    p, out = _start_sil(tmp_path, "fig4-17-waypoints-rectangle")
+    try:
+        _pids(out)
+        time.sleep(2.0)
+        p.send_signal(signal.SIGINT)
+        _, err = p.communicate(timeout=30)
+    finally:
+        p.kill()
+    assert p.returncode == 130, err
+    for side in ("plant", "controller"):
+        f = read_file(out / f"{side}.mcap")
+        assert f.complete and not f.warnings  # footer written: closed cleanly
+    m = json.loads((out / "manifest.json").read_text())
+    assert m["exit_status"] == {"plant": 130, "controller": 130}
+
+
+@pytest.mark.filterwarnings("ignore::auvlog.mcaplog.McapRecoveryWarning")
+@pytest.mark.parametrize("victim", ["controller", "plant"])
+def test_kill_9_in_realtime_loses_under_a_second_and_the_other_log_is_complete(
+        tmp_path: Path, victim: str):
+    other = "plant" if victim == "controller" else "controller"
+    p, out = _start_sil(tmp_path, "fig4-17-waypoints-rectangle", "--mode", "realtime",
+                        "--speed", "2")
+    try:
+        pids = _pids(out)
+        time.sleep(4.0)
+        os.kill(pids[victim], signal.SIGKILL)
+        t_kill = time.time_ns()
+        _, err = p.communicate(timeout=60)
+    finally:
+        p.kill()
+    assert p.returncode != 0
+    assert f"{victim} exited -9 (was killed)" in err
+    killed = read_file(out / f"{victim}.mcap")
+    assert not killed.complete and killed.warnings  # recovered up to the break
+    main = killed.topics[f"/{victim}/mavlink"]
+    last_wall = main.wall_time_ns.max()
+    # at most 1 s of sim missing: at speed 2, 1 s of sim is 0.5 s of wall time
+    assert (t_kill - last_wall) / 1e9 * 2.0 < 1.0
+    survivor = read_file(out / f"{other}.mcap")
+    assert survivor.complete and not survivor.warnings
+    events = " | ".join(survivor.topics[f"/{other}/events"].message)
+    assert "lost" in events
+
+
+def test_kill_9_of_the_controller_stops_a_lockstep_plant(tmp_path: Path):
+    p, out = _start_sil(tmp_path, "fig4-17-waypoints-rectangle")
+    try:
+        pids = _pids(out)
+        time.sleep(2.0)
+        os.kill(pids["controller"], signal.SIGKILL)
+        t0 = time.monotonic()
+        _, err = p.communicate(timeout=60)
+        took = time.monotonic() - t0
+    finally:
+        p.kill()
+    assert "plant exited 3 (lost its peer)" in err and "controller exited -9" in err
+    assert took < 2.0 + 3.0  # heartbeat timeout (2 s) plus shutdown
+    plant = read_file(out / "plant.mcap")
+    assert plant.complete
+    assert any("controller lost" in m for m in plant.topics["/plant/events"].message)
