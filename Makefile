@@ -11,6 +11,9 @@ $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q -e '.[test]'
+	# MAVProxy, the real ground station of tests/test_gcs.py; --no-deps because its
+	# declared GUI/map dependencies (opencv, vtk: ~220 MB) are not needed headless.
+	$(BIN)/python -m pip install -q --no-deps 'mavproxy==1.8.75'
 	touch $(STAMP)
 
 venv: $(STAMP)

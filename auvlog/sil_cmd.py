@@ -53,7 +53,7 @@ def cmd_controller(args: argparse.Namespace) -> int:
     run_dir = Path(args.run)
     return controller.run(run_dir, _scenario_of_run(run_dir), port=args.port,
                           key=read_key(run_dir), peer_timeout_s=args.peer_timeout,
-                          log=not args.no_log)
+                          log=not args.no_log, gcs=_peer(args.gcs) if args.gcs else None)
 
 
 def cmd_sil(args: argparse.Namespace) -> int:
@@ -67,7 +67,8 @@ def cmd_sil(args: argparse.Namespace) -> int:
     code, run_dir = run_sil(sc, out=Path(args.out) if args.out else None,
                             mode=args.mode or sc.mode, speed=speed,
                             signing=not args.no_signing,
-                            peer_timeout_s=args.peer_timeout, progress=not args.quiet)
+                            peer_timeout_s=args.peer_timeout, progress=not args.quiet,
+                            extra_controller=["--gcs", args.gcs] if args.gcs else None)
     print(f"run folder: {run_dir}")
     return code
 
@@ -95,6 +96,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-signing", action="store_true", help="MAVLink 2 signing off")
     p.add_argument("--peer-timeout", type=float, default=5.0, metavar="S")
     p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.add_argument("--gcs", metavar="udp:HOST:PORT", help="also act as the vehicle towards a "
+                   "ground station at HOST:PORT (e.g. udp:127.0.0.1:14550)")
     p.set_defaults(func=cmd_sil)
 
     p = sub.add_parser("plant", help="the plant process (started by sil)",
@@ -111,4 +114,5 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("controller", help="the controller process (started by sil)",
                        description="SMC / observer-SMC / LOS+CTE autopilot over MAVLink/UDP.")
     _common(p)
+    p.add_argument("--gcs", metavar="udp:HOST:PORT", help="ground station address")
     p.set_defaults(func=cmd_controller)

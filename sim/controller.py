@@ -40,29 +40,100 @@ MAX_ABS = {"yaw": math.pi + 1e-3, "yawspeed": 10.0, "x": 1e7, "y": 1e7, "vx": 10
            "vy": 100.0}
 
 
+#: Origin used for GLOBAL_POSITION_INT when the scenario sets none: Monterey Bay, where
+#: the Naval Postgraduate School ran ARIES (lat deg, lon deg).
+DEFAULT_ORIGIN = (36.6, -121.9)
+
+
+class GroundStation:
+    """The controller as the vehicle towards a ground station (MAVProxy, QGroundControl).
+
+    Sends HEARTBEAT (submarine) at 1 Hz and ATTITUDE, GLOBAL_POSITION_INT and
+    NAV_CONTROLLER_OUTPUT at ``rate_hz`` of wall time, MISSION_CURRENT and
+    MISSION_ITEM_REACHED as they happen; takes mission uploads (unsigned: ground stations
+    do not sign by default, so bind it to loopback).
+    """
+
+    def __init__(self, address: tuple[str, int], origin: tuple[float, float],
+                 rate_hz: float = 10.0) -> None:
+        from auvlog.link import Heartbeat, Link
+        from auvlog.mission import GeoOrigin
+
+        self.link = Link(peer=address, system_id=VEHICLE_SYSID, component_id=CONTROLLER_COMPID)
+        self.hb = Heartbeat(self.link, mav_type=mavlink2.MAV_TYPE_SUBMARINE,
+                            autopilot=mavlink2.MAV_AUTOPILOT_GENERIC,
+                            base_mode=mavlink2.MAV_MODE_FLAG_AUTO_ENABLED
+                            | mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
+        self.origin = GeoOrigin(*origin)
+        self.period = 1.0 / rate_hz
+        self._next = 0.0
+
+    def telemetry(self, p: SensorPacket, c: ControlStep, now: float) -> None:
+        """Send the periodic messages if due (wall clock ``now``, monotonic s)."""
+        out = self.hb.poll(now)
+        if now >= self._next:
+            self._next = now + self.period
+            out.append(mavlink2.MAVLink_attitude_message(p.t_ms, 0.0, 0.0, p.yaw, 0.0, 0.0,
+                                                         p.yawspeed))
+            if not math.isnan(p.x):
+                from auvlog.mission import local_to_global
+
+                lat, lon = local_to_global(p.x, p.y, self.origin)
+                hdg = round(math.degrees(p.yaw) % 360.0 * 100) % 36000
+                out.append(mavlink2.MAVLink_global_position_int_message(
+                    p.t_ms, round(lat * 1e7), round(lon * 1e7), 0, 0, 0, 0, 0, hdg))
+            if not math.isnan(c.wp_dist_m):
+                bearing = round(math.degrees(c.psi_ref_rad))
+                out.append(mavlink2.MAVLink_nav_controller_output_message(
+                    0.0, 0.0, bearing, bearing, min(round(c.wp_dist_m), 65535), 0.0, 0.0,
+                    c.xte_m))
+        if out:
+            self.send(out)
+
+    def send(self, msgs: list) -> None:
+        self.link.send(msgs)
+
+
 class ControllerProcess:
-    def __init__(self, sc: Scenario, node: Node, peer_timeout_s: float) -> None:
+    def __init__(self, sc: Scenario, node: Node, peer_timeout_s: float,
+                 gcs: GroundStation | None = None) -> None:
         self.sc, self.node, self.peer_timeout_s = sc, node, peer_timeout_s
+        self.gcs = gcs
         self.dt_ms = round(sc.dt_s * 1000)
         self.fields = SENSOR_SETS[sc.controller.sensor_set]
         self.needs_mission = sc.controller.kind == "waypoint"
         self.mission = MissionServer(system_id=VEHICLE_SYSID, component_id=CONTROLLER_COMPID,
                                      stats=node.link.stats)
         self.ap: Autopilot | None = None if self.needs_mission else Autopilot(sc.controller)
+        self.mission_version = 0
         self.plant_peer: tuple[str, int] | None = None
         self.last_step = -1
         self.last_reply: list = []
         self.last_wp = -1
         self.finished = False
         self.heard_plant = False
+        self._done_sent = False
         self._msgs = {name: cls() for name, cls in (
             ("in", pb.ControllerInput), ("cmd", pb.RudderCommand), ("gd", pb.Guidance),
             ("est", pb.Estimate))}
         self._stats_every = max(1, round(1.0 / sc.dt_s))
 
     # ---------------------------------------------------------------- mission
+    def home(self) -> Waypoint:
+        """Item 0 of the mission (home) in local NED: the start of the first track line."""
+        from auvlog.mission import GLOBAL_FRAMES, global_to_local
+
+        h = self.mission.items[0]
+        radius = self.mission.waypoints[0].watch_radius_m
+        if h.frame in GLOBAL_FRAMES:
+            origin = self.mission.mission_origin
+            x, y = global_to_local(h.x, h.y, origin) if origin else (0.0, 0.0)
+            return Waypoint(x, y, radius)
+        return Waypoint(h.x, h.y, radius)
+
     def start_mission(self) -> None:
-        wps = [Waypoint(w.x_m, w.y_m, w.watch_radius_m) for w in self.mission.waypoints]
+        wps = [self.home()] + [Waypoint(w.x_m, w.y_m, w.watch_radius_m)
+                               for w in self.mission.waypoints]
         cfg = self.sc.controller
         from dataclasses import replace
 
@@ -132,13 +203,44 @@ class ControllerProcess:
                                                          self.sc.controller.rudder_norm_rad),
                                   c.done)]
         if c.wp_index != self.last_wp and c.wp_index >= 0:
+            mission_msgs = []
             if self.last_wp >= 0:
                 # seq counts the home item at 0, so waypoint i is item i + 1
-                reply.append(mavlink2.MAVLink_mission_item_reached_message(self.last_wp + 1))
-            reply.append(self.mission.set_current(c.wp_index + 1))
+                mission_msgs.append(mavlink2.MAVLink_mission_item_reached_message(self.last_wp + 1))
+            mission_msgs.append(self.mission.set_current(c.wp_index + 1))
             self.last_wp = c.wp_index
+            reply += mission_msgs
+            if self.gcs is not None:
+                self.gcs.send(mission_msgs)
+        if c.done and self.gcs is not None and self.last_wp >= 0 and not self._done_sent:
+            self._done_sent = True
+            self.gcs.send([mavlink2.MAVLink_mission_item_reached_message(self.last_wp + 1)])
         self.last_step, self.last_reply = p.step, reply
-        node.link.send(reply + node.hb.poll(time.monotonic()), peer=self.plant_peer)
+        now = time.monotonic()
+        node.link.send(reply + node.hb.poll(now), peer=self.plant_peer)
+        if self.gcs is not None:
+            self.gcs.telemetry(p, c, now)
+
+    def on_mission_message(self, msg, reply) -> None:
+        """Mission protocol from the launcher or a ground station (``reply`` sends back)."""
+        replies = self.mission.handle(msg, time.monotonic())
+        if replies:
+            reply(replies)
+        if (self.needs_mission and self.mission.version != self.mission_version
+                and self.mission.waypoints
+                and self.mission.last_result == mavlink2.MAV_MISSION_ACCEPTED):
+            self.mission_version = self.mission.version
+            if self.mission.items:
+                self.start_mission()
+                self.last_wp = -1
+
+    def handle_gcs(self) -> None:
+        dg = self.gcs.link.recv(0) if self.gcs is not None else None
+        while dg is not None:
+            for msg in dg.messages:
+                if msg.get_type().startswith("MISSION_"):
+                    self.on_mission_message(msg, self.gcs.send)
+            dg = self.gcs.link.recv(0)
 
     def handle(self, dg) -> None:
         node = self.node
@@ -147,12 +249,7 @@ class ControllerProcess:
             t = msg.get_type()
             src = (msg.get_srcSystem(), msg.get_srcComponent())
             if t.startswith("MISSION_"):
-                replies = self.mission.handle(msg, time.monotonic())
-                if replies:
-                    node.link.send(replies, peer=dg.peer)
-                if self.needs_mission and self.ap is None and self.mission.waypoints and \
-                        self.mission.last_result == mavlink2.MAV_MISSION_ACCEPTED:
-                    self.start_mission()
+                self.on_mission_message(msg, lambda r: node.link.send(r, peer=dg.peer))
             elif src == (VEHICLE_SYSID, PLANT_COMPID):
                 self.plant_peer = dg.peer
                 self.heard_plant = True
@@ -171,6 +268,8 @@ class ControllerProcess:
             dg = link.recv(0.1)
             if dg is not None and dg.messages:
                 self.handle(dg)
+            if self.gcs is not None:
+                self.handle_gcs()
             now = time.monotonic()
             out = self.mission.poll(now)
             if out:
@@ -182,13 +281,14 @@ class ControllerProcess:
 
 
 def run(run_dir: Path, sc: Scenario, *, port: int, key: bytes | None, peer_timeout_s: float,
-        log: bool = True) -> int:
+        log: bool = True, gcs: tuple[str, int] | None = None) -> int:
     """The controller process body; returns its exit code."""
     node = Node("controller", run_dir, port=port, peer=None, key=key, system_id=VEHICLE_SYSID,
                 component_id=CONTROLLER_COMPID, mav_type=mavlink2.MAV_TYPE_SUBMARINE,
                 log_enabled=log)
     print(f"READY {node.link.address[0]}:{node.link.address[1]}", flush=True)
-    c = ControllerProcess(sc, node, peer_timeout_s)
+    ground = GroundStation(gcs, sc.origin or DEFAULT_ORIGIN) if gcs else None
+    c = ControllerProcess(sc, node, peer_timeout_s, ground)
     status, code = "completed", EXIT_OK
     node.event(f"controller start: {sc.name}, {sc.controller.kind}")
     try:
@@ -202,4 +302,6 @@ def run(run_dir: Path, sc: Scenario, *, port: int, key: bytes | None, peer_timeo
         node.event(f"stopped by signal at t = {node.t_sim_s:.2f} s", "warning")
     finally:
         node.close(status)
+        if ground is not None:
+            ground.link.close()
     return code

@@ -16,7 +16,7 @@ import subprocess
 import sys
 import threading
 import time
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 from auvlog.runfolder import (
@@ -152,14 +152,17 @@ def prepare(sc: Scenario, out: Path | None, runs_base: Path, *, mode: str, speed
 def upload(sc: Scenario, address: tuple[str, int], key: bytes | None) -> None:
     """The scenario's waypoints to the controller, as a ground station would."""
     from auvlog.link import Link
-    from auvlog.mission import MissionError, upload_mission
+    from auvlog.mission import MissionError, upload_mission, waypoints_to_items
     from auvlog.mission import Waypoint as WireWaypoint
 
-    wps = [WireWaypoint(w.x_m, w.y_m, w.watch_radius_m) for w in sc.controller.waypoints]
+    start, *targets = sc.controller.waypoints
+    items = waypoints_to_items([WireWaypoint(w.x_m, w.y_m, w.watch_radius_m) for w in targets])
+    # Item 0 (home) is the start of the first track line (docs/mavlink.md).
+    items[0] = replace(items[0], x=start.x_m, y=start.y_m)
     with Link(peer=address, system_id=GCS_SYSID, component_id=GCS_COMPID,
               signing_key=key) as gcs:
         try:
-            upload_mission(gcs, wps, target_system=VEHICLE_SYSID,
+            upload_mission(gcs, items, target_system=VEHICLE_SYSID,
                            target_component=CONTROLLER_COMPID, timeout_s=1.0, retries=5)
         except MissionError as exc:
             raise LaunchError(f"mission upload to the controller failed: {exc}") from None

@@ -63,6 +63,8 @@ class Scenario:
     """Default SIL timing ("lockstep" or "realtime"); ``auvlog sil --mode`` overrides it."""
     speed: float = 1.0
     """Default real-time scaling (sim seconds per wall second)."""
+    origin: tuple[float, float] | None = None
+    """Geodetic origin (lat deg, lon deg) of the local NED frame, if the scenario sets one."""
 
     def resolved(self) -> dict[str, Any]:
         """The scenario data with random draws and mission files resolved (scenario.json).
@@ -327,6 +329,17 @@ def scenario_from_data(raw: dict[str, Any], file: str | Path) -> Scenario:
     speed = run_t.number("speed", 1.0, positive=True)
     run_t.done()
 
+    origin = None
+    if top.has("origin"):
+        ot = top.table("origin")
+        lat, lon = ot.number("lat_deg"), ot.number("lon_deg")
+        if not -90.0 < lat < 90.0:
+            ot._fail("origin.lat_deg", f"must be within (-90, 90) (got {lat})")
+        if not -180.0 <= lon <= 180.0:
+            ot._fail("origin.lon_deg", f"must be within [-180, 180] (got {lon})")
+        ot.done()
+        origin = (lat, lon)
+
     veh = top.table("vehicle")
     ini = veh.table("initial")
     initial = PlantState(
@@ -486,7 +499,7 @@ def scenario_from_data(raw: dict[str, Any], file: str | Path) -> Scenario:
         noise=noise,
         controller=ctl_cfg,
         stop_on_complete=stop,
-        figures=figures, mode=mode, speed=speed,
+        figures=figures, mode=mode, speed=speed, origin=origin,
     )
 
 

@@ -1,0 +1,132 @@
+"""The controller towards a ground station: telemetry out, missions in (real processes).
+
+One test plays the ground station with a pymavlink-based Link; one runs the real MAVProxy
+(`wp load` of a QGC WPL 110 file) when it is installed (``make test`` installs it).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from auvlog.link import Link, mavlink2
+from auvlog.mcaplog import read_run
+from auvlog.mission import Waypoint, upload_mission
+
+SCENARIOS = Path(__file__).resolve().parent.parent / "sim" / "scenarios"
+
+
+def _sil(tmp_path: Path, gcs_port: int, *args: str) -> tuple[subprocess.Popen, Path]:
+    out = tmp_path / "run"
+    p = subprocess.Popen([sys.executable, "-m", "auvlog.cli", "sil", *args, "--out", str(out),
+                          "--quiet", "--gcs", f"udp:127.0.0.1:{gcs_port}"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return p, out
+
+
+def _stop(p: subprocess.Popen) -> str:
+    if p.poll() is None:
+        p.send_signal(signal.SIGINT)
+    try:
+        _, err = p.communicate(timeout=30)
+    finally:
+        p.kill()
+    return err
+
+
+def test_ground_station_sees_the_vehicle_and_uploads_a_mission(tmp_path: Path):
+    gcs = Link(system_id=255, component_id=190)
+    p, out = _sil(tmp_path, gcs.address[1], "fig4-13-waypoints-offset", "--mode", "realtime",
+                  "--speed", "2")
+    seen: dict[str, object] = {}
+    try:
+        end = time.monotonic() + 30
+        while time.monotonic() < end and not {"HEARTBEAT", "GLOBAL_POSITION_INT",
+                                                "NAV_CONTROLLER_OUTPUT", "MISSION_CURRENT",
+                                                "ATTITUDE"} <= set(seen):
+            dg = gcs.recv(0.5)
+            for m in dg.messages if dg else []:
+                seen[m.get_type()] = m
+        hb = seen["HEARTBEAT"]
+        assert hb.type == mavlink2.MAV_TYPE_SUBMARINE
+        assert hb.autopilot == mavlink2.MAV_AUTOPILOT_GENERIC
+        gp = seen["GLOBAL_POSITION_INT"]
+        assert abs(gp.lat / 1e7 - 36.6) < 0.01 and abs(gp.lon / 1e7 + 121.9) < 0.01
+        nav = seen["NAV_CONTROLLER_OUTPUT"]
+        assert 0 < nav.wp_dist < 200 and abs(nav.xtrack_error) < 30
+        # a new mission from the ground station replaces the scenario's
+        new = [Waypoint(40.0, 5.0, 2.0), Waypoint(80.0, 5.0, 2.0)]  # home (0, 0) is the start
+        res = upload_mission(gcs, new, timeout_s=1.0, retries=5)
+        assert res.ok
+    finally:
+        err = _stop(p)
+        gcs.close()
+    run = read_run(out)
+    missions = run.topics["/controller/mission"]
+    assert len(missions) == 2, err
+    assert [w["x_m"] for w in missions.waypoints.iloc[-1]] == [0.0, 40.0, 80.0]
+
+
+MAVPROXY = shutil.which("mavproxy.py", path=os.path.dirname(sys.executable))
+
+
+class _Lines:
+    """Lines a child prints, collected by a thread (so the test can wait for one)."""
+
+    def __init__(self, stream) -> None:
+        import threading
+
+        self.lines: list[str] = []
+        self._t = threading.Thread(target=lambda: self.lines.extend(stream), daemon=True)
+        self._t.start()
+
+    def wait_for(self, text: str, timeout_s: float) -> bool:
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            if any(text in line for line in self.lines):
+                return True
+            time.sleep(0.1)
+        return False
+
+
+@pytest.mark.skipif(MAVPROXY is None, reason="MAVProxy not installed (make test installs it)")
+def test_mavproxy_wp_load_of_a_qgc_file_reaches_the_controller(tmp_path: Path):
+    probe = Link()  # a free UDP port for MAVProxy to listen on
+    port = probe.address[1]
+    probe.close()
+    env = {**os.environ, "HOME": str(tmp_path)}
+    wp_file = SCENARIOS / "offset-monterey.waypoints"
+    mp = subprocess.Popen([MAVPROXY, "--master", f"udpin:127.0.0.1:{port}", "--no-state",
+                           "--default-modules", "wp", "--target-system", "1",
+                           "--target-component", "1"],
+                          stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                          stderr=subprocess.STDOUT, text=True, cwd=tmp_path, env=env)
+    out_lines = _Lines(mp.stdout)
+    p, out = _sil(tmp_path, port, "fig4-13-waypoints-offset", "--mode", "realtime")
+    try:
+        assert out_lines.wait_for("Detected vehicle 1:1", 30), out_lines.lines
+        mp.stdin.write(f"wp load {wp_file}\n")  # type: ignore[union-attr]
+        mp.stdin.flush()  # type: ignore[union-attr]
+        # MAVProxy prints "Sent all N waypoints" once the vehicle has acked the upload
+        assert out_lines.wait_for("Sent all", 30), out_lines.lines[-20:]
+    finally:
+        err = _stop(p)
+        mp.terminate()
+        try:
+            mp.wait(3)
+        except subprocess.TimeoutExpired:
+            mp.kill()  # interactive MAVProxy may ignore SIGTERM
+            mp.wait(10)
+    missions = read_run(out).topics["/controller/mission"]
+    assert len(missions) == 2, err
+    wps = missions.waypoints.iloc[-1]
+    # home (item 0) is the track start; then the file's three waypoints
+    assert len(wps) == 4
+    assert abs(wps[-1]["x_m"] - 120.0) < 0.5 and abs(wps[-1]["y_m"] - 25.0) < 0.5
