@@ -68,6 +68,7 @@ def cmd_sil(args: argparse.Namespace) -> int:
                             mode=args.mode or sc.mode, speed=speed,
                             signing=not args.no_signing,
                             peer_timeout_s=args.peer_timeout, progress=not args.quiet,
+                            log=not args.no_log,
                             extra_controller=["--gcs", args.gcs] if args.gcs else None)
     print(f"run folder: {run_dir}")
     return code
@@ -96,6 +97,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-signing", action="store_true", help="MAVLink 2 signing off")
     p.add_argument("--peer-timeout", type=float, default=5.0, metavar="S")
     p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.add_argument("--no-log", action="store_true",
+                   help="write no MCAP files (benchmarks of the bare loop)")
     p.add_argument("--gcs", metavar="udp:HOST:PORT", help="also act as the vehicle towards a "
                    "ground station at HOST:PORT (e.g. udp:127.0.0.1:14550)")
     p.set_defaults(func=cmd_sil)

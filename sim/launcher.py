@@ -95,8 +95,12 @@ class Progress:
         self.enabled = enabled
         self.tty = sys.stderr.isatty()
         self._last_pct = -10.0
+        self.done: list[str] = []
+        """The plant's last line: status, t_sim_s, steps, steps/s."""
 
     def __call__(self, line: str) -> None:
+        if line.startswith("done "):
+            self.done = line.split()[1:]
         if not self.enabled or not line.startswith("progress "):
             return
         t, total, rate = (float(x) for x in line.split()[1:4])
@@ -170,13 +174,15 @@ def upload(sc: Scenario, address: tuple[str, int], key: bytes | None) -> None:
 
 def run_sil(sc: Scenario, *, out: Path | None = None, runs_base: Path = Path("runs"),
             mode: str = "lockstep", speed: float = 1.0, signing: bool = True,
-            peer_timeout_s: float = 5.0, progress: bool = True,
+            peer_timeout_s: float = 5.0, progress: bool = True, log: bool = True,
             extra_plant: list[str] | None = None,
             extra_controller: list[str] | None = None) -> tuple[int, Path]:
     """Run the SIL pair; returns (exit code, run folder)."""
     run_dir, _key = prepare(sc, out, runs_base, mode=mode, speed=speed, signing=signing)
     key = _key
     common = ["--run", str(run_dir), "--peer-timeout", str(peer_timeout_s)]
+    if not log:
+        common.append("--no-log")
     show = Progress(progress)
     ctl = Side("controller", _cmd("controller", *common, *(extra_controller or [])))
     sides = [ctl]
@@ -216,7 +222,11 @@ def run_sil(sc: Scenario, *, out: Path | None = None, runs_base: Path = Path("ru
     finally:
         signal.signal(signal.SIGINT, old)
         show.end()
-    update_manifest(run_dir, exit_status=codes,
+    stats = {}
+    if len(show.done) >= 4:
+        stats = {"plant_t_sim_s": float(show.done[-3]), "plant_steps": int(show.done[-2]),
+                 "plant_steps_per_s": float(show.done[-1])}
+    update_manifest(run_dir, exit_status=codes, **stats,
                     end_wall_time=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
     failed = [n for n, c in codes.items() if c != 0]
     if interrupted:

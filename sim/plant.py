@@ -219,6 +219,7 @@ def run(run_dir: Path, sc: Scenario, *, peer: tuple[str, int], port: int, key: b
         node.event(f"stopped by signal at t = {node.t_sim_s:.2f} s", "warning")
     finally:
         node.close(status)
-    print(f"done {status} {p.veh.t_ms / 1000.0:.3f} {p.veh.step}", flush=True)
+    rate = p.veh.step / max(time.monotonic() - p._t0, 1e-9)
+    print(f"done {status} {p.veh.t_ms / 1000.0:.3f} {p.veh.step} {rate:.1f}", flush=True)
     return code
 

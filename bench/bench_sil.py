@@ -1,0 +1,108 @@
+"""Lockstep SIL throughput, measured against its baselines in the same run.
+
+Reports steps/s of:
+  raw      two Python processes ping-ponging one UDP datagram each way per step, of the
+           sizes a SIL step sends (the ceiling for any lockstep pair in Python here);
+  inproc   the in-process closed loop (plant + controller, no sockets);
+  sil      the real SIL pair (``auvlog sil``), logging off and on, signing on;
+and the ratios sil/raw (issue 3 target >= 0.5) and logging cost 1 - on/off (issue 4
+target < 30 %). Usage: ``python bench/bench_sil.py [--steps N]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from sim.closedloop import run_in_process
+from sim.scenario import load_scenario
+
+SCENARIO = "fig4-17-waypoints-rectangle"
+
+
+def _echo(port_q: mp.Queue, n: int, size: int) -> None:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port_q.put(s.getsockname()[1])
+    reply = b"r" * size
+    for _ in range(n):
+        _, addr = s.recvfrom(65536)
+        s.sendto(reply, addr)
+    s.close()
+
+
+def raw_pingpong(n: int, out_size: int = 100, back_size: int = 60) -> float:
+    q: mp.Queue = mp.Queue()
+    p = mp.Process(target=_echo, args=(q, n, back_size))
+    p.start()
+    port = q.get(timeout=10)
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    msg = b"s" * out_size
+    t0 = time.perf_counter()
+    for _ in range(n):
+        s.sendto(msg, ("127.0.0.1", port))
+        s.recvfrom(65536)
+    dt = time.perf_counter() - t0
+    p.join(10)
+    s.close()
+    return n / dt
+
+
+def inproc(steps: int) -> float:
+    sc = load_scenario(SCENARIO, {"duration_s": steps * 0.01, "mission": {
+        "stop_on_complete": False}})
+    t0 = time.perf_counter()
+    r = run_in_process(sc)
+    return len(r.frame) / (time.perf_counter() - t0)
+
+
+def sil(steps: int, log: bool) -> float:
+    """Steps/s of the plant loop, from its own wall-clock stamps (excludes start-up)."""
+    with tempfile.TemporaryDirectory() as d:
+        sc_path = Path(d) / "bench.toml"
+        base = load_scenario(SCENARIO).raw
+        base = {**base, "name": "bench", "duration_s": steps * 0.01,
+                "mission": {**base["mission"], "stop_on_complete": False}}
+        import tomli_w
+
+        sc_path.write_text(tomli_w.dumps(base))
+        out = Path(d) / "run"
+        args = [sys.executable, "-m", "auvlog.cli", "sil", str(sc_path), "--out", str(out),
+                "--quiet"]
+        if not log:
+            args += ["--no-log"]
+        t0 = time.perf_counter()
+        subprocess.run(args, check=True, capture_output=True, timeout=1200)
+        wall = time.perf_counter() - t0
+        m = json.loads((out / "manifest.json").read_text())
+        rate = m.get("plant_steps_per_s")
+        return float(rate) if rate else steps / wall
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--steps", type=int, default=20000)
+    a = ap.parse_args()
+    n = a.steps
+    raw = raw_pingpong(n)
+    ip = inproc(n)
+    off = sil(n, log=False)
+    on = sil(n, log=True)
+    print(f"steps per run            {n}")
+    print(f"raw UDP ping-pong        {raw:9.0f} round trips/s")
+    print(f"in-process closed loop   {ip:9.0f} steps/s")
+    print(f"SIL lockstep, no logging {off:9.0f} steps/s   ratio to raw {off / raw:.2f}"
+          "  (target >= 0.50)")
+    print(f"SIL lockstep, logging    {on:9.0f} steps/s   ratio to raw {on / raw:.2f}")
+    print(f"logging cost             {100 * (1 - on / off):8.1f} %  (target < 30 %)")
+
+
+if __name__ == "__main__":
+    main()
