@@ -12,7 +12,12 @@ __all__ = ["CliError", "build_parser", "main"]
 
 # Each entry is a module exposing ``register(subparsers)``; the subcommand's handler is
 # imported only when that subcommand runs, so ``auvlog --help`` stays fast.
-COMMAND_MODULES: tuple[str, ...] = ("auvlog.commands", "auvlog.sil_cmd", "auvlog.inspect_cmd")
+COMMAND_MODULES: tuple[str, ...] = (
+    "auvlog.commands",
+    "auvlog.sil_cmd",
+    "auvlog.inspect_cmd",
+    "auvlog.metrics_cmd",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

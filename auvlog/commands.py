@@ -36,13 +36,13 @@ def parse_factors(text: str | None) -> dict[str, float]:
     return out
 
 
-def load(name: str):
+def load(name: str, overrides: dict | None = None):
     """A scenario by name or path, scenario errors as CLI errors (one line, exit 2)."""
     from auvlog.cli import CliError
     from sim.scenario import ScenarioError, load_scenario
 
     try:
-        return load_scenario(name)
+        return load_scenario(name, overrides)
     except ScenarioError as exc:
         raise CliError(str(exc)) from None
 

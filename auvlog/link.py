@@ -33,6 +33,8 @@ from dataclasses import asdict, dataclass
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from auvlog.faults import FaultSpec
+
 __all__ = [
     "DEFAULT_MAX_DATAGRAM",
     "RX",
@@ -201,6 +203,7 @@ class Link:
         max_datagram: int = DEFAULT_MAX_DATAGRAM,
         on_datagram: DatagramHook | None = None,
         rcvbuf_bytes: int = 1 << 20,
+        faults: FaultSpec | None = None,
     ) -> None:
         if signing_key is not None and len(signing_key) != 32:
             raise ValueError(f"signing_key must be 32 bytes, got {len(signing_key)}")
@@ -212,6 +215,12 @@ class Link:
             raise ValueError(f"max_datagram must be 1..{UDP_MAX_PAYLOAD}, got {max_datagram}")
         self.stats = LinkStats()
         self.on_datagram: DatagramHook | None = on_datagram
+        #: Outgoing fault injection (auvlog.faults.FaultInjector), or None.
+        self.faults = None
+        if faults is not None and faults.active:
+            from auvlog.faults import FaultInjector
+
+            self.faults = FaultInjector(faults, self._sendto, time.monotonic())
         self.max_datagram = max_datagram
         self.peer: tuple[str, int] | None = peer
         #: ``time.monotonic()`` (s) of the last datagram with an accepted packet, or None.
@@ -278,8 +287,14 @@ class Link:
         return self._sock.fileno() < 0
 
     # -- lifecycle ----------------------------------------------------------------------
+    def _sendto(self, data: bytes, dest: tuple[str, int]) -> None:
+        with contextlib.suppress(OSError):  # a delayed datagram to a peer that is gone
+            self._sock.sendto(data, dest)
+
     def close(self) -> None:
-        """Close the socket (idempotent)."""
+        """Close the socket (idempotent); delayed datagrams still held go out first."""
+        if self.faults is not None and not self.closed:
+            self.faults.flush()
         self._sock.close()
 
     def __enter__(self) -> Link:
@@ -331,7 +346,10 @@ class Link:
         dest = peer if peer is not None else self.peer
         if dest is None:
             raise LinkError("Link.send_raw: no peer address")
-        self._sock.sendto(data, dest)
+        if self.faults is not None:
+            self.faults.submit(data, dest, time.monotonic())
+        else:
+            self._sock.sendto(data, dest)
         st = self.stats
         st.tx_datagrams += 1
         st.tx_bytes += len(data)
@@ -346,6 +364,21 @@ class Link:
         Returns the datagram (check ``.accepted``: it may hold no accepted packet) or None
         on timeout. Never raises because of what was received.
         """
+        if self.faults is not None:
+            # Delayed outgoing datagrams leave while we wait for incoming ones.
+            end = None if timeout_s is None else time.monotonic() + timeout_s
+            while True:
+                now = time.monotonic()
+                due = self.faults.release(now)
+                wait = None if end is None else max(end - now, 0.0)
+                if due != math.inf:
+                    wait = max(due - now, 0.0) if wait is None else min(wait, max(due - now, 0.0))
+                got = self._recv_once(wait)
+                if got is not None or (end is not None and time.monotonic() >= end):
+                    return got
+        return self._recv_once(timeout_s)
+
+    def _recv_once(self, timeout_s: float | None) -> Datagram | None:
         if timeout_s != self._timeout:
             self._sock.settimeout(timeout_s)
             self._timeout = timeout_s

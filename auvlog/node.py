@@ -11,11 +11,13 @@ import json
 import signal
 import sys
 import time
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 from foxglove_schemas_protobuf.Log_pb2 import Log
 
+from auvlog.faults import FaultSpec
 from auvlog.link import Heartbeat, Link, LinkStats
 from auvlog.mcaplog import McapLog
 from auvlog.proto import auvlog_pb2 as pb
@@ -54,6 +56,7 @@ class Node:
         mav_type: int,
         log_mavlink: bool = True,
         log_enabled: bool = True,
+        faults: FaultSpec | None = None,
     ) -> None:
         self.name = name
         self.run_dir = run_dir
@@ -76,7 +79,7 @@ class Node:
         self._pkt = pb.MavlinkPacket()
         hook = self._on_datagram if (log_enabled and log_mavlink) else None
         self.link = Link(host, port, peer=peer, system_id=system_id, component_id=component_id,
-                         signing_key=key, on_datagram=hook)
+                         signing_key=key, on_datagram=hook, faults=faults)
         self.hb = Heartbeat(self.link, mav_type=mav_type)
         self.rejected_values = 0
         self.resent = 0
@@ -148,6 +151,8 @@ class Node:
                 "status": status, "t_sim_s": repr(self.t_sim_s),
                 "end_wall_ns": str(time.time_ns()),
                 "link_stats": json.dumps(self.stats().as_dict()),
+                "faults_injected": json.dumps(
+                    asdict(self.link.faults.counts) if self.link.faults else {}),
             })
             self.log.close()
         self.link.close()

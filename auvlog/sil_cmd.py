@@ -58,9 +58,17 @@ def cmd_controller(args: argparse.Namespace) -> int:
 
 def cmd_sil(args: argparse.Namespace) -> int:
     from auvlog.commands import load
+    from auvlog.faults import parse_cli
     from sim.launcher import run_sil
 
-    sc = load(args.scenario)  # validated before anything is created
+    overrides: dict = {}
+    for text in args.fault or []:
+        try:
+            for direction, spec in parse_cli(text).items():
+                overrides.setdefault("link", {}).setdefault(direction, {}).update(spec)
+        except ValueError as exc:
+            raise CliError(str(exc)) from None
+    sc = load(args.scenario, overrides)  # validated before anything is created
     speed = sc.speed if args.speed is None else args.speed
     if speed <= 0:
         raise CliError(f"--speed: must be > 0 (got {speed})")
@@ -68,7 +76,7 @@ def cmd_sil(args: argparse.Namespace) -> int:
                             mode=args.mode or sc.mode, speed=speed,
                             signing=not args.no_signing,
                             peer_timeout_s=args.peer_timeout, progress=not args.quiet,
-                            log=not args.no_log,
+                            log=not args.no_log, extra_plant=["--resend", str(args.resend)],
                             extra_controller=["--gcs", args.gcs] if args.gcs else None)
     print(f"run folder: {run_dir}")
     return code
@@ -99,6 +107,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.add_argument("--no-log", action="store_true",
                    help="write no MCAP files (benchmarks of the bare loop)")
+    p.add_argument("--fault", action="append", metavar="[DIR:]KEY=V,...",
+                   help="link faults, DIR both (default), to_controller or to_plant; keys: "
+                   "loss, burst_rate_hz, burst_s, delay_s, jitter_s, duplicate, reorder, "
+                   "corrupt (probabilities per datagram, times in wall s), seed")
+    p.add_argument("--resend", type=float, default=0.02, metavar="S",
+                   help="lockstep: the plant re-sends a step's sensors after S s")
     p.add_argument("--gcs", metavar="udp:HOST:PORT", help="also act as the vehicle towards a "
                    "ground station at HOST:PORT (e.g. udp:127.0.0.1:14550)")
     p.set_defaults(func=cmd_sil)
@@ -109,7 +123,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--peer", required=True, help="controller HOST:PORT")
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
     p.add_argument("--speed", type=float, default=1.0)
-    p.add_argument("--resend", type=float, default=0.05, metavar="S",
+    p.add_argument("--resend", type=float, default=0.02, metavar="S",
                    help="lockstep: re-send a step's sensors after S s without an answer")
     p.add_argument("--progress", action="store_true", help="print progress lines on stdout")
     p.set_defaults(func=cmd_plant)

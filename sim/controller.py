@@ -285,7 +285,7 @@ def run(run_dir: Path, sc: Scenario, *, port: int, key: bytes | None, peer_timeo
     """The controller process body; returns its exit code."""
     node = Node("controller", run_dir, port=port, peer=None, key=key, system_id=VEHICLE_SYSID,
                 component_id=CONTROLLER_COMPID, mav_type=mavlink2.MAV_TYPE_SUBMARINE,
-                log_enabled=log)
+                log_enabled=log, faults=sc.faults.get("to_plant"))
     print(f"READY {node.link.address[0]}:{node.link.address[1]}", flush=True)
     ground = GroundStation(gcs, sc.origin or DEFAULT_ORIGIN) if gcs else None
     c = ControllerProcess(sc, node, peer_timeout_s, ground)

@@ -24,6 +24,7 @@ from sim.closedloop import Vehicle
 from sim.model import wrap_angle
 from sim.scenario import Scenario
 from sim.wire import (
+    CONTROLLER_COMPID,
     FLAG_MISSION_COMPLETE,
     PLANT_COMPID,
     VEHICLE_SYSID,
@@ -31,6 +32,7 @@ from sim.wire import (
 )
 
 EXIT_OK, EXIT_PEER_LOST, EXIT_STOPPED = 0, 3, 130
+CONTROLLER_IDS = (VEHICLE_SYSID, CONTROLLER_COMPID)
 
 
 class PeerLost(Exception):  # noqa: N818 (control flow)
@@ -95,6 +97,8 @@ class PlantProcess:
         """controls[0] of the HIL_ACTUATOR_CONTROLS answering t_ms, if valid."""
         for msg in msgs:
             if msg.get_type() != "HIL_ACTUATOR_CONTROLS" or msg.time_usec != t_ms * 1000:
+                continue
+            if (msg.get_srcSystem(), msg.get_srcComponent()) != CONTROLLER_IDS:
                 continue
             c = msg.controls[0]
             if not math.isfinite(c) or abs(c) > 1e3:
@@ -198,7 +202,7 @@ def run(run_dir: Path, sc: Scenario, *, peer: tuple[str, int], port: int, key: b
     """The plant process body; returns its exit code."""
     node = Node("plant", run_dir, port=port, peer=peer, key=key, system_id=VEHICLE_SYSID,
                 component_id=PLANT_COMPID, mav_type=mavlink2.MAV_TYPE_SUBMARINE,
-                log_enabled=log)
+                log_enabled=log, faults=sc.faults.get("to_controller"))
     print(f"READY {node.link.address[0]}:{node.link.address[1]}", flush=True)
     p = PlantProcess(sc, node, mode=mode, speed=speed, peer_timeout_s=peer_timeout_s,
                      resend_s=resend_s, progress=progress)

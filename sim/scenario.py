@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from auvlog.faults import FaultSpec
 from sim.autopilot import ControllerConfig
 from sim.guidance import CteGains, LosGains, SwitchGains, Waypoint
 from sim.model import (
@@ -65,6 +66,8 @@ class Scenario:
     """Default real-time scaling (sim seconds per wall second)."""
     origin: tuple[float, float] | None = None
     """Geodetic origin (lat deg, lon deg) of the local NED frame, if the scenario sets one."""
+    faults: dict[str, FaultSpec] = field(default_factory=dict)
+    """Link faults by direction ("to_controller", "to_plant"), applied by the sender."""
 
     def resolved(self) -> dict[str, Any]:
         """The scenario data with random draws and mission files resolved (scenario.json).
@@ -340,6 +343,17 @@ def scenario_from_data(raw: dict[str, Any], file: str | Path) -> Scenario:
         ot.done()
         origin = (lat, lon)
 
+    faults: dict[str, FaultSpec] = {}
+    lt = top.table("link")
+    for direction in ("to_controller", "to_plant"):
+        if lt.has(direction):
+            sub = lt.table(direction)
+            try:
+                faults[direction] = FaultSpec.from_mapping(sub.data, sub.where)
+            except ValueError as exc:
+                raise ScenarioError(f"{fname}: {exc}") from None
+    lt.done()
+
     veh = top.table("vehicle")
     ini = veh.table("initial")
     initial = PlantState(
@@ -499,7 +513,7 @@ def scenario_from_data(raw: dict[str, Any], file: str | Path) -> Scenario:
         noise=noise,
         controller=ctl_cfg,
         stop_on_complete=stop,
-        figures=figures, mode=mode, speed=speed, origin=origin,
+        figures=figures, mode=mode, speed=speed, origin=origin, faults=faults,
     )
 
 

@@ -1,0 +1,100 @@
+"""``auvlog replay RUN [RUN...]``: replay runs to Rerun (an .rrd file and/or a viewer).
+
+Both MCAP files of each run are merged on sim time and sent to Rerun with a default
+blueprint (map, thesis time series, event log); several runs go side by side under
+``/runs/<name>/``. Writes ``RUN/replay.rrd`` unless told otherwise (see docs/replay.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from auvlog.errors import CliError
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``replay`` subcommand to the ``auvlog`` CLI's subparsers."""
+    p = subparsers.add_parser(
+        "replay",
+        help="replay runs to Rerun: write an .rrd and/or stream to a viewer",
+        description=__doc__.splitlines()[0] if __doc__ else None,
+    )
+    p.add_argument("runs", nargs="+", metavar="RUN",
+                   help="run folder(s) holding plant.mcap and controller.mcap")
+    p.add_argument("--rrd", metavar="OUT.rrd", type=Path,
+                   help="write the recording here (default: RUN/replay.rrd for one run, "
+                        "FIRST_RUN/replay-compare.rrd for several, unless streaming only)")
+    p.add_argument("--spawn", action="store_true", help="start a native Rerun viewer and stream")
+    p.add_argument("--serve-web", action="store_true",
+                   help="serve the web viewer (and a gRPC server) until Ctrl-C")
+    p.add_argument("--connect", metavar="URL",
+                   help="stream to a running viewer, e.g. rerun+http://127.0.0.1:9876/proxy")
+    p.add_argument("--web-port", type=int, default=9090, help="web viewer port (default 9090)")
+    p.add_argument("--grpc-port", type=int, default=9876,
+                   help="gRPC port for --serve-web / --spawn (default 9876)")
+    p.add_argument("--bind", default="127.0.0.1",
+                   help="address --serve-web listens on (default 127.0.0.1)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--progress", action="store_true",
+                   help="progress lines on stderr (default: only for long replays)")
+    g.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    p.set_defaults(func=run)
+
+
+def _check_runs(runs: list[str]) -> list[Path]:
+    out = []
+    for r in runs:
+        p = Path(r)
+        if not p.exists():
+            raise CliError(f"{p}: no such run folder")
+        if not p.is_dir():
+            raise CliError(f"{p}: not a run folder (expected a folder with plant.mcap and "
+                           "controller.mcap)")
+        out.append(p)
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    """Handler of ``auvlog replay``."""
+    runs = _check_runs(args.runs)
+    streaming = bool(args.spawn or args.serve_web or args.connect)
+    from auvlog.mcaplog import McapFormatError, RunFileMissingError
+    from replay.rerun_export import default_rrd_path, replay
+
+    rrd = args.rrd if args.rrd is not None else (None if streaming else default_rrd_path(runs))
+    if rrd is not None and rrd.exists() and rrd.is_dir():
+        raise CliError(f"--rrd {rrd}: is a folder")
+
+    def loaded(rs: list[Any]) -> None:
+        for r in rs:
+            for w in r.warnings:
+                print(f"auvlog replay: warning: {w}", file=sys.stderr)
+
+    progress = False if args.quiet else (True if args.progress else None)
+    try:
+        res = replay(runs, rrd=rrd, spawn=args.spawn, serve_web=args.serve_web,
+                     connect=args.connect, progress=progress, web_port=args.web_port,
+                     grpc_port=args.grpc_port, bind=args.bind, on_loaded=loaded)
+    except RunFileMissingError as exc:
+        raise CliError(str(exc)) from None
+    except McapFormatError as exc:
+        raise CliError(str(exc)) from None
+    except (OSError, ValueError) as exc:
+        raise CliError(f"{exc.__class__.__name__}: {exc}") from None
+    if res.rrd is not None:
+        print(f"wrote {res.rrd}; open it with:")
+        print(f"  rerun {res.rrd}")
+    if args.connect:
+        print(f"streamed to {args.connect}")
+    if res.viewer_url is not None:
+        print(f"web viewer: {res.viewer_url}  (Ctrl-C to stop)", flush=True)
+        try:
+            while True:
+                time.sleep(3600)
+        except KeyboardInterrupt:
+            return 0
+    return 0

@@ -1,0 +1,141 @@
+"""Time of ``auvlog metrics`` on a 1-hour 50 Hz SIL run vs only iterating its MCAP messages.
+
+The run: the rounded-rectangle mission (thesis fig 4-17) with ``dt_s = 0.02``,
+``duration_s = 3600`` and ``[mission] stop_on_complete = false``, made once with
+``auvlog sil`` into ``/tmp/auvlog-bench-1h`` (about 1-2 min; reused when present, or pass
+``--run DIR``). Measured, best of ``--repeat``:
+
+* ``iterate``: :func:`auvlog.mcaplog.iter_messages` over plant.mcap and controller.mcap
+  (decode every message, do nothing with it), in this process;
+* ``compute``: :func:`replay.metrics.compute` (read + all metrics), in this process;
+* ``cli``: ``auvlog metrics RUN --format json`` as a subprocess (interpreter start and
+  imports included), next to a subprocess that only iterates the messages.
+
+Prints the times and the ratios (target: metrics within 1.5x of the bare read); exits 0.
+Usage: ``python bench/bench_metrics.py [--run DIR] [--repeat R]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import resource
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_RUN = Path("/tmp/auvlog-bench-1h")
+
+SCENARIO = """\
+name = "bench-1h-50hz-rectangle"
+description = "fig4-17 rounded rectangle, 1 h at 50 Hz, mission repeated heading hold"
+figures = ["4-17"]
+duration_s = 3600.0
+dt_s = 0.02
+
+[controller]
+type = "waypoint"
+
+[mission]
+corners = [[0.0, 0.0], [85.0, 95.0], [285.0, 95.0], [285.0, -85.0], [85.0, -85.0], [0.0, 0.0]]
+fillet_radius_m = 20.0
+arc_step_deg = 30.0
+watch_radius_m = 4.0
+stop_on_complete = false
+"""
+
+ITERATE = """\
+import sys
+from auvlog.mcaplog import iter_messages
+n = 0
+for f in ("plant.mcap", "controller.mcap"):
+    for _ in iter_messages(sys.argv[1] + "/" + f):
+        n += 1
+print(n)
+"""
+
+CLI = """\
+import sys
+import auvlog.cli as cli
+if "auvlog.metrics_cmd" not in cli.COMMAND_MODULES:
+    cli.COMMAND_MODULES = (*cli.COMMAND_MODULES, "auvlog.metrics_cmd")
+sys.exit(cli.main(["metrics", sys.argv[1], "--format", "json"]))
+"""
+
+
+def make_run(run: Path) -> None:
+    """Run the 1-hour 50 Hz SIL scenario into ``run`` (lockstep)."""
+    toml = run.parent / (run.name + ".toml")
+    toml.write_text(SCENARIO)
+    print(f"making {run} with auvlog sil (1 h at 50 Hz, ~1-2 min) ...", flush=True)
+    subprocess.run([sys.executable, "-m", "auvlog.cli", "sil", str(toml), "--out", str(run),
+                    "--quiet"], check=True, cwd=ROOT)
+
+
+def best(fn: Callable[[], object], repeat: int) -> tuple[float, float]:
+    """Best wall time and best CPU time (user + sys, this process and its children) (s) of
+    ``repeat`` calls. CPU time is the steadier figure on a busy machine."""
+    walls, cpus = [], []
+    for _ in range(repeat):
+        c0 = _cpu()
+        t = time.perf_counter()
+        fn()
+        walls.append(time.perf_counter() - t)
+        cpus.append(_cpu() - c0)
+    return min(walls), min(cpus)
+
+
+def _cpu() -> float:
+    s = resource.getrusage(resource.RUSAGE_SELF)
+    c = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return s.ru_utime + s.ru_stime + c.ru_utime + c.ru_stime
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--run", type=Path, default=DEFAULT_RUN, help="run folder (made if absent)")
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args()
+    run: Path = args.run
+    if not (run / "plant.mcap").is_file() or not (run / "controller.mcap").is_file():
+        make_run(run)
+
+    sys.path.insert(0, str(ROOT))
+    from auvlog.mcaplog import iter_messages
+    from replay.metrics import compute
+
+    def iterate() -> int:
+        n = 0
+        for f in ("plant.mcap", "controller.mcap"):
+            for _ in iter_messages(run / f):
+                n += 1
+        return n
+
+    n = iterate()
+    size = sum((run / f).stat().st_size for f in ("plant.mcap", "controller.mcap")) / 2**20
+    r = compute(run)
+    print(f"run {run}: {n} messages, {size:.1f} MiB, sim {r.values.get('duration_s', 0):.0f} s,"
+          f" dt {r.values.get('dt_s', 0):.3f} s")
+    (w_iter, c_iter) = best(iterate, args.repeat)
+    (w_comp, c_comp) = best(lambda: compute(run), args.repeat)
+    print(f"in process: iterate {w_iter:.2f} s wall / {c_iter:.2f} s CPU, compute "
+          f"{w_comp:.2f} s / {c_comp:.2f} s; ratio {w_comp / w_iter:.2f}x wall, "
+          f"{c_comp / c_iter:.2f}x CPU")
+
+    def sub(code: str) -> None:
+        subprocess.run([sys.executable, "-c", code, str(run)], check=True, cwd=ROOT,
+                       stdout=subprocess.DEVNULL)
+
+    (w_si, c_si) = best(lambda: sub(ITERATE), args.repeat)
+    (w_sc, c_sc) = best(lambda: sub(CLI), args.repeat)
+    ratio = c_sc / c_si
+    print(f"subprocess: iterate {w_si:.2f} s wall / {c_si:.2f} s CPU, auvlog metrics "
+          f"{w_sc:.2f} s / {c_sc:.2f} s; ratio {w_sc / w_si:.2f}x wall, {ratio:.2f}x CPU "
+          f"(target <= 1.5x: {'ok' if ratio <= 1.5 else 'MISSED'})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,369 @@
+"""Markdown + HTML report of one or more SIL runs: metric tables and thesis-style figures.
+
+:func:`write_report` ``(run_dirs, out_dir) -> Path`` computes the metrics
+(:func:`replay.metrics.compute`) and writes ``report.md``, ``report.html`` and
+``figures/<run>-<figure>.png`` (matplotlib, Agg backend). Figures, all from the MCAP files:
+
+* ``trajectory``: north-east map with the waypoints, their watch circles, the planned
+  polyline and the truth track (thesis figs 4-13, 4-17), north up, east right, equal axes;
+* ``heading``: psi and psi_ref (deg) against t (figs 4-1, 4-4, 4-6, 4-8, 4-10);
+* ``states``: v (m/s), r (deg/s), psi (deg) (fig 4-2);
+* ``rudder``: nominal, switching, total command and actual rudder (deg) (figs 4-3, 4-5,
+  4-7, 4-9, 4-11);
+* ``modes``: LOS/CTE mode, active waypoint and cross-track error (m) (figs 4-14..4-16,
+  4-18, 4-19);
+* ``estimation``: psi - psi_hat (deg), v - v_hat, r - r_hat (fig 4-12).
+"""
+
+from __future__ import annotations
+
+import html
+import math
+import os
+import re
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from replay.metrics import (
+    DEG,
+    LEG_METRICS,
+    MODE_CTE,
+    MODE_DONE,
+    MODE_LOS,
+    SEGMENT_METRICS,
+    WAYPOINT_METRICS,
+    RunMetrics,
+    _fmt,
+    _mission_waypoints,
+    compute,
+    markdown_table,
+    metrics_rows,
+    run_labels,
+)
+
+__all__ = ["FIGURES", "write_report", "write_report_for"]
+
+#: figure key -> (title, thesis figures it mirrors)
+FIGURES: dict[str, tuple[str, str]] = {
+    "trajectory": ("Trajectory (north up, east right)", "figs 4-13, 4-17"),
+    "heading": ("Heading tracking", "figs 4-1, 4-4, 4-6, 4-8, 4-10"),
+    "states": ("States v, r, psi", "fig 4-2"),
+    "rudder": ("Rudder: nominal and switching parts", "figs 4-3, 4-5, 4-7, 4-9, 4-11"),
+    "modes": ("LOS/CTE activity and cross-track error", "figs 4-14..4-16, 4-18, 4-19"),
+    "estimation": ("Observer estimation error", "fig 4-12"),
+}
+
+_MAX_POINTS = 20000
+
+
+def _plt() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _thin(df: pd.DataFrame) -> pd.DataFrame:
+    """Every k-th row so a plot has at most about 20000 points."""
+    k = max(1, len(df) // _MAX_POINTS)
+    return df.iloc[::k] if k > 1 else df
+
+
+def _safe(name: str) -> str:
+    return re.sub(r"[^A-Za-z0-9._-]+", "_", name) or "run"
+
+
+def _save(fig: Any, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    _plt().close(fig)
+    return path
+
+
+def plot_trajectory(r: RunMetrics, path: Path) -> Path | None:
+    """North-east map (thesis figs 4-13, 4-17): x = east (m), y = north (m), equal axes;
+    waypoints with watch circles, planned polyline dashed, truth track from /plant/state."""
+    inp = r.inputs
+    st = inp.get("/plant/state") if inp else None
+    if st is None:
+        return None
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 6))
+    s = _thin(st)
+    ax.plot(s["y_m"], s["x_m"], lw=1.4, label="truth track (/plant/state)")
+    ax.plot(st["y_m"].iloc[0], st["x_m"].iloc[0], "go", label="start")
+    wp = _mission_waypoints(inp) if inp is not None else None
+    if wp is not None and inp.get("/controller/guidance") is not None:
+        ax.plot(wp[:, 1], wp[:, 0], "k--", lw=0.8, label="planned path")
+        ax.plot(wp[:, 1], wp[:, 0], "rx", label="waypoints")
+        th = np.linspace(0, 2 * np.pi, 73)
+        for i, (x, y, rad) in enumerate(wp):  # one circle per waypoint
+            ax.plot(y + rad * np.sin(th), x + rad * np.cos(th), "r-", lw=0.6,
+                    label="watch circle" if i == 0 else None)
+    ax.set_xlabel("east y (m)")
+    ax.set_ylabel("north x (m)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title(f"{r.name}: trajectory")
+    return _save(fig, path)
+
+
+def plot_heading(r: RunMetrics, path: Path) -> Path | None:
+    """Heading psi (truth) and reference psi_ref (deg) against t (s) (figs 4-1, 4-4, 4-6,
+    4-8, 4-10)."""
+    inp = r.inputs
+    st = inp.get("/plant/state") if inp else None
+    cmd = inp.get("/controller/command") if inp else None
+    if st is None:
+        return None
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(8, 4))
+    s = _thin(st)
+    ax.plot(s.index, s["psi_rad"] * DEG, label="psi (truth)")
+    if cmd is not None:
+        c = _thin(cmd)
+        ax.plot(c.index, c["psi_ref_rad"] * DEG, "--", label="psi_ref (command)")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("heading (deg)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best")
+    ax.set_title(f"{r.name}: heading tracking")
+    return _save(fig, path)
+
+
+def plot_states(r: RunMetrics, path: Path) -> Path | None:
+    """Sway v (m/s), yaw rate r (deg/s) and heading psi (deg) against t (s) (fig 4-2)."""
+    inp = r.inputs
+    st = inp.get("/plant/state") if inp else None
+    if st is None:
+        return None
+    plt = _plt()
+    s = _thin(st)
+    fig, axs = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    axs[0].plot(s.index, s["v_mps"], label="v")
+    axs[0].set_ylabel("v (m/s)")
+    axs[1].plot(s.index, s["r_radps"] * DEG, label="r")
+    axs[1].set_ylabel("r (deg/s)")
+    axs[2].plot(s.index, s["psi_rad"] * DEG, label="psi")
+    axs[2].set_ylabel("psi (deg)")
+    axs[2].set_xlabel("t (s)")
+    for a in axs:
+        a.grid(True, alpha=0.3)
+        a.legend(loc="best", fontsize=8)
+    axs[0].set_title(f"{r.name}: states (/plant/state)")
+    return _save(fig, path)
+
+
+def plot_rudder(r: RunMetrics, path: Path) -> Path | None:
+    """Rudder parts from /controller/command (nominal, switching, total) and the actual
+    rudder from /plant/state, deg against t (s) (figs 4-3, 4-5, 4-7, 4-9, 4-11)."""
+    inp = r.inputs
+    cmd = inp.get("/controller/command") if inp else None
+    st = inp.get("/plant/state") if inp else None
+    if cmd is None and st is None:
+        return None
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(8, 4))
+    if cmd is not None:
+        c = _thin(cmd)
+        ax.plot(c.index, c["nominal_rad"] * DEG, label="nominal (linear) part")
+        ax.plot(c.index, c["switching_rad"] * DEG, label="switching part")
+        ax.plot(c.index, c["total_rad"] * DEG, lw=0.8, label="total command")
+    if st is not None:
+        s = _thin(st)
+        ax.plot(s.index, s["rudder_rad"] * DEG, "k", lw=0.8, label="actual rudder")
+    lim = r.values.get("rudder_limit_deg", math.nan)
+    if math.isfinite(lim):
+        ax.axhline(lim, color="r", ls=":", lw=0.8, label="rudder limit")
+        ax.axhline(-lim, color="r", ls=":", lw=0.8)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("rudder (deg)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title(f"{r.name}: rudder")
+    return _save(fig, path)
+
+
+def plot_modes(r: RunMetrics, path: Path) -> Path | None:
+    """Guidance mode (LOS/CTE/DONE), active waypoint and cross-track error (m) against
+    t (s) from /controller/guidance (figs 4-14..4-16, 4-18, 4-19)."""
+    inp = r.inputs
+    gd = inp.get("/controller/guidance") if inp else None
+    if gd is None:
+        return None
+    plt = _plt()
+    g = _thin(gd)
+    fig, axs = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    axs[0].step(g.index, g["mode"], where="post", label="mode")
+    axs[0].set_yticks([MODE_LOS, MODE_CTE, MODE_DONE], ["LOS", "CTE", "DONE"])
+    axs[0].set_ylabel("mode")
+    axs[1].step(g.index, g["wp_index"], where="post", label="active waypoint")
+    axs[1].set_ylabel("wp_index (-)")
+    axs[2].plot(g.index, g["xte_m"], label="xte (controller)")
+    axs[2].set_ylabel("cross-track error (m)")
+    axs[2].set_xlabel("t (s)")
+    for a in axs:
+        a.grid(True, alpha=0.3)
+        a.legend(loc="best", fontsize=8)
+    axs[0].set_title(f"{r.name}: LOS/CTE activity")
+    return _save(fig, path)
+
+
+def plot_estimation(r: RunMetrics, path: Path) -> Path | None:
+    """Estimation errors truth - estimate: psi - psi_hat (deg), v - v_hat (m/s),
+    r - r_hat (deg/s) against t (s) (fig 4-12)."""
+    from replay.metrics import match_times, wrap_rad
+
+    inp = r.inputs
+    est = inp.get("/controller/estimate") if inp else None
+    st = inp.get("/plant/state") if inp else None
+    if est is None or st is None:
+        return None
+    ie, js = match_times(est.index, st.index)
+    t = est.index.to_numpy(float)[ie]
+    ep = wrap_rad(st["psi_rad"].to_numpy(float)[js] - est["psi_hat_rad"].to_numpy(float)[ie])
+    ev = st["v_mps"].to_numpy(float)[js] - est["v_hat_mps"].to_numpy(float)[ie]
+    er = st["r_radps"].to_numpy(float)[js] - est["r_hat_radps"].to_numpy(float)[ie]
+    k = max(1, len(t) // _MAX_POINTS)
+    plt = _plt()
+    fig, axs = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    axs[0].plot(t[::k], ep[::k] * DEG, label="psi - psi_hat")
+    axs[0].set_ylabel("heading error (deg)")
+    axs[1].plot(t[::k], ev[::k], label="v - v_hat")
+    axs[1].set_ylabel("sway error (m/s)")
+    axs[2].plot(t[::k], er[::k] * DEG, label="r - r_hat")
+    axs[2].set_ylabel("yaw-rate error (deg/s)")
+    axs[2].set_xlabel("t (s)")
+    for a in axs:
+        a.grid(True, alpha=0.3)
+        a.legend(loc="best", fontsize=8)
+    axs[0].set_title(f"{r.name}: estimation error")
+    return _save(fig, path)
+
+
+_PLOTS = {
+    "trajectory": plot_trajectory, "heading": plot_heading, "states": plot_states,
+    "rudder": plot_rudder, "modes": plot_modes, "estimation": plot_estimation,
+}
+
+
+def _table(df: pd.DataFrame, units: dict[str, tuple[str, str]], key: str
+           ) -> tuple[list[str], list[list[str]]]:
+    cols = [c for c in df.columns if c in units or c == "kind"]
+    header = [key, *(f"{c} ({units[c][0]})" if c in units else c for c in cols)]
+    rows = []
+    for idx, row in df.iterrows():
+        cells = [str(idx)]
+        for c in cols:
+            v = row[c]
+            cells.append(str(v) if isinstance(v, str) else _fmt(float(v)))
+        rows.append(cells)
+    return header, rows
+
+
+def _blocks(results: Sequence[RunMetrics], out: Path) -> list[tuple[Any, ...]]:
+    figdir = out / "figures"
+    figdir.mkdir(parents=True, exist_ok=True)
+    labels = run_labels(results)
+    b: list[tuple[Any, ...]] = [("h1", "auvlog run report")]
+    b.append(("ul", [f"{lab}: {r.path} (scenario {r.info.get('scenario') or '-'}, mode "
+                     f"{r.info.get('mode') or '-'}, controller {r.info.get('controller') or '-'})"
+                     for lab, r in zip(labels, results, strict=True)]))
+    b.append(("p", "Metrics from plant.mcap and controller.mcap only; definitions in "
+                   "docs/metrics.md. Angles in degrees."
+                   + (" Columns 'd RUN' are RUN minus the first run." if len(results) > 1
+                      else "")))
+    b.append(("h2", "Metrics"))
+    header, rows, _ = metrics_rows(results)
+    b.append(("table", header, rows))
+    for lab, r in zip(labels, results, strict=True):
+        b.append(("h2", f"Run {lab}"))
+        if r.warnings:
+            b.append(("p", "Warnings:"))
+            b.append(("ul", list(r.warnings)))
+        for title, df, units, key in (
+            ("Heading per reference segment", r.segments, SEGMENT_METRICS, "segment"),
+            ("Cross-track per leg", r.legs, LEG_METRICS, "leg"),
+            ("Waypoints", r.waypoints, WAYPOINT_METRICS, "wp"),
+        ):
+            if df is not None and len(df):
+                b.append(("h3", title))
+                b.append(("table", *_table(df, units, key)))
+        for key, plot in _PLOTS.items():  # one iteration per figure
+            p = plot(r, figdir / f"{_safe(lab)}-{key}.png")
+            if p is not None:
+                title, figs = FIGURES[key]
+                b.append(("h3", f"{title} (thesis {figs})"))
+                b.append(("img", os.path.relpath(p, out), f"{lab}: {title}"))
+    return b
+
+
+def _markdown(blocks: list[tuple[Any, ...]]) -> str:
+    out = []
+    for blk in blocks:
+        kind = blk[0]
+        if kind in ("h1", "h2", "h3"):
+            out.append("#" * int(kind[1]) + " " + blk[1] + "\n")
+        elif kind == "p":
+            out.append(blk[1] + "\n")
+        elif kind == "ul":
+            out.append("\n".join(f"- {x}" for x in blk[1]) + "\n")
+        elif kind == "table":
+            out.append(markdown_table(blk[1], blk[2]))
+        elif kind == "img":
+            out.append(f"![{blk[2]}]({blk[1]})\n")
+    return "\n".join(out)
+
+
+def _html(blocks: list[tuple[Any, ...]]) -> str:
+    e = html.escape
+    body = []
+    for blk in blocks:
+        kind = blk[0]
+        if kind in ("h1", "h2", "h3"):
+            body.append(f"<{kind}>{e(blk[1])}</{kind}>")
+        elif kind == "p":
+            body.append(f"<p>{e(blk[1])}</p>")
+        elif kind == "ul":
+            body.append("<ul>" + "".join(f"<li>{e(x)}</li>" for x in blk[1]) + "</ul>")
+        elif kind == "table":
+            head = "".join(f"<th>{e(h)}</th>" for h in blk[1])
+            rows = "".join("<tr>" + "".join(
+                f"<td>{e(c)}</td>" for c in r) + "</tr>" for r in blk[2])
+            body.append(f"<table><thead><tr>{head}</tr></thead><tbody>{rows}</tbody></table>")
+        elif kind == "img":
+            body.append(f'<figure><img src="{e(blk[1])}" alt="{e(blk[2])}">'
+                        f"<figcaption>{e(blk[2])}</figcaption></figure>")
+    style = ("body{font-family:sans-serif;max-width:1100px;margin:2em auto}"
+             "table{border-collapse:collapse;font-size:13px;margin:1em 0}"
+             "td,th{border:1px solid #ccc;padding:2px 6px;text-align:right}"
+             "td:first-child,th:first-child{text-align:left}img{max-width:100%}")
+    return ("<!doctype html>\n<html><head><meta charset=\"utf-8\"><title>auvlog run report"
+            f"</title><style>{style}</style></head><body>\n" + "\n".join(body)
+            + "\n</body></html>\n")
+
+
+def write_report_for(results: Sequence[RunMetrics], out_dir: str | os.PathLike[str]) -> Path:
+    """Write ``report.md``, ``report.html`` and ``figures/*.png`` for computed metrics."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    blocks = _blocks(results, out)
+    md = out / "report.md"
+    md.write_text(_markdown(blocks))
+    md.with_suffix(".html").write_text(_html(blocks))
+    return md
+
+
+def write_report(run_dirs: Sequence[str | os.PathLike[str]] | str | os.PathLike[str],
+                 out_dir: str | os.PathLike[str]) -> Path:
+    """Compute the metrics of ``run_dirs`` and write the report; returns ``report.md``."""
+    if isinstance(run_dirs, str | os.PathLike):
+        run_dirs = [run_dirs]
+    return write_report_for([compute(d) for d in run_dirs], out_dir)
