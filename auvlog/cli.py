@@ -17,6 +17,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "auvlog.sil_cmd",
     "auvlog.inspect_cmd",
     "auvlog.metrics_cmd",
+    "auvlog.replay_cmd",
 )
 
 

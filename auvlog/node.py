@@ -35,6 +35,16 @@ def manifest_metadata(manifest: dict[str, Any]) -> dict[str, dict[str, str]]:
     }
 
 
+def _fresh(run_dir: Path, name: str) -> Path:
+    """``name.mcap``, or ``name-2.mcap``, ... for a restarted process: never overwrite."""
+    p = run_dir / f"{name}.mcap"
+    k = 2
+    while p.exists():
+        p = run_dir / f"{name}-{k}.mcap"
+        k += 1
+    return p
+
+
 class Stop(Exception):  # noqa: N818 (a control-flow signal, not an error)
     """SIGTERM/SIGINT arrived: finish the step, close the log, exit."""
 
@@ -70,8 +80,9 @@ class Node:
         flush_s = 0.5
         if manifest.get("mode") == "realtime":
             flush_s = min(0.5, 0.4 / float(manifest.get("speed", 1.0)))
+        self.log_path = _fresh(run_dir, name)
         self.log = (
-            McapLog(run_dir / f"{name}.mcap", self.run_epoch_ns, manifest_metadata(manifest),
+            McapLog(self.log_path, self.run_epoch_ns, manifest_metadata(manifest),
                     flush_interval_s=flush_s)
             if log_enabled
             else None

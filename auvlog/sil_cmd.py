@@ -41,6 +41,7 @@ def cmd_plant(args: argparse.Namespace) -> int:
 
     run_dir = Path(args.run)
     return plant.run(run_dir, _scenario_of_run(run_dir), peer=_peer(args.peer), port=args.port,
+                     host=args.host,
                      key=read_key(run_dir), mode=args.mode, speed=args.speed,
                      peer_timeout_s=args.peer_timeout, resend_s=args.resend,
                      progress=args.progress, log=not args.no_log)
@@ -51,7 +52,7 @@ def cmd_controller(args: argparse.Namespace) -> int:
     from sim import controller
 
     run_dir = Path(args.run)
-    return controller.run(run_dir, _scenario_of_run(run_dir), port=args.port,
+    return controller.run(run_dir, _scenario_of_run(run_dir), port=args.port, host=args.host,
                           key=read_key(run_dir), peer_timeout_s=args.peer_timeout,
                           log=not args.no_log, gcs=_peer(args.gcs) if args.gcs else None)
 
@@ -84,8 +85,9 @@ def cmd_sil(args: argparse.Namespace) -> int:
 
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--run", required=True, help="run folder (manifest.json, scenario.json)")
-    p.add_argument("--port", type=int, default=0, help="UDP port to bind on 127.0.0.1 "
-                   "(default 0: ephemeral)")
+    p.add_argument("--host", default="127.0.0.1", help="address to bind (default loopback; "
+                   "another address with signing off prints a warning)")
+    p.add_argument("--port", type=int, default=0, help="UDP port to bind (default 0: ephemeral)")
     p.add_argument("--peer-timeout", type=float, default=5.0, metavar="S",
                    help="fail safe after S s of wall time without a packet from the peer")
     p.add_argument("--no-log", action="store_true", help="write no MCAP (benchmarks only)")

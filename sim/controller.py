@@ -187,15 +187,15 @@ class ControllerProcess:
 
     def on_sensors(self, p: SensorPacket) -> None:
         node = self.node
+        if not self.valid(p):
+            node.rejected_values += 1
+            return
         if p.step == self.last_step and self.last_reply:
             node.link.send(self.last_reply, peer=self.plant_peer)  # repeat: same command
             node.resent += 1
             return
         if p.step < self.last_step or self.ap is None:
             return  # stale (reordered or replayed bundle), or no mission yet
-        if not self.valid(p):
-            node.rejected_values += 1
-            return
         node.t_sim_s = p.t_s
         c = self.ap.step(p)
         self.log_step(p, c)
@@ -281,9 +281,11 @@ class ControllerProcess:
 
 
 def run(run_dir: Path, sc: Scenario, *, port: int, key: bytes | None, peer_timeout_s: float,
+        host: str = "127.0.0.1",
         log: bool = True, gcs: tuple[str, int] | None = None) -> int:
     """The controller process body; returns its exit code."""
-    node = Node("controller", run_dir, port=port, peer=None, key=key, system_id=VEHICLE_SYSID,
+    node = Node("controller", run_dir, host=host, port=port, peer=None, key=key,
+                system_id=VEHICLE_SYSID,
                 component_id=CONTROLLER_COMPID, mav_type=mavlink2.MAV_TYPE_SUBMARINE,
                 log_enabled=log, faults=sc.faults.get("to_plant"))
     print(f"READY {node.link.address[0]}:{node.link.address[1]}", flush=True)

@@ -118,17 +118,10 @@ class Progress:
 
 
 def supervise(plant: Side, ctl: Side, peer_timeout_s: float) -> tuple[int, int]:
-    """Wait for both sides; if the controller dies first, stop the plant once it has
-    noticed (its fail safe is logged), so a real-time run does not go on unattended."""
-    while plant.proc.poll() is None:
-        if ctl.proc.poll() is not None and ctl.proc.returncode != 0:
-            try:
-                plant.proc.wait(peer_timeout_s + 1.0)
-            except subprocess.TimeoutExpired:
-                plant.signal(signal.SIGINT)
-            break
-        time.sleep(0.05)
-    code_plant = plant.wait(30)
+    """Wait for both sides. A plant whose controller died fails safe on its own (stops in
+    lockstep; in real time centres the rudder, follows a restarted controller, and gives
+    up after ``abort_after_s``), so the launcher only waits."""
+    code_plant = plant.proc.wait()
     # The plant tells the controller it is done; give it time to close its log.
     return code_plant, ctl.wait(peer_timeout_s + 10)
 

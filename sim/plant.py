@@ -44,6 +44,8 @@ class PlantProcess:
                  peer_timeout_s: float, resend_s: float, progress: bool) -> None:
         self.sc, self.node, self.mode, self.speed = sc, node, mode, speed
         self.peer_timeout_s, self.resend_s = peer_timeout_s, resend_s
+        #: Real time: give up after this long without the controller (wall s).
+        self.abort_after_s = max(10.0, 5.0 * peer_timeout_s)
         self.veh = Vehicle(sc)
         self.progress = progress
         self._state = pb.PlantState(u0_mps=self.veh.plant.model.u0)
@@ -96,13 +98,15 @@ class PlantProcess:
     def _actuator_for(self, msgs, t_ms: int) -> float | None:
         """controls[0] of the HIL_ACTUATOR_CONTROLS answering t_ms, if valid."""
         for msg in msgs:
-            if msg.get_type() != "HIL_ACTUATOR_CONTROLS" or msg.time_usec != t_ms * 1000:
+            if msg.get_type() != "HIL_ACTUATOR_CONTROLS":
                 continue
             if (msg.get_srcSystem(), msg.get_srcComponent()) != CONTROLLER_IDS:
                 continue
             c = msg.controls[0]
             if not math.isfinite(c) or abs(c) > 1e3:
-                self.node.rejected_values += 1
+                self.node.rejected_values += 1  # whatever step it claims to answer
+                continue
+            if msg.time_usec != t_ms * 1000:
                 continue
             if msg.flags & FLAG_MISSION_COMPLETE:
                 self.complete = True
@@ -172,7 +176,10 @@ class PlantProcess:
                         step=t_ms // veh.dt_ms, latency_s=lat))
             for k in [k for k in sent_at if k < veh.t_ms - 5000]:
                 del sent_at[k]  # answers older than 5 s of sim are not waited for
-            silent = node.hb.peer_silent_for(time.monotonic()) > self.peer_timeout_s
+            silence = node.hb.peer_silent_for(time.monotonic())
+            if silence > self.abort_after_s:
+                raise PeerLost()
+            silent = silence > self.peer_timeout_s
             if silent and not centred:
                 node.event("controller lost: rudder centred (fail safe)", "warning")
                 centred = True
@@ -197,10 +204,12 @@ class PlantProcess:
 
 
 def run(run_dir: Path, sc: Scenario, *, peer: tuple[str, int], port: int, key: bytes | None,
+        host: str = "127.0.0.1",
         mode: str, speed: float, peer_timeout_s: float, resend_s: float,
         progress: bool, log: bool = True) -> int:
     """The plant process body; returns its exit code."""
-    node = Node("plant", run_dir, port=port, peer=peer, key=key, system_id=VEHICLE_SYSID,
+    node = Node("plant", run_dir, host=host, port=port, peer=peer, key=key,
+                system_id=VEHICLE_SYSID,
                 component_id=PLANT_COMPID, mav_type=mavlink2.MAV_TYPE_SUBMARINE,
                 log_enabled=log, faults=sc.faults.get("to_controller"))
     print(f"READY {node.link.address[0]}:{node.link.address[1]}", flush=True)
@@ -216,8 +225,9 @@ def run(run_dir: Path, sc: Scenario, *, peer: tuple[str, int], port: int, key: b
         p.finish()
     except PeerLost:
         status, code = "peer lost", EXIT_PEER_LOST
-        node.event(f"controller lost: no answer for {p.peer_timeout_s:.1f} s at t = "
-                   f"{node.t_sim_s:.2f} s; stopping (lockstep)", "error")
+        waited = p.peer_timeout_s if mode == "lockstep" else p.abort_after_s
+        node.event(f"controller lost: no answer for {waited:.1f} s at t = "
+                   f"{node.t_sim_s:.2f} s; stopping ({mode})", "error")
     except Stop:
         status, code = "stopped", EXIT_STOPPED
         node.event(f"stopped by signal at t = {node.t_sim_s:.2f} s", "warning")

@@ -1,0 +1,155 @@
+"""The default Rerun blueprint of a replay: a map, the thesis' time series and the event log.
+
+Layout (left to right): the map of each run (side by side for several runs) above the event
+log; a grid of time series on the right, two columns. A time series panel shows up only
+when some run has data for it (heading scenarios have no guidance panels, only observer
+runs have the estimation error, the latency panel needs a realtime run or measured link
+latency). With several runs each time series panel overlays the runs (one colour shade per
+run) so nominal vs perturbed, or SMC vs observer-SMC, compare on one plot.
+
+Each panel mirrors a figure of the thesis (chapter 4):
+
+==================  ==================================================  =============
+panel key           shows                                               thesis figure
+==================  ==================================================  =============
+``map``             track, waypoints + watch circles, trajectory by     4-13, 4-17
+                    LOS/CTE mode, vehicle arrow, active waypoint,
+                    ocean current (m; x = east, y = north up)
+``heading``         heading psi and its command (deg)                   4-1, 4-4, 4-14
+``sway``            sway velocity v (m/s)                               4-2, 4-14
+``yaw_rate``        yaw rate r (deg/s)                                  4-2, 4-14
+``rudder_parts``    rudder total = linear (nominal) + switching (deg)   4-3
+``rudder``          rudder actual vs commanded, +/- limit (deg)         4-3, 4-19
+``sigma``           sliding surface sigma (rad/s)                       4-3, 4-15
+``xte``             cross-track error (m)                               4-15, 4-18
+``mode``            guidance mode (2 LOS, 3 CTE, 4 DONE)                4-15, 4-18
+``waypoint``        index of the active target waypoint                 4-17
+``observer``        estimation error psi - psi_hat (deg)                4-12
+``latency``         loop / link latency (ms)                            -
+``loss``            lost and dropped MAVLink packets (count)            -
+``events``          text log of both processes' events                  -
+==================  ==================================================  =============
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import rerun as rr
+import rerun.blueprint as rrb
+
+__all__ = ["MAP", "TIME_SERIES", "MapBounds", "RunPanels", "build_blueprint"]
+
+MAP = "map"
+EVENTS = "events"
+
+
+@dataclass(frozen=True)
+class Series:
+    """A time series panel: title (with units and thesis figure) and y range hint."""
+
+    key: str
+    title: str
+    y_range: tuple[float, float] | None = None
+
+
+TIME_SERIES: tuple[Series, ...] = (
+    Series("heading", "Heading psi vs command [deg] (fig 4-1/4-4/4-14)"),
+    Series("rudder_parts", "Rudder: total = linear + switching [deg] (fig 4-3)"),
+    Series("sway", "Sway velocity v [m/s] (fig 4-2/4-14)"),
+    Series("yaw_rate", "Yaw rate r [deg/s] (fig 4-2/4-14)"),
+    Series("rudder", "Rudder actual vs commanded, limit [deg] (fig 4-19)"),
+    Series("sigma", "Sliding surface sigma [rad/s] (fig 4-3/4-15)"),
+    Series("xte", "Cross-track error [m] (fig 4-15/4-18)"),
+    Series("mode", "Guidance mode 2=LOS 3=CTE 4=DONE (fig 4-15/4-18)", (0.5, 4.5)),
+    Series("waypoint", "Active waypoint index (fig 4-17)"),
+    Series("observer", "Observer error psi - psi_hat [deg] (fig 4-12)"),
+    Series("latency", "Link latency [ms]"),
+    Series("loss", "Link loss: lost / dropped packets [count]"),
+)
+
+
+@dataclass(frozen=True)
+class MapBounds:
+    """Visible map range in view coordinates (x = east m, y = -north m)."""
+
+    x_range: tuple[float, float]
+    y_range: tuple[float, float]
+
+
+@dataclass
+class RunPanels:
+    """What one run contributes: its entity root and, per panel key, its entity paths."""
+
+    label: str
+    root: str
+    panels: dict[str, list[str]] = field(default_factory=dict)
+    map_bounds: MapBounds | None = None
+
+
+def _map_view(run: RunPanels, multi: bool) -> rrb.Spatial2DView:
+    """Map of one run (figs 4-13, 4-17): north up, east right, equal axes in metres."""
+    bounds = None
+    if run.map_bounds is not None:
+        bounds = rrb.VisualBounds2D(x_range=run.map_bounds.x_range,
+                                    y_range=run.map_bounds.y_range)
+    what = "Map [m], east right, north up"
+    if run.panels.get("mode"):
+        what += "; trajectory: orange LOS, blue CTE"
+    name = f"{run.label}: {what}" if multi else what
+    return rrb.Spatial2DView(origin=f"{run.root}/{MAP}", name=name, visual_bounds=bounds,
+                             background=[20, 24, 32])
+
+
+def _series_view(s: Series, paths: list[str]) -> rrb.TimeSeriesView:
+    axis = rrb.ScalarAxis(range=s.y_range) if s.y_range else None
+    whole_run = rrb.TimeAxis(
+        view_range=rr.TimeRange(start=rrb.TimeRangeBoundary.infinite(),
+                                end=rrb.TimeRangeBoundary.infinite()),
+        link="Independent",
+    )
+    return rrb.TimeSeriesView(
+        origin="/", contents=paths, name=s.title, axis_x=whole_run, axis_y=axis,
+        plot_legend=rrb.PlotLegend(corner="RightBottom", visible=True),
+    )
+
+
+def panel_keys(runs: Sequence[RunPanels]) -> list[str]:
+    """Time series panel keys shown for these runs, in layout order."""
+    have = {k for r in runs for k, v in r.panels.items() if v}
+    return [s.key for s in TIME_SERIES if s.key in have]
+
+
+def build_blueprint(runs: Sequence[RunPanels]) -> rrb.Blueprint:
+    """The default blueprint for one run, or several side by side."""
+    multi = len(runs) > 1
+    maps = [_map_view(r, multi) for r in runs if r.panels.get(MAP)]
+    series = [
+        _series_view(s, [p for r in runs for p in r.panels.get(s.key, [])])
+        for s in TIME_SERIES if s.key in panel_keys(runs)
+    ]
+    event_paths = [f"{r.root}/{EVENTS}/**" for r in runs if r.panels.get(EVENTS)]
+    left: list[rrb.Container | rrb.View] = []
+    if maps:
+        left.append(maps[0] if len(maps) == 1 else rrb.Horizontal(*maps))
+    if event_paths:
+        left.append(rrb.TextLogView(origin="/", contents=event_paths, name="Events"))
+    columns: list[rrb.Container | rrb.View] = []
+    if left:
+        shares = [3.0, 1.0] if len(left) == 2 else [1.0]
+        columns.append(rrb.Vertical(*left, row_shares=shares))
+    if series:
+        columns.append(rrb.Grid(*series, grid_columns=2))
+    if not columns:  # nothing known: let the viewer pick
+        return rrb.Blueprint(auto_layout=True, auto_views=True)
+    shares = [2.0, 3.0] if len(columns) == 2 else [1.0]
+    if multi and len(maps) > 1 and len(columns) == 2:
+        shares = [1.0 * len(maps), 3.0]
+    return rrb.Blueprint(
+        rrb.Horizontal(*columns, column_shares=shares),
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(state="collapsed", timeline="sim_time", play_state="paused"),
+        auto_layout=False, auto_views=False,
+    )

@@ -1,0 +1,185 @@
+"""``auvlog replay``: real SIL runs replayed to .rrd files, checked with the ``rerun`` CLI.
+
+No mocks: the runs come from the ``sil_run`` fixture (the real plant/controller pair over
+UDP), the replay runs as a subprocess like a user runs it, and the .rrd files are checked
+with ``rerun rrd verify`` and ``rerun rrd print``.
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+import sys
+from collections import Counter
+from pathlib import Path
+
+import pytest
+
+from auvlog.mcaplog import read_run
+from replay.blueprint import panel_keys
+
+RECT = "fig4-17-waypoints-rectangle"
+OBS = "fig4-12-observer-estimation-error"
+
+# Until the lead adds auvlog.replay_cmd to COMMAND_MODULES, add it for the subprocess.
+_MAIN = (
+    "import sys, auvlog.cli as c\n"
+    "m = 'auvlog.replay_cmd'\n"
+    "c.COMMAND_MODULES = c.COMMAND_MODULES if m in c.COMMAND_MODULES "
+    "else (*c.COMMAND_MODULES, m)\n"
+    "sys.exit(c.main(sys.argv[1:]))\n"
+)
+
+
+def auvlog_replay(*args: str | Path) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-c", _MAIN, "replay", *map(str, args)],
+                          capture_output=True, text=True, timeout=180)
+
+
+def rerun_cli() -> str:
+    exe = Path(sys.executable).parent / "rerun"
+    return str(exe) if exe.exists() else "rerun"
+
+
+def rrd_rows(rrd: Path) -> Counter:
+    """Rows per (entity path, first data column) from ``rerun rrd print``."""
+    p = subprocess.run([rerun_cli(), "rrd", "print", str(rrd)], capture_output=True,
+                       text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    rows: Counter = Counter()
+    pat = re.compile(r"^Chunk\(\S+\) with (\d+) rows \([^)]*\) - (\S+) - "
+                     r"data columns: \[([^\s\]]+)")
+    for line in p.stdout.splitlines():
+        m = pat.match(line)
+        if m:
+            rows[(m.group(2), m.group(3))] += int(m.group(1))
+    return rows
+
+
+def verify(rrd: Path) -> None:
+    p = subprocess.run([rerun_cli(), "rrd", "verify", str(rrd)], capture_output=True,
+                       text=True, timeout=120)
+    assert p.returncode == 0, p.stdout + p.stderr
+
+
+@pytest.fixture(scope="module")
+def rect(sil_run, tmp_path_factory) -> Path:
+    """A copy of the rectangle run (so replay.rrd lands in our own folder)."""
+    dst = tmp_path_factory.mktemp("replay") / "rect"
+    src = sil_run(RECT)
+    dst.mkdir()
+    for f in ("plant.mcap", "controller.mcap", "manifest.json", "scenario.json"):
+        shutil.copy(src / f, dst / f)
+    return dst
+
+
+@pytest.fixture(scope="module")
+def rect_replayed(rect) -> tuple[Path, subprocess.CompletedProcess]:
+    p = auvlog_replay(rect)
+    return rect / "replay.rrd", p
+
+
+def test_replay_writes_a_valid_rrd_and_prints_how_to_open_it(rect_replayed):
+    rrd, p = rect_replayed
+    assert p.returncode == 0, p.stderr
+    assert rrd.is_file() and rrd.stat().st_size > 0
+    assert f"rerun {rrd}" in p.stdout
+    assert p.stderr == ""  # short replay: no progress, no warnings
+    verify(rrd)
+
+
+def test_rrd_has_one_sample_per_step_and_every_event(rect_replayed, rect):
+    rrd, _ = rect_replayed
+    data = read_run(rect)
+    rows = rrd_rows(rrd)
+    root = "/runs/rect"
+    n_plant = len(data["/plant/state"])
+    n_ctl = len(data["/controller/command"])
+    assert rows[(f"{root}/heading/psi_deg", "Scalars:scalars")] == n_plant
+    assert rows[(f"{root}/heading/psi_cmd_deg", "Scalars:scalars")] == n_ctl
+    assert rows[(f"{root}/rudder_parts/switching_deg", "Scalars:scalars")] == n_ctl
+    assert rows[(f"{root}/xte/xte_m", "Scalars:scalars")] == len(data["/controller/guidance"])
+    assert rows[(f"{root}/map/vehicle", "Arrows2D:origins")] == n_plant
+    n_events = len(data["/controller/events"])
+    assert n_events >= 5
+    assert rows[(f"{root}/events/controller", "TextLog:level")] == n_events
+    assert rows[(f"{root}/events/plant", "TextLog:level")] == len(data["/plant/events"])
+    # static map furniture: waypoints, watch circles, track, mode-coloured trajectory
+    for leaf in ("waypoints", "watch_circles", "track", "trajectory"):
+        assert any(k[0] == f"{root}/map/{leaf}" for k in rows), leaf
+    # the bulk data went in as a few big chunks, not one chunk per sample
+    chunks = subprocess.run([rerun_cli(), "rrd", "stats", str(rrd)], capture_output=True,
+                            text=True, timeout=120)
+    assert chunks.returncode == 0
+    m = re.search(r"num_chunks = ([\d ]+)", chunks.stdout)
+    assert m and int(m.group(1).replace(" ", "")) < 400
+    assert f"{root}/heading/psi_deg" in chunks.stdout
+
+
+def test_two_runs_side_by_side(rect, sil_run, tmp_path):
+    from replay.rerun_export import replay
+
+    obs = sil_run(OBS)
+    out = tmp_path / "both.rrd"
+    res = replay([rect, obs], rrd=out)
+    verify(out)
+    labels = [r.label for r in res.runs]
+    assert labels == ["rect", "run"]
+    rows = rrd_rows(out)
+    n_obs = len(read_run(obs)["/plant/state"])
+    assert rows[("/runs/run/heading/psi_deg", "Scalars:scalars")] == n_obs
+    assert rows[("/runs/rect/heading/psi_deg", "Scalars:scalars")] > n_obs
+    assert rows[("/runs/run/observer/psi_err_deg", "Scalars:scalars")] > 0
+    # panels only where there is data: guidance only for the waypoint run, observer only
+    # for the observer run
+    rect_p, obs_p = (panel_keys([r]) for r in res.runs)
+    assert {"xte", "mode"} <= set(rect_p) and "observer" not in rect_p
+    assert "observer" in obs_p and "xte" not in obs_p and "mode" not in obs_p
+    assert not any(e.startswith("/runs/run/map/waypoints") for e, _ in rows)
+
+
+def test_same_folder_names_get_scenario_labels(sil_run):
+    from replay.rerun_export import run_labels
+
+    paths = [Path("/a/run"), Path("/b/run")]
+    assert run_labels(paths, [RECT, OBS]) == [RECT, OBS]
+    assert run_labels(paths, [RECT, RECT]) == ["run", "run_2"]
+
+
+@pytest.mark.parametrize("case", ["missing-folder", "missing-file", "empty", "random", "text"])
+def test_bad_runs_exit_2_with_one_line(case, rect, tmp_path):
+    run = tmp_path / "bad"
+    if case != "missing-folder":
+        run.mkdir()
+        shutil.copy(rect / "controller.mcap", run / "controller.mcap")
+        if case == "empty":
+            (run / "plant.mcap").write_bytes(b"")
+        elif case == "random":
+            (run / "plant.mcap").write_bytes(bytes(range(256)) * 40)
+        elif case == "text":
+            (run / "plant.mcap").write_text("not an mcap file\n")
+    p = auvlog_replay(run)
+    assert p.returncode == 2, p.stderr
+    assert p.stderr.count("\n") == 1 and p.stderr.startswith("auvlog replay: error: "), p.stderr
+    assert "Traceback" not in p.stderr
+    assert not (run / "replay.rrd").exists()
+
+
+def test_truncated_plant_file_replays_with_a_warning(rect, tmp_path):
+    run = tmp_path / "cut"
+    run.mkdir()
+    for f in ("controller.mcap", "manifest.json"):
+        shutil.copy(rect / f, run / f)
+    raw = (rect / "plant.mcap").read_bytes()
+    (run / "plant.mcap").write_bytes(raw[: int(len(raw) * 0.6)])
+    p = auvlog_replay(run, "--rrd", tmp_path / "cut.rrd")
+    assert p.returncode == 0, p.stderr
+    warn = [ln for ln in p.stderr.splitlines() if "warning" in ln]
+    assert len(warn) == 1 and "plant.mcap" in warn[0] and "recovered" in warn[0]
+    verify(tmp_path / "cut.rrd")
+    rows = rrd_rows(tmp_path / "cut.rrd")
+    n_full = len(read_run(rect)["/plant/state"])
+    n_cut = rows[("/runs/cut/heading/psi_deg", "Scalars:scalars")]
+    assert 0.4 * n_full < n_cut < 0.7 * n_full
+    assert rows[("/runs/cut/events/replay", "TextLog:level")] == 1
