@@ -4,7 +4,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: venv run test lint clean bench
+.PHONY: venv run test lint clean bench reliability-doc
 
 $(STAMP): pyproject.toml
 	@command -v $(PY) >/dev/null || { echo "error: $(PY) not found (need Python >= 3.11; set PY=...)"; exit 2; }
@@ -31,3 +31,11 @@ bench: $(STAMP)
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache
+
+# docs/reliability.md from the numbers the reliability tests measure
+reliability-doc: $(STAMP)
+	rm -f .reliability.jsonl
+	AUVLOG_RECORD=$(CURDIR)/.reliability.jsonl $(BIN)/python -m pytest -q \
+	  tests/test_reliability.py tests/test_sil.py -k "reliability or kill or loss or fuzz or attacker or restarted"
+	$(BIN)/python bench/reliability_doc.py .reliability.jsonl > docs/reliability.md
+	rm -f .reliability.jsonl

@@ -18,6 +18,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "auvlog.inspect_cmd",
     "auvlog.metrics_cmd",
     "auvlog.replay_cmd",
+    "auvlog.demo_cmd",
 )
 
 

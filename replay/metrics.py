@@ -251,8 +251,9 @@ class MetricOptions:
     """saturated: |rudder| >= limit - sat_tol_deg (deg)."""
     rate_tol_deg_s: float = 0.01
     """rate-limited: |rudder rate| >= rate limit - rate_tol_deg_s (deg/s)."""
-    chatter_eps_deg: float = 1e-6
-    """rudder increments smaller than this (deg) have no sign (a held rudder)."""
+    chatter_rate_deg_s: float = 0.1
+    """rudder rates below this (deg/s) have no sign: a held rudder, or the ~1e-3 deg
+    wobble that float32 positions on the wire cause, is not chattering."""
     observer_band_deg: float = 0.01
     """observer converged once |psi - psi_hat| stays within this (deg)."""
     match_tol_s: float = 1e-6
@@ -750,8 +751,8 @@ def rudder_metrics(
     """Rudder usage (``rudder_*``) from the actual rudder ``/plant/state rudder_rad`` and
     the parts of ``/controller/command`` (nominal = linear/equivalent, switching).
 
-    Rate = diff(delta) / diff(t); chattering = sign changes of the rate (increments below
-    ``chatter_eps_deg`` carry no sign) per minute of the span; saturation / rate-limit
+    Rate = diff(delta) / diff(t); chattering = sign changes of the rate (rates below
+    ``chatter_rate_deg_s`` carry no sign) per minute of the span; saturation / rate-limit
     fractions are 0 without a limit.
     """
     t = state.index.to_numpy(float)
@@ -771,7 +772,7 @@ def rudder_metrics(
     vals["rudder_rate_lim_frac"] = (float(np.mean(np.abs(rate) >= rl - opts.rate_tol_deg_s))
                                     if math.isfinite(rl) and len(rate) else 0.0)
     vals["rudder_tv_deg"] = float(np.sum(np.abs(dd))) if len(dd) else 0.0
-    s = np.sign(dd[np.abs(dd) > opts.chatter_eps_deg])
+    s = np.sign(rate[np.abs(rate) > opts.chatter_rate_deg_s])
     changes = int(np.count_nonzero(s[1:] != s[:-1])) if len(s) > 1 else 0
     span = float(t[-1] - t[0]) if len(t) > 1 else 0.0
     vals["rudder_chatter_per_min"] = changes / (span / 60.0) if span > 0 else math.nan

@@ -50,3 +50,24 @@ def sil_run(tmp_path_factory):
         return cache[key]
 
     return make
+
+
+@pytest.fixture
+def record(request):
+    """``record(key, value)``: a measured number for docs/reliability.md.
+
+    Appended as JSON lines to $AUVLOG_RECORD when set (``make reliability-doc`` sets it
+    and renders the file); a no-op otherwise.
+    """
+    import json
+    import os
+
+    path = os.environ.get("AUVLOG_RECORD")
+
+    def rec(key: str, value) -> None:
+        if path:
+            with open(path, "a") as f:
+                f.write(json.dumps({"test": request.node.name, "key": key,
+                                    "value": value}) + "\n")
+
+    return rec

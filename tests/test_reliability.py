@@ -120,27 +120,33 @@ def _ports(run_dir: Path, timeout_s: float = 30) -> dict[str, int]:
     raise AssertionError("no ports in the manifest")
 
 
-def _same_trajectory(run_dir: Path, name: str) -> None:
+def _same_trajectory(run_dir: Path, name: str) -> dict[str, float]:
+    """Max heading (rad) and position (m) differences from the undisturbed run."""
     st = read_run(run_dir).topics["/plant/state"]
     f = cached_run(name).frame
     assert len(st) == len(f) + 1
-    assert np.abs(st.psi_rad.to_numpy()[:-1] - f.psi_rad.to_numpy()).max() < 1e-9
-    assert np.hypot(st.x_m.to_numpy()[:-1] - f.x_m.to_numpy(),
-                    st.y_m.to_numpy()[:-1] - f.y_m.to_numpy()).max() < 1e-6
+    dpsi = float(np.abs(st.psi_rad.to_numpy()[:-1] - f.psi_rad.to_numpy()).max())
+    dpos = float(np.hypot(st.x_m.to_numpy()[:-1] - f.x_m.to_numpy(),
+                          st.y_m.to_numpy()[:-1] - f.y_m.to_numpy()).max())
+    assert dpsi < 1e-9 and dpos < 1e-6
+    return {"steps": len(f), "max_dpsi_rad": dpsi, "max_dpos_m": dpos}
 
 
-def test_lockstep_with_10_percent_loss_and_duplication_gives_the_same_trajectory(tmp_path):
+def test_lockstep_with_10_percent_loss_and_duplication_gives_the_same_trajectory(tmp_path,
+                                                                               record):
     name = "fig4-13-waypoints-offset"
     p, out = _sil(tmp_path, name, "--fault", "both:loss=0.1,duplicate=0.1,seed=9",
                   "--resend", "0.005")
     _, err = p.communicate(timeout=300)
     assert p.returncode == 0, err
-    _same_trajectory(out, name)
+    record("trajectory", _same_trajectory(out, name))
     end = read_file(out / "plant.mcap").metadata["auvlog.plant.end"]
     injected = json.loads(end["faults_injected"])
     assert injected["lost"] > 0.08 * injected["submitted"]
     assert injected["duplicated"] > 0.08 * injected["submitted"]
     assert json.loads(end["link_stats"])["resent"] > 0
+    record("plant_faults_injected", injected)
+    record("plant_resent", json.loads(end["link_stats"])["resent"])
 
 
 def _garbage(rng: random.Random, valid: list[bytes]) -> bytes:
@@ -181,7 +187,7 @@ def _hostile_packets(rng: random.Random) -> list[bytes]:
     return out
 
 
-def test_fuzz_10000_datagrams_to_each_process_changes_nothing(tmp_path):
+def test_fuzz_10000_datagrams_to_each_process_changes_nothing(tmp_path, record):
     name = "fig4-17-waypoints-rectangle"
     rng = random.Random(7)
     valid = _hostile_packets(rng)
@@ -207,7 +213,8 @@ def test_fuzz_10000_datagrams_to_each_process_changes_nothing(tmp_path):
         p.kill()
     assert min(sent.values()) >= 10000, sent
     assert p.returncode == 0, err
-    _same_trajectory(out, name)
+    record("trajectory", _same_trajectory(out, name))
+    record("sent", sent)
     for side in ("plant", "controller"):
         stats = json.loads(read_file(out / f"{side}.mcap").metadata[f"auvlog.{side}.end"]
                            ["link_stats"])
@@ -216,9 +223,11 @@ def test_fuzz_10000_datagrams_to_each_process_changes_nothing(tmp_path):
         assert stats["oversize"] > 0 and stats["bad_crc"] > 0 and stats["rejected_values"] > 0
         # most of what was sent is counted (the kernel may drop some under load)
         assert rejected > 0.5 * sent[side], (side, stats)
+        record(f"{side}_rejected", {k: stats[k] for k in (
+            "bad_crc", "parse_errors", "unknown_msgid", "oversize", "rejected_values")})
 
 
-def test_attacker_with_forged_and_replayed_packets_changes_nothing(tmp_path):
+def test_attacker_with_forged_and_replayed_packets_changes_nothing(tmp_path, record):
     name = "fig4-17-waypoints-rectangle"
     p, out = _sil(tmp_path, name)  # signing on (default)
     ports = _ports(out)
@@ -273,14 +282,17 @@ def test_attacker_with_forged_and_replayed_packets_changes_nothing(tmp_path):
         p.kill()
     assert p.returncode == 0, err
     assert counts["forged"] > 1000 and counts["replayed"] > 100, counts
-    _same_trajectory(out, name)
+    record("trajectory", _same_trajectory(out, name))
+    record("sent", counts)
     stats = json.loads(read_file(out / "plant.mcap").metadata["auvlog.plant.end"]["link_stats"])
     assert stats["unsigned_rejected"] > 500
     assert stats["bad_signature"] > 500
     assert stats["replayed"] > 100
+    record("plant_rejected", {k: stats[k] for k in ("unsigned_rejected", "bad_signature",
+                                                     "replayed")})
 
 
-def test_realtime_with_20_percent_loss_and_50_ms_delay_still_completes(tmp_path):
+def test_realtime_with_20_percent_loss_and_50_ms_delay_still_completes(tmp_path, record):
     p, out = _sil(tmp_path, "fig4-17-waypoints-rectangle-realtime",
                   "--fault", "both:loss=0.2,delay_s=0.05,seed=3")
     _, err = p.communicate(timeout=300)
@@ -293,9 +305,13 @@ def test_realtime_with_20_percent_loss_and_50_ms_delay_still_completes(tmp_path)
     assert m["link_lost_to_controller"] > 0.15 * m["link_plant_tx_packets"]
     assert m["link_lost_to_plant"] > 0.15 * m["link_controller_tx_packets"]
     assert 100.0 <= m["latency_p50_ms"] < 200.0
+    record("metrics", {k: m[k] for k in (
+        "wp_reached", "wp_targets", "mission_time_s", "xte_rms_m", "link_plant_tx_packets",
+        "link_lost_to_controller", "link_controller_tx_packets", "link_lost_to_plant",
+        "latency_p50_ms", "latency_p99_ms", "latency_max_ms")})
 
 
-def test_restarted_controller_picks_the_link_up_again(tmp_path):
+def test_restarted_controller_picks_the_link_up_again(tmp_path, record):
     p, out = _sil(tmp_path, "fig4-04-varying-heading", "--mode", "realtime", "--speed", "5",
                   "--peer-timeout", "1")
     ports = _ports(out)
@@ -325,6 +341,8 @@ def test_restarted_controller_picks_the_link_up_again(tmp_path):
     assert second.complete and len(second.topics["/controller/command"]) > 1000
     st = plant.topics["/plant/state"]
     assert abs(math.degrees(st.psi_rad.iloc[-1])) < 0.5  # the reference ends at 0 deg
+    record("plant_events", events)
+    record("final_heading_deg", math.degrees(st.psi_rad.iloc[-1]))
 
 
 def test_non_loopback_bind_without_signing_warns(tmp_path):

@@ -108,8 +108,11 @@ def test_heartbeats_both_ways(sil_run):
         parser = mav.MAVLink(None)
         hb = [w for d, w in zip(tx.data, tx.wall_time_ns, strict=True)
               for m in parser.parse_buffer(d) or [] if m.get_type() == "HEARTBEAT"]
-        span_s = (tx.wall_time_ns.iloc[-1] - tx.wall_time_ns.iloc[0]) / 1e9
-        assert len(hb) >= span_s - 1 and len(hb) <= span_s + 5
+        gaps = np.diff(np.array(hb)) / 1e9
+        # 1 Hz of wall time all through the run (the plant's last three are its POWEROFF)
+        assert len(hb) > 10
+        assert gaps.max() <= 1.5
+        assert np.median(gaps) == pytest.approx(1.0, abs=0.05)
 
 
 def test_realtime_rectangle_reaches_every_waypoint_and_measures_latency(sil_run):
@@ -177,7 +180,7 @@ def test_ctrl_c_is_forwarded_and_both_logs_close_cleanly(tmp_path: Path):
 @pytest.mark.filterwarnings("ignore::auvlog.mcaplog.McapRecoveryWarning")
 @pytest.mark.parametrize("victim", ["controller", "plant"])
 def test_kill_9_in_realtime_loses_under_a_second_and_the_other_log_is_complete(
-        tmp_path: Path, victim: str):
+        tmp_path: Path, victim: str, record):
     other = "plant" if victim == "controller" else "controller"
     p, out = _start_sil(tmp_path, "fig4-17-waypoints-rectangle", "--mode", "realtime",
                         "--speed", "2")
@@ -197,13 +200,15 @@ def test_kill_9_in_realtime_loses_under_a_second_and_the_other_log_is_complete(
     last_wall = main.wall_time_ns.max()
     # at most 1 s of sim missing: at speed 2, 1 s of sim is 0.5 s of wall time
     assert (t_kill - last_wall) / 1e9 * 2.0 < 1.0
+    record("lost_sim_s", (t_kill - last_wall) / 1e9 * 2.0)
+    record("sil_stderr", err.strip())
     survivor = read_file(out / f"{other}.mcap")
     assert survivor.complete and not survivor.warnings
     events = " | ".join(survivor.topics[f"/{other}/events"].message)
     assert "lost" in events
 
 
-def test_kill_9_of_the_controller_stops_a_lockstep_plant(tmp_path: Path):
+def test_kill_9_of_the_controller_stops_a_lockstep_plant(tmp_path: Path, record):
     p, out = _start_sil(tmp_path, "fig4-17-waypoints-rectangle")
     try:
         pids = _pids(out)
@@ -216,6 +221,8 @@ def test_kill_9_of_the_controller_stops_a_lockstep_plant(tmp_path: Path):
         p.kill()
     assert "plant exited 3 (lost its peer)" in err and "controller exited -9" in err
     assert took < 2.0 + 3.0  # heartbeat timeout (2 s) plus shutdown
+    record("noticed_and_stopped_s", took)
+    record("sil_stderr", err.strip())
     plant = read_file(out / "plant.mcap")
     assert plant.complete
     assert any("controller lost" in m for m in plant.topics["/plant/events"].message)
