@@ -25,26 +25,11 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from bench.longrun import DEFAULT_CACHE, ensure_run
+
 ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_RUN = Path("/tmp/auvlog-bench-1h")
-
-SCENARIO = """\
-name = "bench-1h-50hz-rectangle"
-description = "fig4-17 rounded rectangle, 1 h at 50 Hz, mission repeated heading hold"
-figures = ["4-17"]
-duration_s = 3600.0
-dt_s = 0.02
-
-[controller]
-type = "waypoint"
-
-[mission]
-corners = [[0.0, 0.0], [85.0, 95.0], [285.0, 95.0], [285.0, -85.0], [85.0, -85.0], [0.0, 0.0]]
-fillet_radius_m = 20.0
-arc_step_deg = 30.0
-watch_radius_m = 4.0
-stop_on_complete = false
-"""
+DEFAULT_RUN = DEFAULT_CACHE / "run"
 
 ITERATE = """\
 import sys
@@ -63,15 +48,6 @@ if "auvlog.metrics_cmd" not in cli.COMMAND_MODULES:
     cli.COMMAND_MODULES = (*cli.COMMAND_MODULES, "auvlog.metrics_cmd")
 sys.exit(cli.main(["metrics", sys.argv[1], "--format", "json"]))
 """
-
-
-def make_run(run: Path) -> None:
-    """Run the 1-hour 50 Hz SIL scenario into ``run`` (lockstep)."""
-    toml = run.parent / (run.name + ".toml")
-    toml.write_text(SCENARIO)
-    print(f"making {run} with auvlog sil (1 h at 50 Hz, ~1-2 min) ...", flush=True)
-    subprocess.run([sys.executable, "-m", "auvlog.cli", "sil", str(toml), "--out", str(run),
-                    "--quiet"], check=True, cwd=ROOT)
 
 
 def best(fn: Callable[[], object], repeat: int) -> tuple[float, float]:
@@ -100,7 +76,7 @@ def main() -> int:
     args = ap.parse_args()
     run: Path = args.run
     if not (run / "plant.mcap").is_file() or not (run / "controller.mcap").is_file():
-        make_run(run)
+        run = ensure_run(run.parent)
 
     sys.path.insert(0, str(ROOT))
     from auvlog.mcaplog import iter_messages

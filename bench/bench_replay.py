@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import gc
-import subprocess
 import sys
 import tempfile
 import time
@@ -26,45 +25,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from auvlog.mcaplog import McapReadWarning, read_run  # noqa: E402
+from bench.longrun import DEFAULT_CACHE, ensure_run  # noqa: E402
 from replay.rerun_export import replay  # noqa: E402
-
-SCENARIO = """\
-name = "bench-rectangle-1h-50hz"
-description = "Rounded rectangle flown for an hour at 50 Hz (bench/bench_replay.py)"
-duration_s = 3600.0
-dt_s = 0.02
-
-[controller]
-type = "waypoint"
-
-[mission]
-corners = [[0.0, 0.0], [85.0, 95.0], [285.0, 95.0], [285.0, -85.0], [85.0, -85.0], [0.0, 0.0]]
-fillet_radius_m = 20.0
-arc_step_deg = 30.0
-watch_radius_m = 4.0
-stop_on_complete = false
-"""
-
-
-def ensure_run(cache: Path) -> Path:
-    """The cached 1-hour run, made with ``auvlog sil`` when missing or incomplete."""
-    run = cache / "run"
-    if (run / "plant.mcap").is_file() and (run / "controller.mcap").is_file() and (
-            run / "manifest.json").is_file():
-        return run
-    cache.mkdir(parents=True, exist_ok=True)
-    toml = cache / "bench-rectangle-1h-50hz.toml"
-    toml.write_text(SCENARIO)
-    if run.exists():
-        import shutil
-
-        shutil.rmtree(run)
-    print(f"making the 1-hour run in {run} (auvlog sil, 1-2 min) ...", flush=True)
-    t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "auvlog.cli", "sil", str(toml), "--out", str(run),
-                    "--quiet"], check=True, cwd=ROOT)
-    print(f"  done in {time.perf_counter() - t0:.0f} s", flush=True)
-    return run
 
 
 def best(fn, repeat: int) -> tuple[float, object]:
@@ -80,8 +42,7 @@ def best(fn, repeat: int) -> tuple[float, object]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--run", type=Path, help="use this run folder instead of the cached one")
-    ap.add_argument("--cache", type=Path, default=Path(tempfile.gettempdir()) /
-                    "auvlog-bench-replay-1h-50hz")
+    ap.add_argument("--cache", type=Path, default=DEFAULT_CACHE, help="cache folder")
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args(argv)
     run = args.run or ensure_run(args.cache)
