@@ -13,7 +13,6 @@ Pure computation: no sockets, no files, no clocks.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -183,10 +182,3 @@ class Autopilot:
             "eta": d.gains.eta,
             "eps": d.gains.eps,
         }
-
-
-def is_finite_packet(m: SensorPacket, sensor_set: tuple[str, ...]) -> bool:
-    """True when every field the controller subscribes to is a finite number."""
-    names = {"heading": ("yaw",), "yaw_rate": ("yawspeed",), "position": ("x", "y"),
-             "velocity": ("vx", "vy")}
-    return all(math.isfinite(getattr(m, n)) for s in sensor_set for n in names[s])

@@ -18,7 +18,7 @@ from auvlog.link import mavlink2
 from auvlog.mission import MissionServer
 from auvlog.node import Node, Stop
 from auvlog.proto import auvlog_pb2 as pb
-from sim.autopilot import Autopilot, ControlStep, is_finite_packet
+from sim.autopilot import Autopilot, ControlStep
 from sim.guidance import Waypoint
 from sim.scenario import Scenario
 from sim.wire import (
@@ -28,6 +28,7 @@ from sim.wire import (
     VEHICLE_SYSID,
     SensorPacket,
     actuator_message,
+    packet_fields,
     packet_from_messages,
     rudder_to_wire,
 )
@@ -100,7 +101,7 @@ class ControllerProcess:
         self.sc, self.node, self.peer_timeout_s = sc, node, peer_timeout_s
         self.gcs = gcs
         self.dt_ms = round(sc.dt_s * 1000)
-        self.fields = SENSOR_SETS[sc.controller.sensor_set]
+        self.field_names = packet_fields(SENSOR_SETS[sc.controller.sensor_set])
         self.needs_mission = sc.controller.kind == "waypoint"
         self.mission = MissionServer(system_id=VEHICLE_SYSID, component_id=CONTROLLER_COMPID,
                                      stats=node.link.stats)
@@ -179,11 +180,8 @@ class ControllerProcess:
 
     # ---------------------------------------------------------------- steps
     def valid(self, p: SensorPacket) -> bool:
-        if not is_finite_packet(p, self.fields):
-            return False
-        names = {"heading": ("yaw",), "yaw_rate": ("yawspeed",), "position": ("x", "y"),
-                 "velocity": ("vx", "vy")}
-        return all(abs(getattr(p, n)) <= MAX_ABS[n] for s in self.fields for n in names[s])
+        """Every subscribed field finite and plausible (NaN fails the <= test too)."""
+        return all(abs(getattr(p, n)) <= MAX_ABS[n] for n in self.field_names)
 
     def on_sensors(self, p: SensorPacket) -> None:
         node = self.node

@@ -174,8 +174,8 @@ class PlantProcess:
                     node.write("/plant/latency", pb.LoopLatency(
                         t_sim_s=t_ms / 1000.0, wall_time_ns=dg.wall_time_ns,
                         step=t_ms // veh.dt_ms, latency_s=lat))
-            for k in [k for k in sent_at if k < veh.t_ms - 5000]:
-                del sent_at[k]  # answers older than 5 s of sim are not waited for
+            while sent_at and next(iter(sent_at)) < veh.t_ms - 5000:
+                del sent_at[next(iter(sent_at))]  # answers older than 5 s sim: not waited for
             silence = node.hb.peer_silent_for(time.monotonic())
             if silence > self.abort_after_s:
                 raise PeerLost()

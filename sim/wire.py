@@ -24,6 +24,16 @@ SENSOR_SETS = {
 }
 
 
+#: SensorPacket fields that carry each sensor.
+SENSOR_FIELDS = {"heading": ("yaw",), "yaw_rate": ("yawspeed",), "position": ("x", "y"),
+                 "velocity": ("vx", "vy")}
+
+
+def packet_fields(sensor_set: tuple[str, ...]) -> tuple[str, ...]:
+    """The SensorPacket field names a sensor set fills."""
+    return tuple(n for s in sensor_set for n in SENSOR_FIELDS[s])
+
+
 def f32(x: float) -> float:
     """Round to the nearest float32, as a MAVLink float field does."""
     return float(np.float32(x))
