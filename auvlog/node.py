@@ -8,6 +8,7 @@ nothing about the vehicle; the process on top of it does.
 from __future__ import annotations
 
 import json
+import os
 import signal
 import sys
 import time
@@ -92,6 +93,14 @@ class Node:
         self.link = Link(host, port, peer=peer, system_id=system_id, component_id=component_id,
                          signing_key=key, on_datagram=hook, faults=faults)
         self.hb = Heartbeat(self.link, mav_type=mav_type)
+        if self.log is not None:
+            # What the launcher adds to manifest.json later (ports, pids), from this side.
+            self.log.metadata(f"auvlog.{name}.start", {
+                "address": f"{self.link.address[0]}:{self.link.address[1]}",
+                "peer": f"{peer[0]}:{peer[1]}" if peer else "", "pid": str(os.getpid()),
+                "signing": str(key is not None).lower(),
+                "faults": json.dumps(asdict(faults) if faults is not None else {}),
+            })
         self.rejected_values = 0
         self.resent = 0
         self._topic = f"/{name}/mavlink"
