@@ -611,6 +611,51 @@ def _decompress(compression: str, data: bytes | memoryview, size: int) -> bytes:
     raise ValueError(f"unsupported chunk compression {compression!r}")
 
 
+def _parse_record(scan: _Scan, op: int, buf: memoryview, p: int, q: int,
+                  keep_data: bool) -> None:
+    """Parse the complete data-section record ``buf[p:q]`` (opcode ``op``) into ``scan``.
+
+    Handles chunk, message, schema, channel, metadata and header records; any other opcode
+    is skipped (the caller handles data end and footer). Raises
+    ``ValueError``, ``struct.error``, ``KeyError``, ``zstandard.ZstdError`` etc. for a bad
+    record."""
+    if op == _OP_CHUNK:
+        body = buf[p + 9 : q]
+        _start, _end, usize, ucrc = _CHUNK_HEAD.unpack_from(body, 0)
+        comp, r = _read_str(body, 28)
+        (csize,) = _U64.unpack_from(body, r)
+        r += 8
+        if r + csize > len(body):
+            raise ValueError("chunk data runs past its record")
+        block = _decompress(comp, body[r : r + csize], usize)
+        if len(block) != usize:
+            raise ValueError("chunk size mismatch")
+        if ucrc and zlib.crc32(block) != ucrc:
+            raise ValueError("chunk CRC mismatch")
+        _parse_block(scan, block, 0, len(block), keep_data)
+        scan.chunks += 1
+        scan.compressions.add(comp)
+    elif op == _OP_MESSAGE:
+        body = buf[p + 9 : q]
+        cid, _seq, lt, _pt = struct.unpack_from("<HIQQ", body, 0)
+        scan.times[cid].append(lt)
+        if keep_data:
+            scan.datas[cid].append(bytes(body[_MSG_FIXED:]))
+    elif op == _OP_SCHEMA:
+        _parse_schema(scan, bytes(buf[p + 9 : q]))
+    elif op == _OP_CHANNEL:
+        _parse_channel(scan, bytes(buf[p + 9 : q]))
+    elif op == _OP_METADATA:
+        body = bytes(buf[p + 9 : q])
+        name, r = _read_str(body, 0)
+        meta, r = _read_map(body, r)
+        scan.metadata.append((name, meta))
+    elif op == _OP_HEADER:
+        body = bytes(buf[p + 9 : q])
+        scan.profile, r = _read_str(body, 0)
+        scan.library, r = _read_str(body, r)
+
+
 def _scan_file(path: str | os.PathLike[str], keep_data: bool = True) -> _Scan:
     """Scan the data section of ``path``; stops (and says why) at the first break."""
     path = Path(path)
@@ -642,49 +687,15 @@ def _scan_file(path: str | os.PathLike[str], keep_data: bool = True) -> _Scan:
             scan.problem = f"torn last {what} at byte {p} (writer killed?)"
             break
         try:
-            if op == _OP_CHUNK:
-                body = buf[p + 9 : q]
-                _start, _end, usize, ucrc = _CHUNK_HEAD.unpack_from(body, 0)
-                comp, r = _read_str(body, 28)
-                (csize,) = _U64.unpack_from(body, r)
-                r += 8
-                if r + csize > len(body):
-                    raise ValueError("chunk data runs past its record")
-                block = _decompress(comp, body[r : r + csize], usize)
-                if len(block) != usize:
-                    raise ValueError("chunk size mismatch")
-                if ucrc and zlib.crc32(block) != ucrc:
-                    raise ValueError("chunk CRC mismatch")
-                _parse_block(scan, block, 0, len(block), keep_data)
-                scan.chunks += 1
-                scan.compressions.add(comp)
-            elif op == _OP_MESSAGE:
-                body = buf[p + 9 : q]
-                cid, _seq, lt, _pt = struct.unpack_from("<HIQQ", body, 0)
-                scan.times[cid].append(lt)
-                if keep_data:
-                    scan.datas[cid].append(bytes(body[_MSG_FIXED:]))
-            elif op == _OP_SCHEMA:
-                _parse_schema(scan, bytes(buf[p + 9 : q]))
-            elif op == _OP_CHANNEL:
-                _parse_channel(scan, bytes(buf[p + 9 : q]))
-            elif op == _OP_METADATA:
-                body = bytes(buf[p + 9 : q])
-                name, r = _read_str(body, 0)
-                meta, r = _read_map(body, r)
-                scan.metadata.append((name, meta))
-            elif op == _OP_HEADER:
-                body = bytes(buf[p + 9 : q])
-                scan.profile, r = _read_str(body, 0)
-                scan.library, r = _read_str(body, r)
-            elif op == _OP_DATA_END:
+            if op == _OP_DATA_END:
                 scan.complete = raw.endswith(MAGIC) and n >= 2 * len(MAGIC) + 9
                 if not scan.complete:
                     scan.problem = "data end but no footer (file cut in its summary?)"
                 break
-            elif op == _OP_FOOTER:
+            if op == _OP_FOOTER:
                 scan.complete = True
                 break
+            _parse_record(scan, op, buf, p, q, keep_data)
         except (ValueError, struct.error, KeyError, zstandard.ZstdError, UnicodeDecodeError,
                 RuntimeError) as exc:
             scan.problem = f"bad {_op_name(op)} record at byte {p} ({exc})"
@@ -959,17 +970,15 @@ def _warn(notes: list[str], text: str, category: type[Warning] = McapReadWarning
     warnings.warn(text, category, stacklevel=3)
 
 
-def read_file(path: str | os.PathLike[str]) -> McapData:
-    """Read one MCAP file into per-topic DataFrames (see :class:`McapData`).
+def _decode_channels(
+    scan: _Scan, run_epoch_ns: int
+) -> tuple[dict[str, pd.DataFrame], dict[str, str], int, list[str]]:
+    """Decode the raw messages of ``scan`` to one DataFrame per channel.
 
-    A file cut short (writer killed, torn chunk, bad CRC) is read up to the break and a
-    warning says how much was recovered (also issued as :class:`McapRecoveryWarning`).
-    Raises :class:`McapFormatError` for an empty or non-MCAP file, ``FileNotFoundError``
-    when it does not exist.
-    """
-    scan = _scan_file(path)
-    epoch = _run_epoch(scan.metadata)
-    notes: list[str] = []
+    Returns (topic -> DataFrame, topic -> schema name, messages decoded, problems): every
+    protobuf channel gets a frame (possibly empty); non-protobuf channels, undecodable
+    schemas and messages that fail to decode are skipped and named in ``problems``."""
+    problems: list[str] = []
     topics: dict[str, pd.DataFrame] = {}
     schemas: dict[str, str] = {}
     nmsg = 0
@@ -978,12 +987,13 @@ def read_file(path: str | os.PathLike[str]) -> McapData:
         datas = scan.datas[cid]
         if schema is None or ch.message_encoding != "protobuf":
             if datas:
-                _warn(notes, f"{scan.path}: {ch.topic}: not a protobuf channel, skipped")
+                problems.append(f"{scan.path}: {ch.topic}: not a protobuf channel, skipped")
             continue
         schemas[ch.topic] = schema.name
         cls = _message_class(schema)
         if cls is None:
-            _warn(notes, f"{scan.path}: {ch.topic}: cannot decode schema {schema.name}, skipped")
+            problems.append(f"{scan.path}: {ch.topic}: cannot decode schema {schema.name}, "
+                            "skipped")
             continue
         times = scan.times[cid]
         try:
@@ -996,11 +1006,28 @@ def read_file(path: str | os.PathLike[str]) -> McapData:
                     keep.append(i)
                 except Exception:
                     continue
-            _warn(notes, f"{scan.path}: {ch.topic}: {len(datas) - len(msgs)} messages "
-                  "failed to decode, skipped")
+            problems.append(f"{scan.path}: {ch.topic}: {len(datas) - len(msgs)} messages "
+                            "failed to decode, skipped")
             times = [times[i] for i in keep]
         nmsg += len(msgs)
-        topics[ch.topic] = _frame(cls, msgs, times, epoch or 0)
+        topics[ch.topic] = _frame(cls, msgs, times, run_epoch_ns)
+    return topics, schemas, nmsg, problems
+
+
+def read_file(path: str | os.PathLike[str]) -> McapData:
+    """Read one MCAP file into per-topic DataFrames (see :class:`McapData`).
+
+    A file cut short (writer killed, torn chunk, bad CRC) is read up to the break and a
+    warning says how much was recovered (also issued as :class:`McapRecoveryWarning`).
+    Raises :class:`McapFormatError` for an empty or non-MCAP file, ``FileNotFoundError``
+    when it does not exist.
+    """
+    scan = _scan_file(path)
+    epoch = _run_epoch(scan.metadata)
+    notes: list[str] = []
+    topics, schemas, nmsg, problems = _decode_channels(scan, epoch or 0)
+    for text in problems:
+        _warn(notes, text)
     if epoch is None and nmsg:
         _warn(notes, f"{scan.path}: no {RUN_METADATA} metadata with run_epoch_ns; t_sim_s of "
               "messages without a t_sim_s field is log_time / 1e9")
@@ -1034,6 +1061,155 @@ def read_run(run_dir: str | os.PathLike[str]) -> RunData:
     controller = read_file(run / "controller.mcap")
     topics = {**plant.topics, **controller.topics}
     return RunData(run, plant, controller, topics, [*plant.warnings, *controller.warnings])
+
+
+class McapTail:
+    """Incremental reader of a growing MCAP file (written by :class:`McapLog`).
+
+    Each :meth:`poll` reads only the bytes added since the previous one and returns the
+    messages of the complete records among them: topic -> DataFrame in the layout of
+    :func:`read_file` (only topics with new messages). The offset of the next unread
+    record is kept; a torn last record (a chunk still being written) is read again at the
+    next poll, so the cost of a poll is the new bytes (plus at most one torn chunk), not
+    the file size. Schemas, channels and metadata seen so far are kept (channels may be
+    registered inside chunks), so the frames of all polls concatenated equal
+    ``read_file(path).topics`` of the final file.
+
+    A file that does not exist yet (or is shorter than the MCAP magic) gives ``{}``;
+    :attr:`finished` becomes true at the data end record (the writer closed the file);
+    a damaged record stops the tail for good and is named in :attr:`problem`. Raises
+    :class:`McapFormatError` when the file does not start with the MCAP magic. Keeps the
+    file open between polls; :meth:`close` (or ``with``) closes it.
+    """
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        self.path = Path(path)
+        self.offset = 0
+        """Byte offset of the next unread record (0 until the magic was read)."""
+        self.finished = False
+        """The data end record was read: the writer closed the file, nothing more comes."""
+        self.problem = ""
+        """Why the tail stopped early ("" unless a record was damaged)."""
+        self.warnings: list[str] = []
+        """Decoding problems (non-protobuf channels, undecodable messages), each once."""
+        self.bytes_read = 0
+        """Total bytes read from the file by all polls (for cost checks)."""
+        self._scan = _Scan(self.path)
+        self._fh: Any = None
+        self._size_seen = -1  # file size at the last read (a torn tail is not re-read
+        # until the file grows)
+
+    # -- what is known so far ---------------------------------------------------------
+
+    @property
+    def metadata(self) -> dict[str, dict[str, str]]:
+        """Metadata records read so far: name -> {key: value} (later records win)."""
+        return {name: m for name, m in self._scan.metadata}
+
+    @property
+    def run_epoch_ns(self) -> int | None:
+        """The ``auvlog.run`` record's ``run_epoch_ns`` once read (None before)."""
+        return _run_epoch(self._scan.metadata)
+
+    @property
+    def schemas(self) -> dict[str, str]:
+        """topic -> schema name of the channels registered so far."""
+        out = {}
+        for ch in self._scan.channels.values():
+            sc = self._scan.schemas.get(ch.schema_id)
+            if sc is not None:
+                out[ch.topic] = sc.name
+        return out
+
+    @property
+    def done(self) -> bool:
+        """Nothing more will be read: finished, or stopped at a damaged record."""
+        return self.finished or bool(self.problem)
+
+    # -- reading ----------------------------------------------------------------------
+
+    def poll(self) -> dict[str, pd.DataFrame]:
+        """The messages added since the last poll (topic -> DataFrame, see the class)."""
+        if self.done:
+            return {}
+        if self._fh is None:
+            try:
+                self._fh = open(self.path, "rb")  # noqa: SIM115 (closed in close())
+            except FileNotFoundError:
+                return {}
+            except IsADirectoryError:
+                raise McapFormatError(f"{self.path}: is a directory, not an MCAP file") from None
+        size = os.fstat(self._fh.fileno()).st_size
+        if size < self.offset:
+            self.problem = f"file shrank to {size} bytes (below offset {self.offset})"
+            return {}
+        if size == self.offset or size == self._size_seen:
+            return {}
+        self._size_seen = size
+        self._fh.seek(self.offset)
+        raw = self._fh.read(size - self.offset)
+        self.bytes_read += len(raw)
+        buf = memoryview(raw)
+        p = 0
+        if self.offset == 0:
+            if len(raw) < len(MAGIC):
+                return {}
+            if not raw.startswith(MAGIC):
+                raise McapFormatError(f"{self.path}: not an MCAP file (no MCAP magic)")
+            p = len(MAGIC)
+        n = len(raw)
+        scan = self._scan
+        unpack_rec = _REC.unpack_from
+        while p + 9 <= n:
+            op, ln = unpack_rec(buf, p)
+            q = p + 9 + ln
+            if q > n:  # torn last record: read it again next time
+                break
+            if op in (_OP_DATA_END, _OP_FOOTER):
+                self.finished = True
+                p = q
+                break
+            try:
+                _parse_record(scan, op, buf, p, q, True)
+            except (ValueError, struct.error, KeyError, zstandard.ZstdError,
+                    UnicodeDecodeError, RuntimeError) as exc:
+                self.problem = (f"bad {_op_name(op)} record at byte {self.offset + p} "
+                                f"({exc})")
+                break
+            p = q
+        self.offset += p
+        return self._take()
+
+    def _take(self) -> dict[str, pd.DataFrame]:
+        """Decode the messages collected in the scan and forget them (keep channels)."""
+        scan = self._scan
+        if not any(scan.times.values()):
+            return {}
+        topics, _schemas, _n, problems = _decode_channels(scan, self.run_epoch_ns or 0)
+        for text in problems:
+            if text not in self.warnings:
+                self.warnings.append(text)
+        for cid in scan.channels:
+            scan.times[cid] = []
+            scan.datas[cid] = []
+        return {t: df for t, df in topics.items() if len(df)}
+
+    def close(self) -> None:
+        """Close the file (idempotent); a later :meth:`poll` opens it again."""
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None
+
+    def __enter__(self) -> McapTail:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
 
 
 def iter_messages(path: str | os.PathLike[str]) -> Iterator[tuple[str, int, Message]]:
@@ -1191,6 +1367,7 @@ __all__ = [
     "McapLog",
     "McapReadWarning",
     "McapRecoveryWarning",
+    "McapTail",
     "RunData",
     "RunFileMissingError",
     "file_descriptor_set",

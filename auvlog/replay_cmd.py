@@ -3,6 +3,7 @@
 Both MCAP files of each run are merged on sim time and sent to Rerun with a default
 blueprint (map, thesis time series, event log); several runs go side by side under
 ``/runs/<name>/``. Writes ``RUN/replay.rrd`` unless told otherwise (see docs/replay.md).
+``--follow`` streams one run while it is still running (:mod:`replay.live`).
 """
 
 from __future__ import annotations
@@ -38,6 +39,12 @@ def register(subparsers: Any) -> None:
                    help="gRPC port for --serve-web / --spawn (default 9876)")
     p.add_argument("--bind", default="127.0.0.1",
                    help="address --serve-web listens on (default 127.0.0.1)")
+    p.add_argument("--follow", action="store_true",
+                   help="follow one run while it runs: stream new rows every --poll seconds "
+                        "to --connect/--spawn (and --rrd if given) until the launcher "
+                        "records its exit status, or SIGINT/SIGTERM; then a final poll")
+    p.add_argument("--poll", type=float, default=0.5, metavar="S",
+                   help="--follow: wall seconds between polls (default 0.5)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--progress", action="store_true",
                    help="progress lines on stderr (default: only for long replays)")
@@ -58,9 +65,51 @@ def _check_runs(runs: list[str]) -> list[Path]:
     return out
 
 
+def _follow(args: argparse.Namespace, runs: list[Path]) -> int:
+    """``auvlog replay RUN --follow``: stream a run while it runs (replay.live.follow)."""
+    import signal
+
+    if len(runs) != 1:
+        raise CliError("--follow takes exactly one run folder")
+    if args.serve_web:
+        raise CliError("--follow streams to --connect URL or --spawn, not --serve-web")
+    if not (args.connect or args.spawn or args.rrd):
+        raise CliError("--follow needs --connect URL, --spawn or --rrd OUT.rrd")
+    if not args.poll > 0:
+        raise CliError(f"--poll {args.poll}: must be > 0 s")
+    from replay.live import follow
+
+    stopping = False
+
+    def on_signal(signum: int, frame: object) -> None:
+        nonlocal stopping
+        stopping = True
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        res = follow(runs[0], connect=args.connect, spawn=args.spawn, rrd=args.rrd,
+                     poll_s=args.poll, stop=lambda: stopping, grpc_port=args.grpc_port)
+    except (OSError, ValueError) as exc:
+        raise CliError(f"{exc.__class__.__name__}: {exc}") from None
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+    for w in res.warnings:
+        print(f"auvlog replay: warning: {w}", file=sys.stderr)
+    rows = sum(res.counts.values())
+    print(f"followed {runs[0]}: {res.polls} polls, {rows} rows in {len(res.counts)} entities, "
+          f"{res.seconds:.1f} s, first rows after {res.first_rows_s or 0:.1f} s; "
+          f"stopped: {res.reason}")
+    if args.rrd:
+        print(f"wrote {args.rrd}")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     """Handler of ``auvlog replay``."""
     runs = _check_runs(args.runs)
+    if args.follow:
+        return _follow(args, runs)
     streaming = bool(args.spawn or args.serve_web or args.connect)
     from auvlog.mcaplog import McapFormatError, RunFileMissingError
     from replay.rerun_export import default_rrd_path, replay

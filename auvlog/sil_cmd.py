@@ -78,6 +78,7 @@ def cmd_sil(args: argparse.Namespace) -> int:
                             signing=not args.no_signing,
                             peer_timeout_s=args.peer_timeout, progress=not args.quiet,
                             log=not args.no_log, extra_plant=["--resend", str(args.resend)],
+                            rerun=args.rerun,
                             extra_controller=["--gcs", args.gcs] if args.gcs else None)
     print(f"run folder: {run_dir}")
     return code
@@ -115,6 +116,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "corrupt (probabilities per datagram, times in wall s), seed")
     p.add_argument("--resend", type=float, default=0.02, metavar="S",
                    help="lockstep: the plant re-sends a step's sensors after S s")
+    p.add_argument("--rerun", nargs="?", const="spawn", metavar="spawn|URL",
+                   help="stream the run live to a Rerun viewer: spawn one (default) or "
+                   "connect to URL, e.g. rerun+http://127.0.0.1:9876/proxy")
     p.add_argument("--gcs", metavar="udp:HOST:PORT", help="also act as the vehicle towards a "
                    "ground station at HOST:PORT (e.g. udp:127.0.0.1:14550)")
     p.set_defaults(func=cmd_sil)

@@ -30,7 +30,7 @@ import sys
 import time
 import uuid
 import warnings
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
@@ -83,12 +83,17 @@ LOG_LEVELS = {0: "INFO", 1: "DEBUG", 2: "INFO", 3: "WARN", 4: "ERROR", 5: "CRITI
 
 @dataclass
 class ReplayRun:
-    """One run folder read for replay: both MCAP files plus what the manifest says."""
+    """One run folder read for replay: both MCAP files plus what the manifest says.
+
+    ``data`` is None for a run followed live (:mod:`replay.live`): its rows come poll by
+    poll, and ``notes`` holds the follower's warnings."""
 
     path: Path
     label: str
-    data: RunData
+    data: RunData | None
     manifest: dict[str, Any]
+    live: bool = False
+    notes: list[str] = field(default_factory=list)
 
     @property
     def scenario(self) -> dict[str, Any]:
@@ -99,15 +104,17 @@ class ReplayRun:
     @property
     def warnings(self) -> list[str]:
         """Recovery notes of the reader (truncated file, undecodable messages)."""
-        return self.data.warnings
+        return self.data.warnings if self.data is not None else self.notes
 
     def topic(self, name: str) -> pd.DataFrame | None:
         """The topic's DataFrame, or None when absent or empty."""
-        df = self.data.topics.get(name)
+        df = self.data.topics.get(name) if self.data is not None else None
         return df if df is not None and len(df) else None
 
-    def waypoints(self) -> np.ndarray | None:
-        """Mission waypoints as an (N, 3) array [x_m north, y_m east, watch_radius_m]."""
+    def waypoints(self, mission: pd.DataFrame | None = None) -> np.ndarray | None:
+        """Mission waypoints as an (N, 3) array [x_m north, y_m east, watch_radius_m]: from
+        the manifest's scenario, else the last ``/controller/mission`` message (of
+        ``mission`` when given, else of the run's data)."""
         wps = self.scenario.get("mission", {}).get("waypoints") if self.scenario else None
         if wps:
             try:
@@ -116,7 +123,8 @@ class ReplayRun:
                     return arr
             except (TypeError, ValueError):
                 pass
-        mission = self.topic("/controller/mission")
+        if mission is None or not len(mission):
+            mission = self.topic("/controller/mission")
         if mission is not None:
             rows = mission["waypoints"].iloc[-1]
             try:
@@ -308,14 +316,97 @@ def _shade(rgb: RGB, run_index: int) -> RGB:
     return tuple(int(c + (255 - c) * f) for c in rgb)  # type: ignore[return-value]
 
 
+Topics = Mapping[str, pd.DataFrame]
+
+
+def _rows(topics: Topics, name: str) -> pd.DataFrame | None:
+    df = topics.get(name)
+    return df if df is not None and len(df) else None
+
+
+def _cat(parts: list[np.ndarray]) -> np.ndarray:
+    return parts[0] if len(parts) == 1 else np.concatenate(parts)
+
+
+class _Pending:
+    """Rows of one series held back until they can be sent (time, values, wall clock)."""
+
+    def __init__(self) -> None:
+        self.t: list[np.ndarray] = []
+        self.v: list[np.ndarray] = []
+        self.w: list[np.ndarray | None] = []
+
+    def add(self, t: np.ndarray, v: np.ndarray, w: np.ndarray | None) -> None:
+        self.t.append(np.asarray(t, dtype=np.float64))
+        self.v.append(np.asarray(v))
+        self.w.append(w)
+
+    def __len__(self) -> int:
+        return sum(len(t) for t in self.t)
+
+    def take(self) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        t, v = _cat(self.t), _cat(self.v)
+        w = None if any(x is None for x in self.w) else _cat(self.w)  # type: ignore[arg-type]
+        self.t, self.v, self.w = [], [], []
+        return t, v, w
+
+
 class _RunBuilder:
-    """Turns one :class:`ReplayRun` into batches and the panel map for the blueprint."""
+    """Turns one run into batches and the panel map for the blueprint.
+
+    Incremental: :meth:`feed` takes the rows that are new since the previous call (topic ->
+    DataFrame, as :class:`auvlog.mcaplog.McapTail` returns them) and appends the batches
+    that send them to :attr:`batches`; ``final=True`` marks the last call. The offline
+    replay makes one call with the whole run (:meth:`build`), the live follower one per
+    poll; both use the same per-channel code and entity paths, and the same number of rows
+    per entity. What needs the whole run is handled by state kept here: psi is unwrapped
+    across calls; the commanded heading waits for the plant state around it; the step
+    series (mode, waypoint) send their last sample at the end; the rudder limit lines get
+    their end point at the end; the guidance sigma and the link-stats latency are held
+    back until it is known whether they are shown. Decided from the first data and not
+    revised: the map bounds and the vehicle arrow's length (the live map is sized by the
+    waypoints and the first trajectory points).
+    """
 
     def __init__(self, run: ReplayRun, root: str, run_index: int, multi: bool) -> None:
         self.run, self.root, self.i, self.multi = run, root, run_index, multi
         self.batches: list[Batch] = []
         self.panels: dict[str, list[str]] = {}
         self.counts: dict[str, int] = {}
+        self.map_bounds: MapBounds | None = None
+        self._styled: set[str] = set()
+        # map
+        self._map_ready = False
+        self._wps: np.ndarray | None = None
+        self._wps_logged = False
+        self._extent = 10.0
+        self._traj_t: list[np.ndarray] = []
+        self._traj_xy: list[np.ndarray] = []
+        self._gui_t: list[np.ndarray] = []
+        self._gui_mode: list[np.ndarray] = []
+        self._last_active: int | None = None
+        # heading
+        self._psi_last: tuple[float, float, float] | None = None  # t, raw psi, unwrapped
+        self._ref_t = np.empty(0)  # plant state (t, unwrapped psi) the commands still need
+        self._ref_u = np.empty(0)
+        self._cmd_pending = _Pending()
+        # rudder limit
+        self._t_first: float | None = None
+        self._t_last: float | None = None
+        self._limit_started = False
+        # guidance sigma: undecided until it differs from the command's, or the end
+        self._gsig_shown = False
+        self._gsig_pending = _Pending()
+        self._csig: list[np.ndarray] = []
+        self._gsig: list[np.ndarray] = []
+        self._sig_checked = 0
+        self._sig_n = [0, 0]  # command rows, guidance rows seen
+        # step series: last value and last row (t, value, wall, sent)
+        self._step_last: dict[str, tuple[float, float, Any, bool]] = {}
+        # link latency
+        self._have_loop_latency = False
+        self._link_last_on: dict[str, bool] = {}
+        self._link_last_pending: dict[str, _Pending] = {}
 
     # --- helpers -----------------------------------------------------------------------
 
@@ -328,112 +419,167 @@ class _RunBuilder:
             cols.append(rr.TimeColumn(WALL_TIME, timestamp=wall))
         return cols
 
+    def _styles(self, path: str, static: Iterable[Any]) -> list[Any]:
+        """The entity's static style archetypes, only the first time."""
+        if path in self._styled:
+            return []
+        self._styled.add(path)
+        return list(static)
+
+    def _register(self, panel: str, path: str, rows: int) -> None:
+        paths = self.panels.setdefault(panel, [])
+        if path not in paths:
+            paths.append(path)
+        self.counts[path] = self.counts.get(path, 0) + rows
+
     def series(self, panel: str, leaf: str, name: str, color: RGB, t: np.ndarray,
                values: np.ndarray, wall: np.ndarray | None = None, *, step: bool = False,
                width: float = 1.5) -> None:
         """One scalar time series: ``<root>/<panel>/<leaf>``, one sample per row."""
         path = f"{self.root}/{panel}/{leaf}"
         values = np.asarray(values, dtype=np.float64)
+        if not len(values):
+            return
         style = rr.SeriesLines(colors=[_shade(color, self.i)], names=[self._name(name)],
                                widths=[width],
                                interpolation_mode="StepAfter" if step else None)
-        self.batches.append(Batch(path, [style], self._time_cols(t, wall),
+        self.batches.append(Batch(path, self._styles(path, [style]), self._time_cols(t, wall),
                                   rr.Scalars.columns(scalars=values), len(values)))
-        self.panels.setdefault(panel, []).append(path)
-        self.counts[path] = len(values)
+        self._register(panel, path, len(values))
 
     def static(self, leaf: str, *archetypes: Any) -> None:
+        """Static map furniture (logging it again replaces it)."""
         path = f"{self.root}/{MAP}/{leaf}"
         self.batches.append(Batch(path, list(archetypes)))
-        self.panels.setdefault(MAP, []).append(path)
-        self.counts[path] = 0
+        self._register(MAP, path, 0)
 
     def columns(self, panel: str, leaf: str, t: np.ndarray, wall: np.ndarray | None,
                 columns: Any, rows: int, static: Iterable[Any] = ()) -> None:
+        if not rows:
+            return
         path = f"{self.root}/{panel}/{leaf}"
-        self.batches.append(Batch(path, list(static), self._time_cols(t, wall), columns, rows))
-        self.panels.setdefault(panel, []).append(path)
-        self.counts[path] = rows
+        self.batches.append(Batch(path, self._styles(path, static), self._time_cols(t, wall),
+                                  columns, rows))
+        self._register(panel, path, rows)
+
+    def take(self) -> list[Batch]:
+        """The batches made since the last call (and forget them)."""
+        out, self.batches = self.batches, []
+        return out
+
+    def run_panels(self) -> RunPanels:
+        """What the blueprint needs of this run so far."""
+        return RunPanels(label=self.run.label, root=self.root,
+                         panels={k: list(v) for k, v in self.panels.items()},
+                         map_bounds=self.map_bounds)
 
     # --- the panels --------------------------------------------------------------------
 
     def build(self) -> RunPanels:
-        run = self.run
-        state = run.topic("/plant/state")
-        cmd = run.topic("/controller/command")
-        gui = run.topic("/controller/guidance")
-        bounds = self._map(state, gui)
-        self._heading(state, cmd)
-        self._states(state)
-        self._rudder(state, cmd)
-        self._guidance(gui, cmd)
-        self._observer(run.topic("/controller/estimate"))
-        self._link()
-        self._events()
-        return RunPanels(label=run.label, root=self.root, panels=self.panels, map_bounds=bounds)
+        """The whole (finished) run in one go: the offline replay."""
+        self.feed(self.run.data.topics if self.run.data is not None else {}, final=True)
+        return self.run_panels()
 
-    def _map(self, state: pd.DataFrame | None, gui: pd.DataFrame | None) -> MapBounds | None:
+    def feed(self, topics: Topics, *, final: bool = False) -> None:
+        """Add the rows that are new since the last call; ``final``: no more will come."""
+        state = _rows(topics, "/plant/state")
+        cmd = _rows(topics, "/controller/command")
+        gui = _rows(topics, "/controller/guidance")
+        self._map(state, gui, _rows(topics, "/controller/mission"))
+        self._heading(state, cmd, final)
+        self._states(state)
+        self._rudder(state, cmd, final)
+        self._guidance(gui, cmd, final)
+        self._observer(_rows(topics, "/controller/estimate"))
+        self._link(topics, final)
+        self._events(topics, final)
+
+    def _map(self, state: pd.DataFrame | None, gui: pd.DataFrame | None,
+             mission: pd.DataFrame | None) -> None:
         """Map (figs 4-13, 4-17): view x = east, view y = -north (north up)."""
         run = self.run
-        pts: list[np.ndarray] = []
-        wps = run.waypoints()
-        if wps is not None:
-            e, n, rad = wps[:, 1], wps[:, 0], wps[:, 2]
-            xy = np.column_stack([e, -n])
-            pts.append(xy)
-            self.static("track", rr.LineStrips2D([xy], colors=[(160, 160, 160)], radii=[0.4],
-                                                  draw_order=[10.0]))
-            ang = np.linspace(0, 2 * np.pi, 49)
-            circles = [np.column_stack([x + r * np.cos(ang), y + r * np.sin(ang)])
-                       for (x, y), r in zip(xy, rad, strict=True) if r > 0]
-            if circles:
-                self.static("watch_circles", rr.LineStrips2D(
-                    circles, colors=[(255, 215, 0, 200)], radii=[0.25], draw_order=[11.0]))
-            self.static("waypoints", rr.Points2D(
-                xy, labels=[str(k) for k in range(len(xy))], colors=[(255, 215, 0)],
-                radii=[1.2], show_labels=True, draw_order=[20.0]))
+        if self._wps is None:
+            self._wps = run.waypoints(mission)
+        wps = self._wps
+        xy = None
         if state is not None:
             n, e = state["x_m"].to_numpy(), state["y_m"].to_numpy()
-            t = _t(state)
             xy = np.column_stack([e, -n])
-            pts.append(xy)
-            self._trajectory(t, xy, gui)
-        if not pts:
-            return None
-        allxy = np.concatenate(pts)
-        allxy = allxy[np.isfinite(allxy).all(axis=1)]
-        if not len(allxy):
-            return None
-        lo, hi = allxy.min(axis=0), allxy.max(axis=0)
-        extent = float(max(hi - lo).max()) if len(allxy) else 10.0
-        extent = max(extent, 10.0)
-        if state is not None:
-            self._vehicle(state, extent)
-        if gui is not None and wps is not None:
-            self._active_waypoint(gui, wps)
-        cur = run.current_ne_mps()
-        if cur is not None:
-            spd = math.hypot(*cur)
-            scale = 0.15 * extent / spd
-            origin = np.array([lo[0] + 0.08 * extent, lo[1] + 0.08 * extent])
-            vec = np.array([cur[1], -cur[0]]) * scale
-            to_deg = math.degrees(math.atan2(cur[1], cur[0])) % 360
-            self.static("current", rr.Arrows2D(
-                origins=[origin], vectors=[vec], colors=[(0, 220, 220)], radii=[0.6],
-                labels=[f"current {spd:.2f} m/s towards {to_deg:.0f} deg"], show_labels=True,
-                draw_order=[25.0]))
-            pts.append(np.array([origin, origin + vec]))
-        margin = 0.06 * extent
-        return MapBounds(x_range=(float(lo[0] - margin), float(hi[0] + margin)),
-                         y_range=(float(lo[1] - margin), float(hi[1] + margin)))
+            self._traj_t.append(_t(state))
+            self._traj_xy.append(xy)
+        if gui is not None:
+            self._gui_t.append(_t(gui))
+            self._gui_mode.append(gui["mode"].to_numpy())
+        if wps is not None and not self._wps_logged:
+            self._wps_logged = True
+            self._furniture(wps)
+        if state is not None or (gui is not None and self._traj_t):
+            self._trajectory()
+        if not self._map_ready:
+            pts = [a for a in ([] if wps is None else [np.column_stack([wps[:, 1], -wps[:, 0]])])]
+            if xy is not None:
+                pts.append(xy)
+            if not pts:
+                return
+            allxy = np.concatenate(pts)
+            allxy = allxy[np.isfinite(allxy).all(axis=1)]
+            if not len(allxy):
+                return
+            self._map_ready = True
+            lo, hi = allxy.min(axis=0), allxy.max(axis=0)
+            self._extent = extent = max(float(max(hi - lo).max()), 10.0)
+            cur = run.current_ne_mps()
+            # (vehicle and active waypoint go first, below; the current arrow after them)
+            self._map_rows(state, gui)
+            if cur is not None:
+                spd = math.hypot(*cur)
+                scale = 0.15 * extent / spd
+                origin = np.array([lo[0] + 0.08 * extent, lo[1] + 0.08 * extent])
+                vec = np.array([cur[1], -cur[0]]) * scale
+                to_deg = math.degrees(math.atan2(cur[1], cur[0])) % 360
+                self.static("current", rr.Arrows2D(
+                    origins=[origin], vectors=[vec], colors=[(0, 220, 220)], radii=[0.6],
+                    labels=[f"current {spd:.2f} m/s towards {to_deg:.0f} deg"],
+                    show_labels=True, draw_order=[25.0]))
+            margin = 0.06 * extent
+            self.map_bounds = MapBounds(x_range=(float(lo[0] - margin), float(hi[0] + margin)),
+                                        y_range=(float(lo[1] - margin), float(hi[1] + margin)))
+            return
+        self._map_rows(state, gui)
 
-    def _trajectory(self, t: np.ndarray, xy: np.ndarray, gui: pd.DataFrame | None) -> None:
-        """The whole trajectory, one strip per stretch of constant guidance mode (fig 4-17)."""
-        if gui is None:
+    def _map_rows(self, state: pd.DataFrame | None, gui: pd.DataFrame | None) -> None:
+        if state is not None:
+            self._vehicle(state, self._extent)
+        if gui is not None and self._wps is not None:
+            self._active_waypoint(gui, self._wps)
+
+    def _furniture(self, wps: np.ndarray) -> None:
+        """Track lines, watch circles and labelled waypoints (static)."""
+        e, n, rad = wps[:, 1], wps[:, 0], wps[:, 2]
+        xy = np.column_stack([e, -n])
+        self.static("track", rr.LineStrips2D([xy], colors=[(160, 160, 160)], radii=[0.4],
+                                              draw_order=[10.0]))
+        ang = np.linspace(0, 2 * np.pi, 49)
+        circles = [np.column_stack([x + r * np.cos(ang), y + r * np.sin(ang)])
+                   for (x, y), r in zip(xy, rad, strict=True) if r > 0]
+        if circles:
+            self.static("watch_circles", rr.LineStrips2D(
+                circles, colors=[(255, 215, 0, 200)], radii=[0.25], draw_order=[11.0]))
+        self.static("waypoints", rr.Points2D(
+            xy, labels=[str(k) for k in range(len(xy))], colors=[(255, 215, 0)],
+            radii=[1.2], show_labels=True, draw_order=[20.0]))
+
+    def _trajectory(self) -> None:
+        """The trajectory so far, one strip per stretch of constant guidance mode (fig 4-17);
+        static, so each call replaces the previous one."""
+        t, xy = _cat(self._traj_t), _cat(self._traj_xy)
+        self._traj_t, self._traj_xy = [t], [xy]
+        if not self._gui_t:
             self.static("trajectory", rr.LineStrips2D(
                 [xy], colors=[HEADING_TRAJ_COLOR], radii=[0.35], draw_order=[30.0]))
             return
-        gt, gm = _t(gui), gui["mode"].to_numpy()
+        gt, gm = _cat(self._gui_t), _cat(self._gui_mode)
+        self._gui_t, self._gui_mode = [gt], [gm]
         k = np.clip(np.searchsorted(gt, t, side="right") - 1, 0, len(gt) - 1)
         mode = gm[k]
         cuts = np.flatnonzero(np.diff(mode)) + 1
@@ -460,8 +606,12 @@ class _RunBuilder:
     def _active_waypoint(self, gui: pd.DataFrame, wps: np.ndarray) -> None:
         """The active target waypoint, sent when it changes (fig 4-17)."""
         idx = gui["wp_index"].to_numpy().astype(np.int64)
-        keep = np.concatenate([[True], idx[1:] != idx[:-1]])
+        prev = self._last_active
+        keep = np.concatenate([[prev is None or idx[0] != prev], idx[1:] != idx[:-1]])
+        self._last_active = int(idx[-1])
         t, k = _t(gui)[keep], idx[keep]
+        if not len(t):
+            return
         k = np.clip(k, 0, len(wps) - 1)
         pos = np.column_stack([wps[k, 1], -wps[k, 0]])
         wall = _wall(gui)
@@ -471,23 +621,47 @@ class _RunBuilder:
         self.columns(MAP, "active_waypoint", t, None if wall is None else wall[keep], cols,
                      len(t), [style])
 
-    def _heading(self, state: pd.DataFrame | None, cmd: pd.DataFrame | None) -> None:
+    def _heading(self, state: pd.DataFrame | None, cmd: pd.DataFrame | None,
+                 final: bool) -> None:
         """Heading vs commanded heading, deg (figs 4-1, 4-4, 4-14). Both continuous: psi is
-        unwrapped and the command is drawn as psi + wrap(psi_ref - psi)."""
-        psi_u = None
+        unwrapped and the command is drawn as psi + wrap(psi_ref - psi). A command waits
+        until the plant state at its time has been seen (or the end)."""
         if state is not None:
             ts = _t(state)
-            psi_u = np.unwrap(state["psi_rad"].to_numpy())
+            raw = state["psi_rad"].to_numpy()
+            if self._psi_last is None:
+                psi_u = np.unwrap(raw)
+                self._ref_t, self._ref_u = ts, psi_u
+            else:
+                _lt, lraw, lu = self._psi_last
+                psi_u = np.unwrap(np.concatenate([[lraw], raw]))[1:] + (lu - lraw)
+                self._ref_t = np.concatenate([self._ref_t, ts])
+                self._ref_u = np.concatenate([self._ref_u, psi_u])
+            self._psi_last = (float(ts[-1]), float(raw[-1]), float(psi_u[-1]))
             self.series("heading", "psi_deg", "psi", (31, 119, 255), ts, np.degrees(psi_u),
                         _wall(state), width=2.0)
         if cmd is not None:
-            tc = _t(cmd)
-            ref = cmd["psi_ref_rad"].to_numpy()
-            if psi_u is not None and len(psi_u):
-                near = np.interp(tc, _t(state), psi_u)  # type: ignore[arg-type]
-                ref = near + _wrap(ref - near)
-            self.series("heading", "psi_cmd_deg", "psi command", (255, 127, 14), tc,
-                        np.degrees(ref), _wall(cmd))
+            self._cmd_pending.add(_t(cmd), cmd["psi_ref_rad"].to_numpy(), _wall(cmd))
+        if not len(self._cmd_pending) or (self._psi_last is None and not final):
+            return
+        tc, ref, wall = self._cmd_pending.take()
+        if not final and self._psi_last is not None:
+            ready = tc <= self._psi_last[0]
+            if not ready.all():
+                self._cmd_pending.add(tc[~ready], ref[~ready],
+                                      None if wall is None else wall[~ready])
+                tc, ref = tc[ready], ref[ready]
+                wall = None if wall is None else wall[ready]
+        if not len(tc):
+            return
+        if len(self._ref_u):
+            near = np.interp(tc, self._ref_t, self._ref_u)
+            ref = near + _wrap(ref - near)
+            # Later commands come after tc[-1]: keep the state from just before it on.
+            k = max(int(np.searchsorted(self._ref_t, tc[-1], side="right")) - 1, 0)
+            self._ref_t, self._ref_u = self._ref_t[k:], self._ref_u[k:]
+        self.series("heading", "psi_cmd_deg", "psi command", (255, 127, 14), tc,
+                    np.degrees(ref), wall)
 
     def _states(self, state: pd.DataFrame | None) -> None:
         """Sway velocity v (m/s) and yaw rate r (deg/s) (figs 4-2, 4-14)."""
@@ -498,8 +672,11 @@ class _RunBuilder:
         self.series("yaw_rate", "r_degps", "r", (214, 39, 40), t,
                     np.degrees(state["r_radps"].to_numpy()), w)
 
-    def _rudder(self, state: pd.DataFrame | None, cmd: pd.DataFrame | None) -> None:
-        """Rudder parts (fig 4-3) and rudder actual vs commanded with the limit, deg."""
+    def _rudder(self, state: pd.DataFrame | None, cmd: pd.DataFrame | None,
+                final: bool) -> None:
+        """Rudder parts (fig 4-3) and rudder actual vs commanded with the limit, deg. The
+        limit lines run from the first to the last sample (the end point comes at the
+        end)."""
         if cmd is not None:
             t, w = _t(cmd), _wall(cmd)
             for leaf, name, col, rgb in (
@@ -516,39 +693,96 @@ class _RunBuilder:
                         np.degrees(state["rudder_rad"].to_numpy()), _wall(state), width=2.0)
         lim = self.run.rudder_limit_rad()
         spans = [_t(d) for d in (state, cmd) if d is not None]
-        if lim is not None and spans:
+        if lim is None:
+            return
+        if spans:
             t0 = min(float(s[0]) for s in spans)
             t1 = max(float(s[-1]) for s in spans)
-            te = np.array([t0, t1])
+            self._t_first = t0 if self._t_first is None else self._t_first
+            self._t_last = t1 if self._t_last is None else max(self._t_last, t1)
+        te: list[float] = []
+        if not self._limit_started and self._t_first is not None:
+            self._limit_started = True
+            te.append(self._t_first)
+        if final and self._t_last is not None:
+            te.append(self._t_last)
+        if te:
             for leaf, sign in (("limit_pos_deg", 1.0), ("limit_neg_deg", -1.0)):
                 self.series("rudder", leaf, f"limit {sign * math.degrees(lim):+.1f}",
-                            (214, 39, 40), te, np.full(2, sign * math.degrees(lim)), width=1.0)
+                            (214, 39, 40), np.array(te), np.full(len(te), sign * math.degrees(lim)),
+                            width=1.0)
 
-    def _guidance(self, gui: pd.DataFrame | None, cmd: pd.DataFrame | None) -> None:
+    def _guidance(self, gui: pd.DataFrame | None, cmd: pd.DataFrame | None,
+                  final: bool) -> None:
         """Cross-track error (m), sigma (rad/s), LOS/CTE mode and waypoint index
         (figs 4-15, 4-18)."""
         if cmd is not None:
             self.series("sigma", "heading_sigma", "sigma (heading SMC)", (23, 190, 207),
                         _t(cmd), cmd["sigma"].to_numpy(), _wall(cmd))
-        if gui is None:
-            return
-        t, w = _t(gui), _wall(gui)
-        self.series("xte", "xte_m", "cross-track error", (170, 110, 230), t,
-                    gui["xte_m"].to_numpy(), w)
-        gs = gui["sigma"].to_numpy()
-        same = cmd is not None and len(cmd) == len(gs) and np.allclose(
-            cmd["sigma"].to_numpy(), gs, equal_nan=True)
-        if not same:  # the heading SMC usually runs on the guidance surface itself
-            self.series("sigma", "guidance_sigma", "sigma (guidance)", (188, 189, 34), t, gs, w)
+        self._guidance_sigma(gui, cmd, final)
+        if gui is not None:
+            t, w = _t(gui), _wall(gui)
+            self.series("xte", "xte_m", "cross-track error", (170, 110, 230), t,
+                        gui["xte_m"].to_numpy(), w)
         for panel, name, col, rgb in (("mode", "mode (2 LOS, 3 CTE, 4 DONE)", "mode",
                                        (255, 140, 20)),
                                       ("waypoint", "active waypoint", "wp_index",
                                        (174, 199, 232))):
-            v = gui[col].to_numpy()
-            keep = np.concatenate([[True], v[1:] != v[:-1]])
-            keep[-1] = True
-            self.series(panel, col, name, rgb, t[keep], v[keep].astype(np.float64),
+            self._step_changes(gui, panel, name, col, rgb, final)
+
+    def _guidance_sigma(self, gui: pd.DataFrame | None, cmd: pd.DataFrame | None,
+                        final: bool) -> None:
+        """The guidance sigma, shown only when it differs from the heading SMC's (which
+        usually runs on the guidance surface itself); held back while they agree."""
+        leaf, name, rgb = "guidance_sigma", "sigma (guidance)", (188, 189, 34)
+        if self._gsig_shown:
+            if gui is not None:
+                self.series("sigma", leaf, name, rgb, _t(gui), gui["sigma"].to_numpy(),
+                            _wall(gui))
+            return
+        if cmd is not None:
+            self._csig.append(cmd["sigma"].to_numpy())
+            self._sig_n[0] += len(cmd)
+        if gui is not None:
+            self._gsig.append(gui["sigma"].to_numpy())
+            self._sig_n[1] += len(gui)
+            self._gsig_pending.add(_t(gui), gui["sigma"].to_numpy(), _wall(gui))
+        if not self._sig_n[1]:
+            return
+        m = min(self._sig_n)
+        same = True
+        if m > self._sig_checked:  # compare the rows both have, then forget them
+            c, g = _cat(self._csig), _cat(self._gsig)
+            k = m - self._sig_checked
+            same = bool(np.allclose(c[:k], g[:k], equal_nan=True))
+            self._csig, self._gsig = [c[k:]], [g[k:]]
+            self._sig_checked = m
+        if final:
+            same = same and self._sig_n[0] == self._sig_n[1]
+        if not same:
+            self._gsig_shown = True
+            self._csig, self._gsig = [], []
+            t, v, w = self._gsig_pending.take()
+            self.series("sigma", leaf, name, rgb, t, v, w)
+
+    def _step_changes(self, gui: pd.DataFrame | None, panel: str, name: str, col: str,
+                      rgb: RGB, final: bool) -> None:
+        """A step series sent at its changes, plus the last sample at the end."""
+        last = self._step_last.get(col)
+        if gui is not None:
+            t, w = _t(gui), _wall(gui)
+            v = gui[col].to_numpy().astype(np.float64)
+            keep = np.concatenate([[last is None or v[0] != last[1]], v[1:] != v[:-1]])
+            if final:
+                keep[-1] = True
+            self._step_last[col] = (float(t[-1]), float(v[-1]),
+                                    None if w is None else w[-1:], bool(keep[-1]))
+            self.series(panel, col, name, rgb, t[keep], v[keep],
                         None if w is None else w[keep], step=True)
+        elif final and last is not None and not last[3]:
+            self._step_last[col] = (*last[:3], True)
+            self.series(panel, col, name, rgb, np.array([last[0]]), np.array([last[1]]),
+                        last[2], step=True)
 
     def _observer(self, est: pd.DataFrame | None) -> None:
         """Observer estimation error psi - psi_hat, deg (fig 4-12)."""
@@ -557,21 +791,39 @@ class _RunBuilder:
         self.series("observer", "psi_err_deg", "psi - psi_hat", (227, 119, 194), _t(est),
                     np.degrees(est["psi_err_rad"].to_numpy()), _wall(est), width=2.0)
 
-    def _link(self) -> None:
-        """Link latency (ms) and loss counters (cumulative counts)."""
-        lat = self.run.topic("/plant/latency")
+    def _link(self, topics: Topics, final: bool) -> None:
+        """Link latency (ms) and loss counters (cumulative counts). The link stats' last
+        latency is shown when there is no loop latency and it is finite somewhere (held
+        back until then)."""
+        lat = _rows(topics, "/plant/latency")
         if lat is not None:
+            self._have_loop_latency = True
             self.series("latency", "loop_ms", "loop latency (plant)", (140, 86, 75), _t(lat),
                         lat["latency_s"].to_numpy() * 1e3, _wall(lat))
+        if self.run.live and self.run.manifest.get("mode") == "realtime":
+            self._have_loop_latency = True  # /plant/latency comes with every realtime step
         for side, rgb in (("plant", (255, 127, 14)), ("controller", (31, 119, 255))):
-            ls = self.run.topic(f"/{side}/link")
+            ls = _rows(topics, f"/{side}/link")
+            pend = self._link_last_pending.setdefault(side, _Pending())
+            if ls is not None:
+                t, w = _t(ls), _wall(ls)
+                if not self._have_loop_latency:
+                    pend.add(t, ls["latency_last_s"].to_numpy(), w)
+            if self._have_loop_latency:
+                if len(pend):
+                    pend.take()
+            elif len(pend):
+                on = self._link_last_on.get(side, False) or bool(
+                    np.isfinite(_cat(pend.v)).any())
+                if on:
+                    self._link_last_on[side] = True
+                    lt, last, lw = pend.take()
+                    self.series("latency", f"{side}_last_ms", f"{side} link latency", rgb, lt,
+                                last * 1e3, lw)
+                elif final:
+                    pend.take()
             if ls is None:
                 continue
-            t, w = _t(ls), _wall(ls)
-            last = ls["latency_last_s"].to_numpy()
-            if lat is None and np.isfinite(last).any():
-                self.series("latency", f"{side}_last_ms", f"{side} link latency", rgb, t,
-                            last * 1e3, w)
             self.series("loss", f"{side}_lost", f"{side} lost (sequence)", rgb, t,
                         ls["lost_by_sequence"].to_numpy(), w, step=True)
             dropped = sum(ls[c].to_numpy().astype(np.float64) for c in (
@@ -580,10 +832,11 @@ class _RunBuilder:
             self.series("loss", f"{side}_dropped", f"{side} dropped (crc/sig/values)",
                         _shade(rgb, 1), t, np.asarray(dropped, dtype=np.float64), w, step=True)
 
-    def _events(self) -> None:
-        """Events of both processes (foxglove.Log) and the replay's own warnings."""
+    def _events(self, topics: Topics, final: bool) -> None:
+        """Events of both processes (foxglove.Log) and, at the end, the replay's own
+        warnings."""
         for side in ("plant", "controller"):
-            ev = self.run.topic(f"/{side}/events")
+            ev = _rows(topics, f"/{side}/events")
             if ev is None:
                 continue
             levels = [LOG_LEVELS.get(int(v), "INFO") for v in ev["level"].to_numpy()]
@@ -591,7 +844,7 @@ class _RunBuilder:
             wall = _wall(ev, "timestamp")
             self.columns("events", side, _t(ev), wall,
                          rr.TextLog.columns(text=text, level=levels), len(ev))
-        if self.run.warnings:
+        if final and self.run.warnings:
             n = len(self.run.warnings)
             self.columns("events", "replay", np.zeros(n), None,
                          rr.TextLog.columns(text=list(self.run.warnings), level=["WARN"] * n),

@@ -117,6 +117,33 @@ class Progress:
             print(file=sys.stderr)
 
 
+DEFAULT_RERUN_URL = "rerun+http://127.0.0.1:9876/proxy"
+
+
+def start_follower(run_dir: Path, rerun: str) -> subprocess.Popen:
+    """``auvlog replay RUN --follow``: streams the growing MCAP files to a viewer live.
+
+    ``rerun`` is "spawn" (start a viewer) or a viewer's gRPC URL. A separate process that
+    reads the files the two sides write: the loops themselves do no extra work.
+    """
+    target = ["--spawn"] if rerun == "spawn" else ["--connect", rerun]
+    return subprocess.Popen(_cmd("replay", str(run_dir), "--follow", *target),
+                            stdin=subprocess.DEVNULL, start_new_session=True)
+
+
+def stop_follower(p: subprocess.Popen) -> None:
+    """Let the follower finish its last poll; then make sure it is gone."""
+    try:
+        p.wait(30)
+    except subprocess.TimeoutExpired:
+        p.terminate()
+        try:
+            p.wait(10)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
 def supervise(plant: Side, ctl: Side, peer_timeout_s: float) -> tuple[int, int]:
     """Wait for both sides. A plant whose controller died fails safe on its own (stops in
     lockstep; in real time centres the rudder, follows a restarted controller, and gives
@@ -168,11 +195,12 @@ def upload(sc: Scenario, address: tuple[str, int], key: bytes | None) -> None:
 def run_sil(sc: Scenario, *, out: Path | None = None, runs_base: Path = Path("runs"),
             mode: str = "lockstep", speed: float = 1.0, signing: bool = True,
             peer_timeout_s: float = 5.0, progress: bool = True, log: bool = True,
+            rerun: str | None = None,
             extra_plant: list[str] | None = None,
             extra_controller: list[str] | None = None) -> tuple[int, Path]:
     """Run the SIL pair; returns (exit code, run folder)."""
-    run_dir, _key = prepare(sc, out, runs_base, mode=mode, speed=speed, signing=signing)
-    key = _key
+    run_dir, key = prepare(sc, out, runs_base, mode=mode, speed=speed, signing=signing)
+    follower = start_follower(run_dir, rerun) if rerun else None
     common = ["--run", str(run_dir), "--peer-timeout", str(peer_timeout_s)]
     if not log:
         common.append("--no-log")
@@ -209,6 +237,8 @@ def run_sil(sc: Scenario, *, out: Path | None = None, runs_base: Path = Path("ru
                 codes[s.name] = s.wait(10)
             update_manifest(run_dir, exit_status=codes, error=str(exc),
                             end_wall_time=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
+            if follower is not None:
+                stop_follower(follower)
             print(f"auvlog sil: {exc}", file=sys.stderr)
             return 1, run_dir
         codes["plant"], codes["controller"] = supervise(plant, ctl, peer_timeout_s)
@@ -221,6 +251,8 @@ def run_sil(sc: Scenario, *, out: Path | None = None, runs_base: Path = Path("ru
                  "plant_steps_per_s": float(show.done[-1])}
     update_manifest(run_dir, exit_status=codes, **stats,
                     end_wall_time=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
+    if follower is not None:
+        stop_follower(follower)  # it sees exit_status, polls once more and exits
     failed = [n for n, c in codes.items() if c != 0]
     if interrupted:
         print("auvlog sil: interrupted; both logs closed", file=sys.stderr)
