@@ -32,7 +32,7 @@ import threading
 import time
 import warnings
 import zlib
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from operator import attrgetter
 from pathlib import Path
@@ -971,9 +971,10 @@ def _warn(notes: list[str], text: str, category: type[Warning] = McapReadWarning
 
 
 def _decode_channels(
-    scan: _Scan, run_epoch_ns: int
+    scan: _Scan, run_epoch_ns: int, only: Iterable[str] | None = None
 ) -> tuple[dict[str, pd.DataFrame], dict[str, str], int, list[str]]:
-    """Decode the raw messages of ``scan`` to one DataFrame per channel.
+    """Decode the raw messages of ``scan`` to one DataFrame per channel (or of ``only``
+    those topics: the rest is skipped undecoded, which is most of the cost saved).
 
     Returns (topic -> DataFrame, topic -> schema name, messages decoded, problems): every
     protobuf channel gets a frame (possibly empty); non-protobuf channels, undecodable
@@ -982,7 +983,10 @@ def _decode_channels(
     topics: dict[str, pd.DataFrame] = {}
     schemas: dict[str, str] = {}
     nmsg = 0
+    wanted = None if only is None else set(only)
     for cid, ch in scan.channels.items():
+        if wanted is not None and ch.topic not in wanted:
+            continue
         schema = scan.schemas.get(ch.schema_id)
         datas = scan.datas[cid]
         if schema is None or ch.message_encoding != "protobuf":
@@ -1010,12 +1014,16 @@ def _decode_channels(
                             "failed to decode, skipped")
             times = [times[i] for i in keep]
         nmsg += len(msgs)
-        topics[ch.topic] = _frame(cls, msgs, times, run_epoch_ns)
+        df = _frame(cls, msgs, times, run_epoch_ns)
+        if not df.index.is_monotonic_increasing:
+            df = df.sort_index(kind="stable")
+        topics[ch.topic] = df
     return topics, schemas, nmsg, problems
 
 
-def read_file(path: str | os.PathLike[str]) -> McapData:
-    """Read one MCAP file into per-topic DataFrames (see :class:`McapData`).
+def read_file(path: str | os.PathLike[str], topics: Iterable[str] | None = None) -> McapData:
+    """Read one MCAP file into per-topic DataFrames (see :class:`McapData`); with
+    ``topics``, decode only those (the rest of the file is scanned, not decoded).
 
     A file cut short (writer killed, torn chunk, bad CRC) is read up to the break and a
     warning says how much was recovered (also issued as :class:`McapRecoveryWarning`).
@@ -1025,19 +1033,20 @@ def read_file(path: str | os.PathLike[str]) -> McapData:
     scan = _scan_file(path)
     epoch = _run_epoch(scan.metadata)
     notes: list[str] = []
-    topics, schemas, nmsg, problems = _decode_channels(scan, epoch or 0)
+    frames, schemas, nmsg, problems = _decode_channels(scan, epoch or 0, topics)
     for text in problems:
         _warn(notes, text)
     if epoch is None and nmsg:
         _warn(notes, f"{scan.path}: no {RUN_METADATA} metadata with run_epoch_ns; t_sim_s of "
               "messages without a t_sim_s field is log_time / 1e9")
     if not scan.complete:
-        _warn(notes, _recovery_note(scan, nmsg, epoch), McapRecoveryWarning)
+        total = sum(map(len, scan.times.values()))
+        _warn(notes, _recovery_note(scan, total, epoch), McapRecoveryWarning)
     meta: dict[str, dict[str, str]] = {}
     for name, m in scan.metadata:
         meta[name] = m
     return McapData(
-        path=scan.path, topics=topics, schemas=schemas, metadata=meta,
+        path=scan.path, topics=frames, schemas=schemas, metadata=meta,
         metadata_records=list(scan.metadata), warnings=notes, complete=scan.complete,
         run_epoch_ns=epoch, profile=scan.profile, library=scan.library,
     )
@@ -1046,8 +1055,9 @@ def read_file(path: str | os.PathLike[str]) -> McapData:
 RUN_FILES: tuple[str, ...] = ("plant.mcap", "controller.mcap")
 
 
-def read_run(run_dir: str | os.PathLike[str]) -> RunData:
-    """Read ``plant.mcap`` and ``controller.mcap`` of a run folder (see :class:`RunData`).
+def read_run(run_dir: str | os.PathLike[str], topics: Iterable[str] | None = None) -> RunData:
+    """Read ``plant.mcap`` and ``controller.mcap`` of a run folder (see :class:`RunData`);
+    ``topics`` limits what is decoded, as for :func:`read_file`.
 
     Raises :class:`RunFileMissingError` (a ``FileNotFoundError``) naming a missing file.
     """
@@ -1057,10 +1067,11 @@ def read_run(run_dir: str | os.PathLike[str]) -> RunData:
     for name in RUN_FILES:
         if not (run / name).is_file():
             raise RunFileMissingError(f"{run}: run folder lacks {name}")
-    plant = read_file(run / "plant.mcap")
-    controller = read_file(run / "controller.mcap")
-    topics = {**plant.topics, **controller.topics}
-    return RunData(run, plant, controller, topics, [*plant.warnings, *controller.warnings])
+    wanted = None if topics is None else list(topics)
+    plant = read_file(run / "plant.mcap", wanted)
+    controller = read_file(run / "controller.mcap", wanted)
+    merged = {**plant.topics, **controller.topics}
+    return RunData(run, plant, controller, merged, [*plant.warnings, *controller.warnings])
 
 
 class McapTail:

@@ -931,60 +931,14 @@ def _parse_manifest_record(rec: Mapping[str, str]) -> dict[str, Any]:
 def _read_file_topics(path: Path, topics: Iterable[str]
                       ) -> tuple[dict[str, pd.DataFrame], dict[str, dict[str, str]],
                                  list[str], bool]:
-    """Decode only ``topics`` of one MCAP file (the rest is scanned, not decoded).
-
-    Uses the reader's internals of :mod:`auvlog.mcaplog` for speed (the raw MAVLink
-    channels are most of a file); falls back to :func:`auvlog.mcaplog.read_file`.
-    """
+    """Decode only ``topics`` of one MCAP file (the raw MAVLink channels, most of a file,
+    are scanned, not decoded): (frames, metadata, warnings, complete)."""
     from auvlog import mcaplog as ml
 
-    wanted = set(topics)
-    needed = ("_scan_file", "_message_class", "_frame", "_run_epoch", "_recovery_note")
-    if not all(hasattr(ml, n) for n in needed):  # pragma: no cover - reader changed
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            data = ml.read_file(path)
-        return ({k: v for k, v in data.topics.items() if k in wanted}, data.metadata,
-                list(data.warnings), data.complete)
-    scan = ml._scan_file(path)
-    epoch = ml._run_epoch(scan.metadata)
-    notes: list[str] = []
-    out: dict[str, pd.DataFrame] = {}
-    for cid, ch in scan.channels.items():
-        if ch.topic not in wanted:
-            continue
-        schema = scan.schemas.get(ch.schema_id)
-        datas = scan.datas[cid]
-        if schema is None or ch.message_encoding != "protobuf":
-            notes.append(f"{path}: {ch.topic}: not a protobuf channel, skipped")
-            continue
-        cls = ml._message_class(schema)
-        if cls is None:
-            notes.append(f"{path}: {ch.topic}: cannot decode schema {schema.name}, skipped")
-            continue
-        times = scan.times[cid]
-        try:
-            msgs = list(map(cls.FromString, datas))
-        except Exception:
-            pairs = []
-            for tm, d in zip(times, datas, strict=True):
-                try:
-                    pairs.append((tm, cls.FromString(d)))
-                except Exception:
-                    continue
-            notes.append(f"{path}: {ch.topic}: {len(datas) - len(pairs)} messages failed "
-                         "to decode, skipped")
-            times, msgs = [p[0] for p in pairs], [p[1] for p in pairs]
-        df = ml._frame(cls, msgs, times, epoch or 0)
-        if not df.index.is_monotonic_increasing:
-            df = df.sort_index(kind="stable")
-        out[ch.topic] = df
-    if not scan.complete:
-        notes.append(ml._recovery_note(scan, sum(map(len, scan.times.values())), epoch))
-    meta: dict[str, dict[str, str]] = {}
-    for name, m in scan.metadata:
-        meta[name] = m
-    return out, meta, notes, scan.complete
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # they are returned, and reported once by the caller
+        data = ml.read_file(path, topics)
+    return data.topics, data.metadata, list(data.warnings), data.complete
 
 
 def load_run(run_dir: str | os.PathLike[str]) -> RunInputs:
