@@ -86,6 +86,45 @@ def sil(steps: int, log: bool) -> float:
         return float(rate) if rate else steps / wall
 
 
+def step_costs(n: int = 5000) -> list[tuple[str, float]]:
+    """CPU time (us) of each piece of one lockstep step, in this process, no sockets."""
+    import os
+
+    from auvlog.link import Link
+    from sim.autopilot import Autopilot
+    from sim.closedloop import Vehicle
+    from sim.wire import actuator_message, packet_from_messages, sensor_messages
+
+    sc = load_scenario(SCENARIO)
+    key = os.urandom(32)
+    plant = Link(system_id=1, component_id=25, signing_key=key, peer=("127.0.0.1", 9))
+    veh, ap = Vehicle(sc), Autopilot(sc.controller)
+    m = veh.measure()
+    sm = sensor_messages(m)
+    data = plant.encode(sm)
+    from pymavlink.dialects.v20 import common as mav
+
+    rx = mav.MAVLink(None)
+    p = packet_from_messages(sm, 10)
+    am = actuator_message(p.t_ms, 0.1, False)
+    pieces = [
+        ("plant: measure + build ATTITUDE/LOCAL_POSITION_NED", lambda: sensor_messages(
+            veh.measure())),
+        ("plant: pymavlink encode + sign (2 msgs)", lambda: plant.encode(sm)),
+        ("controller: pymavlink parse (2 msgs)", lambda: rx.parse_buffer(data)),
+        ("controller: autopilot step", lambda: ap.step(p)),
+        ("controller: encode + sign HIL_ACTUATOR_CONTROLS", lambda: plant.encode([am])),
+        ("plant: RK4 step", lambda: veh.plant.step(veh.state, 0.01, 0.01)),
+    ]
+    out = []
+    for label, f in pieces:
+        t0 = time.process_time()
+        for _ in range(n):
+            f()
+        out.append((label, 1e6 * (time.process_time() - t0) / n))
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=20000)
@@ -102,6 +141,10 @@ def main() -> None:
           "  (target >= 0.50)")
     print(f"SIL lockstep, logging    {on:9.0f} steps/s   ratio to raw {on / raw:.2f}")
     print(f"logging cost             {100 * (1 - on / off):8.1f} %  (target < 30 %)")
+    print("where a step's CPU goes (us, one process, no sockets):")
+    for label, us in step_costs():
+        print(f"  {label:52s} {us:6.1f}")
+    print(f"  raw round trip for comparison                        {1e6 / raw:6.1f}")
 
 
 if __name__ == "__main__":

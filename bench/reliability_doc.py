@@ -85,7 +85,11 @@ def main(path: str) -> None:
         out.append(f"Test: `{name}`. Held:")
         out.append("")
         for k, v in r.items():
-            out.append(f"- `{k}`: {json.dumps(v) if not isinstance(v, str) else v}")
+            if isinstance(v, str) and "\n" in v:
+                out += [f"- `{k}`:", "", "  ```", *(f"  {line}" for line in v.splitlines()),
+                        "  ```"]
+            else:
+                out.append(f"- `{k}`: {json.dumps(v) if not isinstance(v, str) else v}")
         out.append("")
     out.append(BAD_INPUTS)
     print("\n".join(out))
