@@ -19,6 +19,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "auvlog.metrics_cmd",
     "auvlog.replay_cmd",
     "auvlog.demo_cmd",
+    "auvlog.campaign_cmd",
 )
 
 

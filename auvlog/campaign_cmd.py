@@ -1,0 +1,146 @@
+"""``auvlog campaign SPEC.toml`` and ``auvlog campaign-report DIR``: Monte Carlo campaigns.
+
+``campaign`` runs every run of a campaign spec (docs/campaigns.md) as a real SIL pair
+(lockstep), or in-process with ``--in-process``, on a local process pool (``--workers``) or
+a Dask scheduler (``--dask tcp://host:8786``), writes one result row per run as it
+finishes, prunes run folders per the keep policy and assembles ``results.parquet``.
+``--resume`` continues an interrupted campaign. ``campaign-report`` writes the Markdown
+report (success rates, metric quantiles, histograms, inputs that correlate with failure,
+the worst runs with their replay commands) and prints its summary.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``campaign`` and ``campaign-report`` subcommands to the ``auvlog`` CLI."""
+    p = subparsers.add_parser(
+        "campaign", help="Monte Carlo campaign of SIL runs (perturbation, noise, current, "
+        "faults, initial state) with pass/fail limits",
+        description=__doc__.splitlines()[0] if __doc__ else None,
+    )
+    p.add_argument("spec", metavar="SPEC.toml", help="campaign spec (docs/campaigns.md)")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="local worker processes (default: the number of CPUs)")
+    p.add_argument("--dask", metavar="ADDRESS", default=None,
+                   help="submit the runs to a Dask distributed scheduler, e.g. "
+                   "tcp://host:8786 (needs the 'distributed' package)")
+    p.add_argument("--out", metavar="DIR", default=None,
+                   help="campaign folder (default: runs/campaigns/<spec name>)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the campaign in --out: skip the runs already done")
+    p.add_argument("--in-process", action="store_true",
+                   help="fast screening: plant and controller in one process (same "
+                   "scenarios and metric functions, no run folders)")
+    p.add_argument("--no-sil-rerun", action="store_true",
+                   help="with --in-process: do not re-run the kept runs as SIL pairs")
+    p.add_argument("--csv", action="store_true", help="also write results.csv")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.set_defaults(func=cmd_campaign)
+
+    r = subparsers.add_parser(
+        "campaign-report", help="Markdown report of a campaign: success rates, metric "
+        "distributions, inputs that correlate with failure, worst runs",
+        description="Write DIR/report/campaign.md with PNG histograms and print a summary.",
+    )
+    r.add_argument("dir", metavar="DIR", help="campaign folder")
+    r.add_argument("--out", metavar="OUT", default=None,
+                   help="report folder (default: DIR/report)")
+    r.add_argument("--worst", type=int, default=5, metavar="K",
+                   help="worst runs listed per case (default 5)")
+    r.set_defaults(func=cmd_campaign_report)
+
+
+def cmd_campaign(args: argparse.Namespace) -> int:
+    """Handler of ``auvlog campaign``: 0 when every run passed, 1 when some failed, 130
+    when interrupted (the finished runs are kept; ``--resume`` continues)."""
+    from auvlog.errors import CliError
+    from sim.campaign import SpecError, load_spec, run_campaign
+
+    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
+    if workers < 1:
+        raise CliError(f"--workers: must be >= 1 (got {workers})")
+    if args.dask:
+        try:
+            import distributed  # noqa: F401
+        except ImportError:
+            raise CliError("--dask needs the 'distributed' package (pip install "
+                           "distributed)") from None
+    try:
+        spec = load_spec(args.spec)
+    except SpecError as exc:
+        raise CliError(str(exc)) from None
+    out = Path(args.out) if args.out else Path("runs") / "campaigns" / spec.name
+    where = f"Dask scheduler {args.dask}" if args.dask else f"{workers} local workers"
+    kind = "in-process runs" if args.in_process else "SIL pairs (lockstep)"
+    if not args.quiet:
+        print(f"campaign {spec.name}: {spec.total_runs} runs ({kind}) on {where} -> {out}",
+              file=sys.stderr, flush=True)
+    try:
+        res = run_campaign(spec, out, workers=workers, dask_address=args.dask,
+                           resume=args.resume, in_process=args.in_process, csv=args.csv,
+                           progress=not args.quiet,
+                           sil_rerun=False if args.no_sil_rerun else None)
+    except SpecError as exc:
+        raise CliError(str(exc)) from None
+    except OSError as exc:
+        raise CliError(f"{out}: {exc.strerror or exc}") from None
+    t = res.table
+    n = len(t)
+    passed = int(t["passed"].sum()) if n else 0
+    print(f"results: {out / 'results.parquet'}" + (f" and {out / 'results.csv'}"
+                                                    if args.csv else ""))
+    print(f"runs: {n}/{res.total} done ({res.executed} now, {res.skipped} skipped as done), "
+          f"{passed} passed, {n - passed} failed")
+    if n:
+        for case, g in t.groupby("case", sort=False):
+            print(f"  {case}: {int(g['passed'].sum())}/{len(g)} passed "
+                  f"({100.0 * g['passed'].mean():.1f} %)")
+    if res.executed:
+        print(f"wall {res.wall_s:.1f} s, {60.0 * res.executed / res.wall_s:.1f} runs/min, "
+              f"overhead {100.0 * res.overhead:.1f} % outside the runs")
+    bad = [c for c in res.sil_checks if c["exit_code"] != 0 or c["max_rel_diff"] > 1e-6]
+    if res.sil_checks:
+        print(f"SIL re-runs of kept runs: {len(res.sil_checks)}, "
+              f"{len(res.sil_checks) - len(bad)} equal to the in-process metrics")
+    print(f"report: auvlog campaign-report {out}")
+    if res.interrupted:
+        print(f"auvlog campaign: interrupted; resume with --resume --out {out}",
+              file=sys.stderr)
+        return 130
+    return 0 if passed == n == res.total else 1
+
+
+def cmd_campaign_report(args: argparse.Namespace) -> int:
+    """Handler of ``auvlog campaign-report``: writes the report, prints the summary."""
+    from auvlog.errors import CliError
+    from replay.campaign_report import CampaignReportError, write_campaign_report
+
+    try:
+        rep = write_campaign_report(Path(args.dir), Path(args.out) if args.out else None,
+                                    worst=args.worst)
+    except CampaignReportError as exc:
+        raise CliError(str(exc)) from None
+    print(rep.summary)
+    print(f"report: {rep.path}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m auvlog.campaign_cmd ARGS``: the ``auvlog`` CLI with these commands
+    registered (until ``auvlog.cli.COMMAND_MODULES`` lists this module)."""
+    import auvlog.cli as cli
+
+    if "auvlog.campaign_cmd" not in cli.COMMAND_MODULES:
+        cli.COMMAND_MODULES = (*cli.COMMAND_MODULES, "auvlog.campaign_cmd")
+    return cli.main(argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,362 @@
+"""The report of a campaign folder (``auvlog campaign-report DIR``).
+
+Reads ``results.parquet`` (or, when it is missing, the per-run rows in ``rows/``) and
+``campaign.json``, and writes ``report/campaign.md`` with PNG histograms under
+``report/figures/``:
+
+* success rate per case (controller), with a 95 % Wilson interval, and how often each
+  limit failed;
+* metric distributions per case: quantiles (min, p5, p50, p95, max, mean) of the limit
+  metrics, the keep metric and a few headline metrics, and a histogram of each limit
+  metric with its threshold;
+* the inputs that correlate with failure, per case: the point-biserial correlation of each
+  varied input (``in.*`` column) with the fail indicator (1 = failed), and the difference of
+  the input's means between failed and passed runs, in units of its standard deviation;
+  ranked by the absolute correlation;
+* the worst runs per case by the keep metric, with the failing limits and the command that
+  replays each one in Rerun (``auvlog replay RUNDIR``) when its folder was kept.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+__all__ = ["CampaignReport", "CampaignReportError", "failure_correlation", "load_table",
+           "success_rates", "wilson", "write_campaign_report"]
+
+HEADLINE = ("heading_settle_s", "heading_overshoot_deg", "heading_ss_err_deg",
+            "obs_converge_s", "xte_rms_m", "xte_max_m", "wp_all_reached", "mission_time_s",
+            "rudder_sat_frac", "rudder_max_deg")
+QUANTILES = (("min", 0.0), ("p5", 0.05), ("p50", 0.5), ("p95", 0.95), ("max", 1.0))
+
+
+class CampaignReportError(ValueError):
+    """A folder that is not a campaign folder; the message is one line."""
+
+
+@dataclass
+class CampaignReport:
+    """Where the report went and what it found."""
+
+    path: Path
+    """report/campaign.md"""
+    figures: list[Path]
+    summary: str
+    """A few lines for the terminal."""
+    rates: pd.DataFrame
+    correlations: dict[str, pd.DataFrame]
+
+
+def load_table(campaign_dir: Path) -> tuple[pd.DataFrame, dict[str, Any]]:
+    """(results table, campaign.json) of a campaign folder."""
+    d = Path(campaign_dir)
+    if not d.is_dir():
+        raise CampaignReportError(f"{d}: no such campaign folder")
+    meta_p = d / "campaign.json"
+    meta = {}
+    if meta_p.is_file():
+        try:
+            meta = json.loads(meta_p.read_text())
+        except ValueError as exc:
+            raise CampaignReportError(f"{meta_p}: not valid JSON ({exc})") from None
+    tp = d / "results.parquet"
+    if tp.is_file():
+        df = pd.read_parquet(tp)
+    elif (d / "rows").is_dir():
+        from sim.campaign import assemble_table
+
+        df = assemble_table(d)
+    else:
+        raise CampaignReportError(f"{d}: not a campaign folder (no results.parquet or rows/)")
+    if not len(df):
+        raise CampaignReportError(f"{d}: the campaign has no finished runs yet")
+    return df, meta
+
+
+def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95 % Wilson score interval of a proportion k/n (fractions 0..1)."""
+    if n == 0:
+        return math.nan, math.nan
+    p = k / n
+    den = 1 + z * z / n
+    c = (p + z * z / (2 * n)) / den
+    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return max(0.0, c - h), min(1.0, c + h)
+
+
+def success_rates(df: pd.DataFrame) -> pd.DataFrame:
+    """Per case: runs, passed, failed, errors, success rate and its 95 % interval (%)."""
+    recs = []
+    for case, g in df.groupby("case", sort=False):
+        n, k = len(g), int(g["passed"].sum())
+        lo, hi = wilson(k, n)
+        recs.append({"case": case, "controller": _first(g, "controller"), "runs": n,
+                     "passed": k, "failed": n - k,
+                     "errors": int((g.get("status", pd.Series(dtype=str)) == "error").sum()),
+                     "success_pct": 100.0 * k / n, "ci95_lo_pct": 100.0 * lo,
+                     "ci95_hi_pct": 100.0 * hi})
+    return pd.DataFrame.from_records(recs)
+
+
+def _first(g: pd.DataFrame, col: str) -> str:
+    return str(g[col].iloc[0]) if col in g and len(g) else ""
+
+
+def limit_failures(g: pd.DataFrame) -> dict[str, int]:
+    """Limit -> number of runs of ``g`` that failed it."""
+    out: dict[str, int] = {}
+    for s in g.get("failed_limits", pd.Series(dtype=str)).fillna(""):
+        for lim in filter(None, (x.strip() for x in str(s).split(";"))):
+            out[lim] = out.get(lim, 0) + 1
+    return dict(sorted(out.items(), key=lambda kv: -kv[1]))
+
+
+def input_columns(df: pd.DataFrame) -> list[str]:
+    """The varied inputs: numeric ``in.*`` columns that are not constant (the per-run
+    seed aside)."""
+    cols = []
+    for c in df.columns:
+        if not c.startswith("in.") or c == "in.seed":
+            continue
+        x = pd.to_numeric(df[c], errors="coerce")
+        if x.notna().sum() > 1 and float(np.nanstd(x.to_numpy(float))) > 0:
+            cols.append(c)
+    return cols
+
+
+def failure_correlation(g: pd.DataFrame) -> pd.DataFrame:
+    """Inputs ranked by how strongly they separate failed from passed runs of ``g``.
+
+    Columns: ``input``, ``r_pb`` (point-biserial correlation with fail = 1: positive means
+    larger values fail more), ``mean_pass``, ``mean_fail``, ``diff_sd`` ((mean_fail -
+    mean_pass) / sd of the input); sorted by abs(r_pb). Empty when all runs passed or all
+    failed."""
+    fail = (~g["passed"].astype(bool)).to_numpy(float)
+    cols = ["input", "r_pb", "mean_pass", "mean_fail", "diff_sd"]
+    if len(g) < 2 or fail.min() == fail.max():
+        return pd.DataFrame(columns=cols)
+    recs = []
+    for c in input_columns(g):
+        x = pd.to_numeric(g[c], errors="coerce").to_numpy(float)
+        ok = np.isfinite(x)
+        xs, fs = x[ok], fail[ok]
+        if len(xs) < 2 or xs.std() == 0 or fs.min() == fs.max():
+            continue
+        r = float(np.corrcoef(xs, fs)[0, 1])
+        mp, mf = float(xs[fs == 0].mean()), float(xs[fs == 1].mean())
+        recs.append({"input": c, "r_pb": r, "mean_pass": mp, "mean_fail": mf,
+                     "diff_sd": (mf - mp) / float(xs.std())})
+    out = pd.DataFrame.from_records(recs, columns=cols)
+    if len(out):
+        out = out.reindex(out["r_pb"].abs().sort_values(ascending=False).index)
+    return out.reset_index(drop=True)
+
+
+def _limit_names(limits: list[str]) -> list[str]:
+    from replay.metrics import parse_check
+
+    names = []
+    for e in limits:
+        try:
+            n = parse_check(e).name
+        except ValueError:
+            continue
+        if n not in names:
+            names.append(n)
+    return names
+
+
+def _case_meta(meta: dict[str, Any], case: str) -> dict[str, Any]:
+    for c in meta.get("cases", []):
+        if c.get("name") == case:
+            return c
+    return {}
+
+
+def _fmt(v: Any, nd: int = 4) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, bool | np.bool_):
+        return "yes" if v else "no"
+    if isinstance(v, int | np.integer):
+        return str(int(v))
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        return str(v)
+    if math.isnan(f):
+        return "-"
+    if f.is_integer() and abs(f) < 1e9:
+        return str(int(f))
+    return f"{f:.{nd}g}"
+
+
+def _md(header: list[str], rows: list[list[Any]]) -> str:
+    def esc(s: Any) -> str:
+        return str(s).replace("|", "\\|")
+
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(esc(c) for c in r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def _histogram(g: pd.DataFrame, metric: str, limits: list[str], path: Path, title: str
+               ) -> bool:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from replay.metrics import METRICS, parse_check
+
+    x = pd.to_numeric(g[metric], errors="coerce").to_numpy(float)
+    fin = x[np.isfinite(x)]
+    fig, ax = plt.subplots(figsize=(6.0, 3.4), dpi=100)
+    passed = g["passed"].astype(bool).to_numpy()[np.isfinite(x)]
+    bins = np.histogram_bin_edges(fin, bins=40) if len(fin) else 10
+    if len(fin):
+        ax.hist([fin[passed], fin[~passed]], bins=bins, stacked=True,
+                color=["tab:blue", "tab:red"], label=["passed", "failed"])
+    for e in limits:
+        lim = parse_check(e)
+        if lim.name == metric:
+            ax.axvline(lim.value, color="k", ls="--", lw=1)
+            ax.annotate(f"{lim.op}{lim.value:g}", (lim.value, 0.95), xycoords=("data",
+                        "axes fraction"), ha="left", va="top", fontsize=8)
+    unit = METRICS.get(metric, ("", ""))[0]
+    nan = int((~np.isfinite(x)).sum())
+    ax.set_xlabel(f"{metric} ({unit})" + (f"; {nan} runs NaN (not shown)" if nan else ""))
+    ax.set_ylabel("runs")
+    ax.set_title(title, fontsize=10)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return True
+
+
+def write_campaign_report(campaign_dir: Path, out: Path | None = None, worst: int = 5
+                          ) -> CampaignReport:
+    """Write ``campaign.md`` and the histograms; returns what it wrote and a summary."""
+    from replay.metrics import METRICS
+
+    d = Path(campaign_dir)
+    df, meta = load_table(d)
+    out = Path(out) if out is not None else d / "report"
+    figdir = out / "figures"
+    figdir.mkdir(parents=True, exist_ok=True)
+    rates = success_rates(df)
+    name = meta.get("name", d.name)
+    md: list[str] = [f"# Campaign {name}", ""]
+    if meta.get("description"):
+        md += [meta["description"], ""]
+    total = meta.get("total", len(df))
+    how = ("real SIL pairs, lockstep" if meta.get("mode") == "sil" else
+           "in-process screening: same scenarios and metric functions")
+    md += [f"- folder: `{d}`", f"- mode: {meta.get('mode', '?')} ({how})",
+           f"- runs: {len(df)} of {total}" + ("" if len(df) == total else " (incomplete: "
+                                               "`auvlog campaign SPEC --resume`)"),
+           f"- wall time: {meta.get('wall_s', math.nan):.0f} s" if "wall_s" in meta else
+           "- wall time: -", f"- spec sha256: `{meta.get('spec_sha256', '?')[:16]}`", ""]
+
+    md += ["## Success rate per case", ""]
+    md.append(_md(["case", "controller", "runs", "passed", "failed", "errors", "success %",
+                   "95 % interval"],
+                  [[r.case, r.controller, r.runs, r.passed, r.failed, r.errors,
+                    f"{r.success_pct:.1f}", f"{r.ci95_lo_pct:.1f}..{r.ci95_hi_pct:.1f}"]
+                   for r in rates.itertuples()]))
+    md.append("")
+    figures: list[Path] = []
+    correlations: dict[str, pd.DataFrame] = {}
+    summary = [f"campaign {name}: {len(df)}/{total} runs"]
+    for case, g in df.groupby("case", sort=False):
+        cm = _case_meta(meta, str(case))
+        limits = list(cm.get("limits", []))
+        keep_by = cm.get("keep_by") or (str(g["keep_by"].iloc[0]) if "keep_by" in g else "")
+        lnames = _limit_names(limits)
+        md += [f"## Case {case} ({_first(g, 'controller')}, `{cm.get('scenario', '')}`)", ""]
+        md.append("Limits: " + (", ".join(f"`{e}`" for e in limits) or "none") + ".")
+        md.append("")
+        lf = limit_failures(g)
+        if lf:
+            md += ["Failures by limit:", "", _md(["limit", "runs failing", "% of runs"],
+                   [[f"`{k}`", v, f"{100.0 * v / len(g):.1f}"] for k, v in lf.items()]), ""]
+        # quantiles
+        mets = [m for m in [*lnames, keep_by, *HEADLINE] if m and m in g.columns]
+        mets = list(dict.fromkeys(m for m in mets
+                                  if pd.to_numeric(g[m], errors="coerce").notna().any()))
+        rows = []
+        for m in mets:
+            x = pd.to_numeric(g[m], errors="coerce").to_numpy(float)
+            fin = x[np.isfinite(x)]
+            qs = [float(np.quantile(fin, q)) if len(fin) else math.nan for _, q in QUANTILES]
+            rows.append([f"`{m}`", METRICS.get(m, ("",))[0], *map(_fmt, qs),
+                         _fmt(float(fin.mean()) if len(fin) else math.nan),
+                         int((~np.isfinite(x)).sum())])
+        md += ["Metric distributions (quantiles over the runs; NaN runs counted apart):", "",
+               _md(["metric", "unit", *[q for q, _ in QUANTILES], "mean", "NaN"], rows), ""]
+        for m in [m for m in lnames if m in g.columns] or mets[:1]:
+            p = figdir / f"{case}-{m}.png"
+            if _histogram(g, m, limits, p, f"{case}: {m}"):
+                figures.append(p)
+                md += [f"![{case} {m}](figures/{p.name})", ""]
+        # correlation with failure
+        corr = failure_correlation(g)
+        correlations[str(case)] = corr
+        if len(corr):
+            md += ["Inputs that correlate with failure (point-biserial r with fail = 1; "
+                   "diff = (mean over failed - mean over passed) / sd):", "",
+                   _md(["rank", "input", "r_pb", "mean passed", "mean failed", "diff (sd)"],
+                       [[i + 1, f"`{r.input}`", f"{r.r_pb:+.3f}", _fmt(r.mean_pass),
+                         _fmt(r.mean_fail), f"{r.diff_sd:+.2f}"]
+                        for i, r in enumerate(corr.head(10).itertuples())]), ""]
+        else:
+            md += ["Inputs that correlate with failure: none to rank (every run "
+                   + ("passed" if g["passed"].all() else "failed") + ").", ""]
+        # worst runs
+        from sim.campaign import _worst_order
+
+        worst_is = meta.get("keep", {}).get("worst_is", "max")
+        order = _worst_order(g.to_dict("records"), keep_by, worst_is) if keep_by else []
+        failed_first = [r for r in order if not r.get("passed", True)]
+        shown = list(dict.fromkeys(r["run_id"] for r in order[:worst]))
+        shown += [r["run_id"] for r in failed_first if r["run_id"] not in shown][
+            : max(0, worst - len(shown))]
+        recs = {r["run_id"]: r for r in order}
+        top_inputs = list(corr["input"].head(3)) if len(corr) else []
+        wrows = []
+        for rid in shown:
+            r = recs[rid]
+            rd = str(r.get("run_dir") or "")
+            if rd and rd != "pruned":
+                cmd = f"`auvlog replay {rd}`"
+            elif rd == "pruned":
+                cmd = "pruned"
+            else:
+                cmd = "in-process only (not kept)"
+            wrows.append([f"`{rid}`", _fmt(r.get(keep_by)), r.get("failed_limits") or "-",
+                          *[_fmt(r.get(c)) for c in top_inputs], cmd])
+        if wrows:
+            md += [f"Worst runs by `{keep_by}` ({'higher' if worst_is == 'max' else 'lower'}"
+                   " is worse; NaN first):", "",
+                   _md(["run", keep_by, "failed limits", *[f"`{c}`" for c in top_inputs],
+                        "replay"], wrows), ""]
+        rr = rates[rates["case"] == case].iloc[0]
+        line = (f"  {case}: {rr.passed}/{rr.runs} passed ({rr.success_pct:.1f} %, 95 % "
+                f"{rr.ci95_lo_pct:.1f}..{rr.ci95_hi_pct:.1f})")
+        if len(corr):
+            line += f"; failure most correlated with {corr['input'].iloc[0]} " \
+                    f"(r = {corr['r_pb'].iloc[0]:+.2f})"
+        summary.append(line)
+        if wrows:
+            summary.append(f"    worst: {shown[0]} ({keep_by} = {wrows[0][1]}) {wrows[0][-1]}")
+    path = out / "campaign.md"
+    path.write_text("\n".join(md) + "\n")
+    return CampaignReport(path, figures, "\n".join(summary), rates, correlations)
