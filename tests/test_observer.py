@@ -77,3 +77,20 @@ def test_observer_smc_receives_heading_only():
     from sim.wire import SENSOR_SETS
 
     assert SENSOR_SETS[SENSOR_SET["observer_smc"]] == ("heading",)
+
+
+def test_observer_smc_is_not_robust_to_a_20_percent_weaker_rudder():
+    """A finding of the thesis-robustness campaign (docs/campaigns.md): with the designed
+    observer the observer-based SMC loses the heading when N_delta is 20 % low, where the
+    state-feedback SMC on the same plant settles. The thesis' claim holds for the latter."""
+    import math
+
+    from sim.closedloop import run_in_process
+    from sim.scenario import load_scenario
+
+    weak = {"vehicle": {"perturb": {"factors": {"N_delta": 0.8}}}}
+    obs = run_in_process(load_scenario("fig4-12-observer-estimation-error", weak)).frame
+    sf = run_in_process(load_scenario("fig4-01-constant-heading", weak)).frame
+    err = lambda f: abs(math.degrees(f.psi_rad.iloc[-1]) - 25.0)  # noqa: E731
+    assert err(sf) < 0.05
+    assert err(obs) > 10.0
