@@ -31,7 +31,7 @@ import os
 import re
 import tomllib
 import warnings
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -928,44 +928,23 @@ def _parse_manifest_record(rec: Mapping[str, str]) -> dict[str, Any]:
     return out
 
 
-def _read_file_topics(path: Path, topics: Iterable[str]
-                      ) -> tuple[dict[str, pd.DataFrame], dict[str, dict[str, str]],
-                                 list[str], bool]:
-    """Decode only ``topics`` of one MCAP file (the raw MAVLink channels, most of a file,
-    are scanned, not decoded): (frames, metadata, warnings, complete)."""
-    from auvlog import mcaplog as ml
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # they are returned, and reported once by the caller
-        data = ml.read_file(path, topics)
-    return data.topics, data.metadata, list(data.warnings), data.complete
-
-
 def load_run(run_dir: str | os.PathLike[str]) -> RunInputs:
-    """Read the metric topics of a run folder.
+    """Read the metric topics of a run folder (only those are decoded).
 
     Raises :class:`auvlog.mcaplog.RunFileMissingError` naming a missing ``plant.mcap`` /
     ``controller.mcap`` (or folder) and :class:`auvlog.mcaplog.McapFormatError` for a file
     that is not MCAP.
     """
-    from auvlog.mcaplog import RUN_FILES, RunFileMissingError
+    from auvlog.mcaplog import read_run
 
-    run = Path(run_dir)
-    if not run.is_dir():
-        raise RunFileMissingError(f"{run}: no such run folder")
-    for name in RUN_FILES:
-        if not (run / name).is_file():
-            raise RunFileMissingError(f"{run}: run folder lacks {name}")
-    topics: dict[str, pd.DataFrame] = {}
-    notes: list[str] = []
-    metas: list[dict[str, dict[str, str]]] = []
-    complete: dict[str, bool] = {}
-    for name in RUN_FILES:
-        t, meta, n, ok = _read_file_topics(run / name, TOPICS)
-        topics.update(t)
-        notes += n
-        metas.append(meta)
-        complete[name] = ok
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # they are returned, and reported once by the caller
+        data = read_run(run_dir, topics=TOPICS)
+    run = data.path
+    topics = data.topics
+    notes = list(data.warnings)
+    metas = [data.plant.metadata, data.controller.metadata]
+    complete = {"plant.mcap": data.plant.complete, "controller.mcap": data.controller.complete}
     manifest: dict[str, Any] = {}
     mf = run / "manifest.json"
     if mf.is_file():

@@ -594,9 +594,8 @@ def frame_inputs(result: Any) -> Any:
     import pandas as pd
 
     from replay.metrics import RunInputs
-    from sim.guidance import Waypoint
     from sim.model import wrap_angle
-    from sim.wire import waypoint_roundtrip
+    from sim.wire import mission_roundtrip
 
     sc, f = result.scenario, result.frame
     u0 = float(sc.params.linear_model().to_si().u0)
@@ -619,8 +618,7 @@ def frame_inputs(result: Any) -> Any:
         g["psi_cmd_rad"] = f["psi_ref_rad"]
         g.index.name = "t_sim_s"
         topics["/controller/guidance"] = g
-        wps = [Waypoint(*waypoint_roundtrip(w.x_m, w.y_m, w.watch_radius_m))
-               for w in sc.controller.waypoints]
+        wps = mission_roundtrip(sc.controller.waypoints)
         topics["/controller/mission"] = pd.DataFrame(
             {"waypoints": [[{"x_m": w.x_m, "y_m": w.y_m, "watch_radius_m": w.watch_radius_m}
                             for w in wps]]}, index=pd.Index([0.0], name="t_sim_s"))

@@ -14,11 +14,10 @@ from dataclasses import dataclass, replace
 import pandas as pd
 
 from sim.autopilot import Autopilot, ControlStep
-from sim.guidance import Waypoint
 from sim.model import Plant, PlantState, wrap_angle
 from sim.scenario import Scenario
 from sim.sensors import Sensors
-from sim.wire import SensorPacket, rudder_from_wire, rudder_to_wire, waypoint_roundtrip
+from sim.wire import SensorPacket, mission_roundtrip, rudder_from_wire, rudder_to_wire
 
 
 class Vehicle:
@@ -84,9 +83,7 @@ def run_in_process(sc: Scenario) -> Result:
     cfg = sc.controller
     if cfg.kind == "waypoint":
         # the mission crosses the wire too (MISSION_ITEM_INT), with its rounding
-        wps = tuple(Waypoint(*waypoint_roundtrip(w.x_m, w.y_m, w.watch_radius_m))
-                    for w in cfg.waypoints)
-        cfg = replace(cfg, waypoints=wps)
+        cfg = replace(cfg, waypoints=mission_roundtrip(cfg.waypoints))
     ap = Autopilot(cfg)
     rows: list[dict] = []
     completed = False

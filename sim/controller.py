@@ -133,8 +133,7 @@ class ControllerProcess:
         return Waypoint(h.x, h.y, radius)
 
     def start_mission(self) -> None:
-        wps = [self.home()] + [Waypoint(w.x_m, w.y_m, w.watch_radius_m)
-                               for w in self.mission.waypoints]
+        wps = [self.home(), *self.mission.waypoints]
         cfg = self.sc.controller
         from dataclasses import replace
 

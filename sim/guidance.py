@@ -20,16 +20,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from auvlog.mission import Waypoint  # the one waypoint type, wire and control alike
 from sim.model import wrap_angle
-
-
-@dataclass(frozen=True)
-class Waypoint:
-    """A waypoint in local NED (m) with its watch radius (m)."""
-
-    x_m: float
-    y_m: float
-    watch_radius_m: float
+from sim.smc import RudderParts
 
 
 @dataclass(frozen=True)
@@ -81,19 +74,6 @@ class LosGains:
     eta: float = 2.0
     phi: float = 0.5
     """boundary layer width (in units of sigma)."""
-
-
-@dataclass(frozen=True)
-class RudderParts:
-    """Rudder (rad) as linear ('nominal') plus switching parts, and the sliding variable."""
-
-    nominal: float
-    switching: float
-    sigma: float
-
-    @property
-    def total(self) -> float:
-        return self.nominal + self.switching
 
 
 def los_rudder(r: float, psi: float, psi_cmd: float, g: LosGains) -> RudderParts:

@@ -177,10 +177,9 @@ def upload(sc: Scenario, address: tuple[str, int], key: bytes | None) -> None:
     """The scenario's waypoints to the controller, as a ground station would."""
     from auvlog.link import Link
     from auvlog.mission import MissionError, upload_mission, waypoints_to_items
-    from auvlog.mission import Waypoint as WireWaypoint
 
     start, *targets = sc.controller.waypoints
-    items = waypoints_to_items([WireWaypoint(w.x_m, w.y_m, w.watch_radius_m) for w in targets])
+    items = waypoints_to_items(targets)
     # Item 0 (home) is the start of the first track line (docs/mavlink.md).
     items[0] = replace(items[0], x=start.x_m, y=start.y_m)
     with Link(peer=address, system_id=GCS_SYSID, component_id=GCS_COMPID,

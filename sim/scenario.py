@@ -277,7 +277,7 @@ def _mission(t: _Table, file: Path) -> list[Waypoint]:
             got, _origin = items_to_waypoints(read_qgc_wpl(path), default_radius_m=watch or None)
         except (OSError, ValueError, MissionError) as exc:
             t._fail(f"{t.where}.file", str(exc))
-        wps = [Waypoint(w.x_m, w.y_m, w.watch_radius_m) for w in got]
+        wps = list(got)
         if wps:
             wps.insert(0, Waypoint(0.0, 0.0, wps[0].watch_radius_m))
     if len(wps) < 2:

@@ -95,13 +95,18 @@ def design_smc(model: LinearModel, gains: SmcGains = SmcGains()) -> SmcDesign:
 
 
 @dataclass(frozen=True)
-class RudderSplit:
-    """One control step: rudder (rad) split as figures 4-3/4-5/4-7 plot it, and sigma."""
+class RudderParts:
+    """One control step of any of the sliding mode laws: the rudder (rad) split as figures
+    4-3/4-5/4-7 plot it, and the sliding variable.
+
+    For the heading SMC nominal = -K x and switching = (S^T B)^-1 [S^T xd_dot -
+    eta^2 tanh(sigma/eps)]; for LOS and CTE (sim.guidance) their linear and tanh parts.
+    """
 
     nominal: float
-    """Linear part -K x (rad)."""
+    """Linear ("nominal", equivalent-control) part (rad)."""
     switching: float
-    """Reference and nonlinear part (S^T B)^-1 [S^T xd_dot - eta^2 tanh(sigma/eps)] (rad)."""
+    """Reference and nonlinear switching part (rad)."""
     sigma: float
 
     @property
@@ -133,4 +138,4 @@ class HeadingSmc:
         sigma = s1 * v + s2 * (r - psi_d_dot) + s3 * e_psi
         nominal = -(k1 * v + k2 * r + k3 * e_psi)
         switching = self._inv_stb * (s3 * psi_d_dot - self._eta2 * math.tanh(sigma / self._eps))
-        return RudderSplit(nominal=nominal, switching=switching, sigma=sigma)
+        return RudderParts(nominal=nominal, switching=switching, sigma=sigma)

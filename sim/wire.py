@@ -148,6 +148,14 @@ def actuator_message(t_ms: int, control: float, complete: bool):
 LOCAL_INT_SCALE = 1e4
 
 
+def mission_roundtrip(waypoints):
+    """The waypoints as the controller receives them (see :func:`waypoint_roundtrip`)."""
+    from auvlog.mission import Waypoint
+
+    return tuple(Waypoint(*waypoint_roundtrip(w.x_m, w.y_m, w.watch_radius_m))
+                 for w in waypoints)
+
+
 def waypoint_roundtrip(x_m: float, y_m: float, watch_radius_m: float) -> tuple[float, float, float]:
     """A waypoint as the controller receives it over the mission protocol.
 

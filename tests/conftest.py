@@ -71,3 +71,28 @@ def record(request):
                                     "value": value}) + "\n")
 
     return rec
+
+
+def start_sil(tmp_path: Path, *args: str) -> tuple[subprocess.Popen, Path]:
+    """``auvlog sil ARGS --out tmp/run --quiet`` in the background: (process, run folder)."""
+    out = tmp_path / "run"
+    p = subprocess.Popen([sys.executable, "-m", "auvlog.cli", "sil", *args, "--out", str(out),
+                          "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return p, out
+
+
+def manifest_entry(run_dir: Path, key: str, timeout_s: float = 30) -> dict:
+    """``manifest[key]`` once the launcher has written it (ports, pids)."""
+    import json
+    import time
+
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        try:
+            m = json.loads((run_dir / "manifest.json").read_text())
+            if key in m:
+                return m[key]
+        except (OSError, ValueError):
+            pass
+        time.sleep(0.02)
+    raise AssertionError(f"the launcher did not record {key!r} in {run_dir}/manifest.json")

@@ -25,7 +25,7 @@ from pymavlink.dialects.v20 import common as mav
 from auvlog.faults import FaultInjector, FaultSpec, parse_cli
 from auvlog.link import Link
 from auvlog.mcaplog import read_file, read_run
-from tests.conftest import cached_run
+from tests.conftest import cached_run, manifest_entry, start_sil
 
 
 def test_fault_injector_rates_are_what_was_asked_and_seeded():
@@ -100,26 +100,6 @@ def test_faults_on_a_real_link_loopback():
         rx.close()
 
 
-def _sil(tmp_path: Path, *args: str) -> tuple[subprocess.Popen, Path]:
-    out = tmp_path / "run"
-    p = subprocess.Popen([sys.executable, "-m", "auvlog.cli", "sil", *args, "--out", str(out),
-                          "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    return p, out
-
-
-def _ports(run_dir: Path, timeout_s: float = 30) -> dict[str, int]:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        try:
-            m = json.loads((run_dir / "manifest.json").read_text())
-            if "ports" in m:
-                return m["ports"]
-        except (OSError, ValueError):
-            pass
-        time.sleep(0.02)
-    raise AssertionError("no ports in the manifest")
-
-
 def _same_trajectory(run_dir: Path, name: str) -> dict[str, float]:
     """Max heading (rad) and position (m) differences from the undisturbed run."""
     st = read_run(run_dir).topics["/plant/state"]
@@ -135,7 +115,7 @@ def _same_trajectory(run_dir: Path, name: str) -> dict[str, float]:
 def test_lockstep_with_10_percent_loss_and_duplication_gives_the_same_trajectory(tmp_path,
                                                                                record):
     name = "fig4-13-waypoints-offset"
-    p, out = _sil(tmp_path, name, "--fault", "both:loss=0.1,duplicate=0.1,seed=9",
+    p, out = start_sil(tmp_path, name, "--fault", "both:loss=0.1,duplicate=0.1,seed=9",
                   "--resend", "0.005")
     _, err = p.communicate(timeout=300)
     assert p.returncode == 0, err
@@ -192,8 +172,8 @@ def test_fuzz_10000_datagrams_to_each_process_changes_nothing(tmp_path, record):
     rng = random.Random(7)
     valid = _hostile_packets(rng)
     # unsigned: the hostile-but-valid packets get past the link to the value checks
-    p, out = _sil(tmp_path, name, "--no-signing")
-    ports = _ports(out)
+    p, out = start_sil(tmp_path, name, "--no-signing")
+    ports = manifest_entry(out, "ports")
     sent = {"plant": 0, "controller": 0}
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
@@ -229,8 +209,8 @@ def test_fuzz_10000_datagrams_to_each_process_changes_nothing(tmp_path, record):
 
 def test_attacker_with_forged_and_replayed_packets_changes_nothing(tmp_path, record):
     name = "fig4-17-waypoints-rectangle"
-    p, out = _sil(tmp_path, name)  # signing on (default)
-    ports = _ports(out)
+    p, out = start_sil(tmp_path, name)  # signing on (default)
+    ports = manifest_entry(out, "ports")
     stop = threading.Event()
     counts = {"forged": 0, "replayed": 0}
 
@@ -293,7 +273,7 @@ def test_attacker_with_forged_and_replayed_packets_changes_nothing(tmp_path, rec
 
 
 def test_realtime_with_20_percent_loss_and_50_ms_delay_still_completes(tmp_path, record):
-    p, out = _sil(tmp_path, "fig4-17-waypoints-rectangle-realtime",
+    p, out = start_sil(tmp_path, "fig4-17-waypoints-rectangle-realtime",
                   "--fault", "both:loss=0.2,delay_s=0.05,seed=3")
     _, err = p.communicate(timeout=300)
     assert p.returncode == 0, err
@@ -312,10 +292,10 @@ def test_realtime_with_20_percent_loss_and_50_ms_delay_still_completes(tmp_path,
 
 
 def test_restarted_controller_picks_the_link_up_again(tmp_path, record):
-    p, out = _sil(tmp_path, "fig4-04-varying-heading", "--mode", "realtime", "--speed", "5",
+    p, out = start_sil(tmp_path, "fig4-04-varying-heading", "--mode", "realtime", "--speed", "5",
                   "--peer-timeout", "1")
-    ports = _ports(out)
-    pids = json.loads((out / "manifest.json").read_text())["pids"]
+    ports = manifest_entry(out, "ports")
+    pids = manifest_entry(out, "pids")
     import os
     import signal
 

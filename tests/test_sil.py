@@ -11,8 +11,6 @@ import math
 import os
 import signal
 import stat
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -21,7 +19,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mav
 
 from auvlog.mcaplog import read_file, read_run
-from tests.conftest import auvlog_cmd, cached_run
+from tests.conftest import auvlog_cmd, cached_run, manifest_entry, start_sil
 
 EQUAL_SCENARIOS = [
     "fig4-01-constant-heading",
@@ -139,31 +137,10 @@ def test_bad_scenario_refused_before_anything_starts(tmp_path: Path):
     assert not out.exists() and not (tmp_path / "runs").exists()
 
 
-def _start_sil(tmp_path: Path, *args: str) -> tuple[subprocess.Popen, Path]:
-    out = tmp_path / "run"
-    p = subprocess.Popen([sys.executable, "-m", "auvlog.cli", "sil", *args, "--out", str(out),
-                          "--quiet", "--peer-timeout", "2"], stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True)
-    return p, out
-
-
-def _pids(run_dir: Path, timeout_s: float = 30) -> dict[str, int]:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        try:
-            m = json.loads((run_dir / "manifest.json").read_text())
-            if "pids" in m:
-                return m["pids"]
-        except (OSError, ValueError):
-            pass
-        time.sleep(0.05)
-    raise AssertionError("the launcher did not record the pids")
-
-
 def test_ctrl_c_is_forwarded_and_both_logs_close_cleanly(tmp_path: Path):
-    p, out = _start_sil(tmp_path, "fig4-17-waypoints-rectangle")
+    p, out = start_sil(tmp_path, "fig4-17-waypoints-rectangle", "--peer-timeout", "2")
     try:
-        _pids(out)
+        manifest_entry(out, "pids")
         time.sleep(2.0)
         p.send_signal(signal.SIGINT)
         _, err = p.communicate(timeout=30)
@@ -182,10 +159,10 @@ def test_ctrl_c_is_forwarded_and_both_logs_close_cleanly(tmp_path: Path):
 def test_kill_9_in_realtime_loses_under_a_second_and_the_other_log_is_complete(
         tmp_path: Path, victim: str, record):
     other = "plant" if victim == "controller" else "controller"
-    p, out = _start_sil(tmp_path, "fig4-17-waypoints-rectangle", "--mode", "realtime",
-                        "--speed", "2")
+    p, out = start_sil(tmp_path, "fig4-17-waypoints-rectangle", "--mode", "realtime",
+                       "--speed", "2", "--peer-timeout", "2")
     try:
-        pids = _pids(out)
+        pids = manifest_entry(out, "pids")
         time.sleep(4.0)
         os.kill(pids[victim], signal.SIGKILL)
         t_kill = time.time_ns()
@@ -209,9 +186,9 @@ def test_kill_9_in_realtime_loses_under_a_second_and_the_other_log_is_complete(
 
 
 def test_kill_9_of_the_controller_stops_a_lockstep_plant(tmp_path: Path, record):
-    p, out = _start_sil(tmp_path, "fig4-17-waypoints-rectangle")
+    p, out = start_sil(tmp_path, "fig4-17-waypoints-rectangle", "--peer-timeout", "2")
     try:
-        pids = _pids(out)
+        pids = manifest_entry(out, "pids")
         time.sleep(2.0)
         os.kill(pids["controller"], signal.SIGKILL)
         t0 = time.monotonic()
