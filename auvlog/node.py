@@ -12,6 +12,7 @@ import os
 import signal
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -48,6 +49,14 @@ def _fresh(run_dir: Path, name: str) -> Path:
 
 class Stop(Exception):  # noqa: N818 (a control-flow signal, not an error)
     """SIGTERM/SIGINT arrived: finish the step, close the log, exit."""
+
+
+class PeerLost(Exception):  # noqa: N818 (control flow)
+    """The peer fell silent for longer than this side allows."""
+
+
+#: Exit codes of the SIL processes (the launcher names them in its last line).
+EXIT_OK, EXIT_PEER_LOST, EXIT_STOPPED = 0, 3, 130
 
 
 class Node:
@@ -162,6 +171,22 @@ class Node:
             duplicates=s.duplicates, latency_last_s=last, latency_p50_s=p50,
             latency_max_s=mx,
         ))
+
+    def run(self, body: Callable[[], None], lost: Callable[[], str]) -> tuple[int, str]:
+        """Run a process body; a lost peer or a signal ends it with an event and a clean
+        log (footer written). Returns (exit code, status); ``lost()`` says what was lost."""
+        status, code = "completed", EXIT_OK
+        try:
+            body()
+        except PeerLost:
+            status, code = "peer lost", EXIT_PEER_LOST
+            self.event(lost(), "error")
+        except Stop:
+            status, code = "stopped", EXIT_STOPPED
+            self.event(f"stopped by signal at t = {self.t_sim_s:.2f} s", "warning")
+        finally:
+            self.close(status)
+        return code, status
 
     def close(self, status: str) -> None:
         """Final stats and status record, then close the file (footer written)."""

@@ -16,7 +16,7 @@ from pathlib import Path
 
 from auvlog.link import mavlink2
 from auvlog.mission import MissionServer
-from auvlog.node import Node, Stop
+from auvlog.node import Node, PeerLost
 from auvlog.proto import auvlog_pb2 as pb
 from sim.autopilot import Autopilot, ControlStep
 from sim.guidance import Waypoint
@@ -33,7 +33,6 @@ from sim.wire import (
     rudder_to_wire,
 )
 
-EXIT_OK, EXIT_PEER_LOST, EXIT_STOPPED = 0, 3, 130
 MODES = {"HEADING": pb.Guidance.HEADING, "LOS": pb.Guidance.LOS, "CTE": pb.Guidance.CTE,
          "DONE": pb.Guidance.DONE}
 #: Plausible magnitudes of received fields (rad, m): beyond them a bundle is rejected.
@@ -272,7 +271,7 @@ class ControllerProcess:
             if out:
                 link.send(out)
             if self.heard_plant and node.hb.peer_silent_for(now) > self.peer_timeout_s:
-                raise TimeoutError
+                raise PeerLost()
             if self.plant_peer and node.hb.due(now):
                 link.send(node.hb.poll(now), peer=self.plant_peer)
 
@@ -288,19 +287,11 @@ def run(run_dir: Path, sc: Scenario, *, port: int, key: bytes | None, peer_timeo
     print(f"READY {node.link.address[0]}:{node.link.address[1]}", flush=True)
     ground = GroundStation(gcs, sc.origin or DEFAULT_ORIGIN) if gcs else None
     c = ControllerProcess(sc, node, peer_timeout_s, ground)
-    status, code = "completed", EXIT_OK
     node.event(f"controller start: {sc.name}, {sc.controller.kind}")
     try:
-        c.run()
-    except TimeoutError:
-        status, code = "peer lost", EXIT_PEER_LOST
-        node.event(f"plant lost: nothing for {peer_timeout_s:.1f} s after t = "
-                   f"{node.t_sim_s:.2f} s; stopped commanding", "error")
-    except Stop:
-        status, code = "stopped", EXIT_STOPPED
-        node.event(f"stopped by signal at t = {node.t_sim_s:.2f} s", "warning")
+        code, _ = node.run(c.run, lambda: f"plant lost: nothing for {peer_timeout_s:.1f} s "
+                           f"after t = {node.t_sim_s:.2f} s; stopped commanding")
     finally:
-        node.close(status)
         if ground is not None:
             ground.link.close()
     return code

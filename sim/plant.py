@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 from auvlog.link import mavlink2
-from auvlog.node import Node, Stop
+from auvlog.node import Node, PeerLost
 from auvlog.proto import auvlog_pb2 as pb
 from sim.closedloop import Vehicle
 from sim.model import wrap_angle
@@ -31,12 +31,7 @@ from sim.wire import (
     sensor_messages,
 )
 
-EXIT_OK, EXIT_PEER_LOST, EXIT_STOPPED = 0, 3, 130
 CONTROLLER_IDS = (VEHICLE_SYSID, CONTROLLER_COMPID)
-
-
-class PeerLost(Exception):  # noqa: N818 (control flow)
-    pass
 
 
 class PlantProcess:
@@ -215,24 +210,18 @@ def run(run_dir: Path, sc: Scenario, *, peer: tuple[str, int], port: int, key: b
     print(f"READY {node.link.address[0]}:{node.link.address[1]}", flush=True)
     p = PlantProcess(sc, node, mode=mode, speed=speed, peer_timeout_s=peer_timeout_s,
                      resend_s=resend_s, progress=progress)
-    status, code = "completed", EXIT_OK
     node.event(f"plant start: {sc.name}, {mode}, dt = {sc.dt_s} s")
-    try:
+
+    def body() -> None:
         if mode == "lockstep":
             p.run_lockstep()
         else:
             p.run_realtime()
         p.finish()
-    except PeerLost:
-        status, code = "peer lost", EXIT_PEER_LOST
-        waited = p.peer_timeout_s if mode == "lockstep" else p.abort_after_s
-        node.event(f"controller lost: no answer for {waited:.1f} s at t = "
-                   f"{node.t_sim_s:.2f} s; stopping ({mode})", "error")
-    except Stop:
-        status, code = "stopped", EXIT_STOPPED
-        node.event(f"stopped by signal at t = {node.t_sim_s:.2f} s", "warning")
-    finally:
-        node.close(status)
+
+    waited = p.peer_timeout_s if mode == "lockstep" else p.abort_after_s
+    code, status = node.run(body, lambda: f"controller lost: no answer for {waited:.1f} s "
+                            f"at t = {node.t_sim_s:.2f} s; stopping ({mode})")
     rate = p.veh.step / max(time.monotonic() - p._t0, 1e-9)
     print(f"done {status} {p.veh.t_ms / 1000.0:.3f} {p.veh.step} {rate:.1f}", flush=True)
     return code
