@@ -109,9 +109,7 @@ def plot_trajectory(r: RunMetrics, path: Path) -> Path | None:
     ax.set_xlabel("east y (m)")
     ax.set_ylabel("north x (m)")
     ax.set_aspect("equal", adjustable="datalim")
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
-    ax.set_title(f"{r.name}: trajectory")
+    _decorate([ax], f"{r.name}: trajectory")
     return _save(fig, path)
 
 
@@ -154,11 +152,16 @@ def plot_states(r: RunMetrics, path: Path) -> Path | None:
     axs[2].plot(s.index, s["psi_rad"] * DEG, label="psi")
     axs[2].set_ylabel("psi (deg)")
     axs[2].set_xlabel("t (s)")
-    for a in axs:
+    _decorate(axs, f"{r.name}: states (/plant/state)")
+    return _save(fig, path)
+
+
+def _decorate(axes, title: str) -> None:
+    """Grid and legend on every panel, the title on the first."""
+    for a in axes:
         a.grid(True, alpha=0.3)
         a.legend(loc="best", fontsize=8)
-    axs[0].set_title(f"{r.name}: states (/plant/state)")
-    return _save(fig, path)
+    axes[0].set_title(title)
 
 
 def plot_rudder(r: RunMetrics, path: Path) -> Path | None:
@@ -185,9 +188,7 @@ def plot_rudder(r: RunMetrics, path: Path) -> Path | None:
         ax.axhline(-lim, color="r", ls=":", lw=0.8)
     ax.set_xlabel("t (s)")
     ax.set_ylabel("rudder (deg)")
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
-    ax.set_title(f"{r.name}: rudder")
+    _decorate([ax], f"{r.name}: rudder")
     return _save(fig, path)
 
 
@@ -209,10 +210,7 @@ def plot_modes(r: RunMetrics, path: Path) -> Path | None:
     axs[2].plot(g.index, g["xte_m"], label="xte (controller)")
     axs[2].set_ylabel("cross-track error (m)")
     axs[2].set_xlabel("t (s)")
-    for a in axs:
-        a.grid(True, alpha=0.3)
-        a.legend(loc="best", fontsize=8)
-    axs[0].set_title(f"{r.name}: LOS/CTE activity")
+    _decorate(axs, f"{r.name}: LOS/CTE activity")
     return _save(fig, path)
 
 
@@ -241,10 +239,7 @@ def plot_estimation(r: RunMetrics, path: Path) -> Path | None:
     axs[2].plot(t[::k], er[::k] * DEG, label="r - r_hat")
     axs[2].set_ylabel("yaw-rate error (deg/s)")
     axs[2].set_xlabel("t (s)")
-    for a in axs:
-        a.grid(True, alpha=0.3)
-        a.legend(loc="best", fontsize=8)
-    axs[0].set_title(f"{r.name}: estimation error")
+    _decorate(axs, f"{r.name}: estimation error")
     return _save(fig, path)
 
 
