@@ -133,7 +133,7 @@ _SPECS: tuple[ChannelSpec, ...] = (
         ),
     ),
     ChannelSpec(
-        "/plant/pose", PoseInFrame, PLANT, "every plant step",
+        "/plant/pose", PoseInFrame, PLANT, "10 Hz of sim time",
         "Vehicle pose for 3D views (Foxglove/Rerun); frame_id \"ned\".",
         (
             _f("timestamp", "google.protobuf.Timestamp (sim time since run epoch)",
@@ -149,7 +149,7 @@ _SPECS: tuple[ChannelSpec, ...] = (
         ),
     ),
     ChannelSpec(
-        "/plant/location", LocationFix, PLANT, "every plant step, only with a geodetic origin",
+        "/plant/location", LocationFix, PLANT, "10 Hz of sim time, only with a geodetic origin",
         "Geodetic position from the NED position and the scenario's origin (map panels).",
         (
             _f("timestamp", "google.protobuf.Timestamp", "run_epoch + t_sim"),

@@ -45,6 +45,11 @@ class PlantProcess:
         self.progress = progress
         self._state = pb.PlantState(u0_mps=self.veh.plant.model.u0)
         self._pose_every = max(1, round(0.1 / sc.dt_s))  # foxglove pose at 10 Hz sim
+        self._origin = None
+        if sc.origin is not None:
+            from auvlog.mission import GeoOrigin
+
+            self._origin = GeoOrigin(*sc.origin)
         self._stats_every = max(1, round(1.0 / sc.dt_s))  # link stats at 1 Hz sim
         self.latencies: list[float] = []
         self.complete = False
@@ -74,6 +79,15 @@ class PlantProcess:
         p.pose.position.x, p.pose.position.y = s.x, s.y
         p.pose.orientation.z, p.pose.orientation.w = math.sin(s.psi / 2), math.cos(s.psi / 2)
         node.write("/plant/pose", p, self.veh.t_ms / 1000.0)
+        if self._origin is not None:
+            from foxglove_schemas_protobuf.LocationFix_pb2 import LocationFix
+
+            from auvlog.mission import local_to_global
+
+            lat, lon = local_to_global(s.x, s.y, self._origin)
+            fix = LocationFix(frame_id="ned", latitude=lat, longitude=lon, altitude=0.0)
+            fix.timestamp.CopyFrom(p.timestamp)
+            node.write("/plant/location", fix, self.veh.t_ms / 1000.0)
 
     def latency_summary(self) -> tuple[float, float, float] | None:
         if not self.latencies:

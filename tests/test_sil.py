@@ -203,3 +203,16 @@ def test_kill_9_of_the_controller_stops_a_lockstep_plant(tmp_path: Path, record)
     plant = read_file(out / "plant.mcap")
     assert plant.complete
     assert any("controller lost" in m for m in plant.topics["/plant/events"].message)
+
+
+def test_location_fix_with_a_geodetic_origin(sil_run):
+    """With [origin] in the scenario the plant also writes foxglove.LocationFix."""
+    from auvlog.mission import GeoOrigin, global_to_local
+
+    run = read_run(sil_run("waypoints-offset-qgc-file"))
+    loc, st = run.topics["/plant/location"], run.topics["/plant/state"]
+    assert len(loc) == pytest.approx(len(st) / 10, abs=2)  # 10 Hz of sim time
+    last = loc.iloc[-1]
+    x, y = global_to_local(last.latitude, last.longitude, GeoOrigin(36.6, -121.9))
+    s = st.loc[loc.index[-1]]
+    assert abs(x - s.x_m) < 0.01 and abs(y - s.y_m) < 0.01
