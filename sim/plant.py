@@ -17,7 +17,11 @@ import math
 import time
 from pathlib import Path
 
+from foxglove_schemas_protobuf.LocationFix_pb2 import LocationFix
+from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
+
 from auvlog.link import mavlink2
+from auvlog.mission import GeoOrigin, local_to_global
 from auvlog.node import Node, PeerLost
 from auvlog.proto import auvlog_pb2 as pb
 from sim.closedloop import Vehicle
@@ -45,11 +49,7 @@ class PlantProcess:
         self.progress = progress
         self._state = pb.PlantState(u0_mps=self.veh.plant.model.u0)
         self._pose_every = max(1, round(0.1 / sc.dt_s))  # foxglove pose at 10 Hz sim
-        self._origin = None
-        if sc.origin is not None:
-            from auvlog.mission import GeoOrigin
-
-            self._origin = GeoOrigin(*sc.origin)
+        self._origin = GeoOrigin(*sc.origin) if sc.origin is not None else None
         self._stats_every = max(1, round(1.0 / sc.dt_s))  # link stats at 1 Hz sim
         self.latencies: list[float] = []
         self.complete = False
@@ -70,8 +70,6 @@ class PlantProcess:
             node.log_stats(self.latency_summary())
 
     def log_pose(self) -> None:
-        from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
-
         s, node = self.veh.state, self.node
         p = PoseInFrame(frame_id="ned")
         ts = node.run_epoch_ns + self.veh.t_ms * 1_000_000
@@ -80,10 +78,6 @@ class PlantProcess:
         p.pose.orientation.z, p.pose.orientation.w = math.sin(s.psi / 2), math.cos(s.psi / 2)
         node.write("/plant/pose", p, self.veh.t_ms / 1000.0)
         if self._origin is not None:
-            from foxglove_schemas_protobuf.LocationFix_pb2 import LocationFix
-
-            from auvlog.mission import local_to_global
-
             lat, lon = local_to_global(s.x, s.y, self._origin)
             fix = LocationFix(frame_id="ned", latitude=lat, longitude=lon, altitude=0.0)
             fix.timestamp.CopyFrom(p.timestamp)
