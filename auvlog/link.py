@@ -25,6 +25,7 @@ import hashlib
 import hmac
 import ipaddress
 import math
+import os
 import socket
 import time
 import warnings
@@ -33,6 +34,7 @@ from dataclasses import asdict, dataclass
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from auvlog.codec import decode, pack
 from auvlog.faults import FaultSpec
 
 __all__ = [
@@ -187,7 +189,8 @@ class Link:
     2015-01-01), and only correctly signed, fresh packets are accepted.
     max_datagram: largest datagram accepted or sent (bytes); larger ones received are
     counted ``oversize`` and dropped. on_datagram: raw datagram hook (see
-    :data:`DatagramHook`), called for every datagram sent and received.
+    :data:`DatagramHook`), called for every datagram sent and received. spin_s: how long
+    (wall s) :meth:`recv` polls before it sleeps (see :attr:`spin_s`).
     """
 
     def __init__(
@@ -204,6 +207,7 @@ class Link:
         on_datagram: DatagramHook | None = None,
         rcvbuf_bytes: int = 1 << 20,
         faults: FaultSpec | None = None,
+        spin_s: float = 0.0,
     ) -> None:
         if signing_key is not None and len(signing_key) != 32:
             raise ValueError(f"signing_key must be 32 bytes, got {len(signing_key)}")
@@ -214,6 +218,9 @@ class Link:
         if not 0 < max_datagram <= UDP_MAX_PAYLOAD:
             raise ValueError(f"max_datagram must be 1..{UDP_MAX_PAYLOAD}, got {max_datagram}")
         self.stats = LinkStats()
+        #: Wall seconds :meth:`recv` polls the socket (yielding the CPU between polls)
+        #: before it sleeps; 0 = sleep at once. See docs/link.md ("Waiting").
+        self.spin_s = float(spin_s)
         self.on_datagram: DatagramHook | None = on_datagram
         #: Outgoing fault injection (auvlog.faults.FaultInjector), or None.
         self.faults = None
@@ -324,7 +331,7 @@ class Link:
                     f"{type(m).__module__}.{type(m).__name__} is not a pymavlink.dialects."
                     "v20.common message (mavutil.mavlink is MAVLink 1 unless MAVLINK20=1)"
                 )
-            parts.append(m.pack(mav))
+            parts.append(pack(m, mav))
             mav.seq = (mav.seq + 1) & 0xFF
         return b"".join(parts)
 
@@ -378,16 +385,36 @@ class Link:
                     return got
         return self._recv_once(timeout_s)
 
-    def _recv_once(self, timeout_s: float | None) -> Datagram | None:
+    def _recvfrom(self, timeout_s: float | None) -> tuple[int, tuple[str, int]] | None:
+        """One ``recvfrom_into`` with timeout_s (None = block, 0 = poll); None if nothing."""
         if timeout_s != self._timeout:
             self._sock.settimeout(timeout_s)
             self._timeout = timeout_s
         try:
-            n, addr = self._sock.recvfrom_into(self._buf)
+            return self._sock.recvfrom_into(self._buf)
         except (TimeoutError, BlockingIOError, InterruptedError):
             return None
         except ConnectionError:  # ICMP error reported on the socket: not a datagram
             return None
+
+    def _recv_once(self, timeout_s: float | None) -> Datagram | None:
+        got = None
+        if self.spin_s > 0.0 and timeout_s != 0.0:
+            # Poll before sleeping: a process that blocks pays the wake-up of an idle CPU
+            # (tens of us here, more than a lockstep step's work), one that polls does not.
+            spin = self.spin_s if timeout_s is None else min(self.spin_s, timeout_s)
+            t0 = time.perf_counter()
+            end = t0 + spin
+            recvfrom, yield_cpu, clock = self._recvfrom, os.sched_yield, time.perf_counter
+            while (got := recvfrom(0.0)) is None and clock() < end:
+                yield_cpu()  # a runnable peer on this CPU gets it
+            if got is None and timeout_s is not None:
+                timeout_s = max(timeout_s - (clock() - t0), 0.0)
+        if got is None:
+            got = self._recvfrom(timeout_s)
+            if got is None:
+                return None
+        n, addr = got
         wall_ns = time.time_ns()
         data = bytes(self._view[:n])
         st = self.stats
@@ -430,7 +457,7 @@ class Link:
         n = len(data)
         i = 0
         key = self._key
-        decode = self._rx.decode
+        rx = self._rx
         while i < n:
             b = data[i]
             if b == _MARKER_V2:
@@ -459,10 +486,10 @@ class Link:
             if i + plen > n:
                 st.parse_errors += 1  # truncated packet
                 break
-            pkt = bytearray(data[i : i + plen])
+            pkt = data[i : i + plen]
             i += plen
             try:
-                m = decode(pkt)
+                m = decode(pkt, rx)
             except mavlink2.MAVError as e:
                 if "CRC" in e.message:
                     st.bad_crc += 1

@@ -77,6 +77,7 @@ class Node:
         log_mavlink: bool = True,
         log_enabled: bool = True,
         faults: FaultSpec | None = None,
+        spin_s: float = 0.0,
     ) -> None:
         self.name = name
         self.run_dir = run_dir
@@ -98,9 +99,12 @@ class Node:
             else None
         )
         self._pkt = pb.MavlinkPacket()
+        #: Datagrams seen but not yet logged: (t_sim_s, direction, data, wall ns, peer,
+        #: accepted). Logged by :meth:`flush_datagrams`, after the step's answer is out.
+        self._datagrams: list[tuple[float, int, bytes, int, str, bool]] = []
         hook = self._on_datagram if (log_enabled and log_mavlink) else None
         self.link = Link(host, port, peer=peer, system_id=system_id, component_id=component_id,
-                         signing_key=key, on_datagram=hook, faults=faults)
+                         signing_key=key, on_datagram=hook, faults=faults, spin_s=spin_s)
         self.hb = Heartbeat(self.link, mav_type=mav_type)
         if self.log is not None:
             # What the launcher adds to manifest.json later (ports, pids), from this side.
@@ -126,11 +130,22 @@ class Node:
 
     def _on_datagram(self, direction: int, data: bytes, wall_ns: int, peer: str,
                      accepted: bool) -> None:
+        # Queued, not written: logging a datagram must not delay the answer to it.
+        self._datagrams.append((self.t_sim_s, direction, data, wall_ns, peer, accepted))
+        if len(self._datagrams) >= 64:  # a flood between steps (fuzzing): bound the queue
+            self.flush_datagrams()
+
+    def flush_datagrams(self) -> None:
+        """Log the queued datagrams on /<name>/mavlink (call it once a step's reply is out)."""
+        q = self._datagrams
+        if not q or self.log is None:
+            q.clear()
+            return
         # One message object reused: per-datagram work is the serialisation alone.
-        m = self._pkt
-        m.t_sim_s, m.wall_time_ns, m.direction, m.data = self.t_sim_s, wall_ns, direction, data
-        m.peer, m.accepted = peer, accepted
-        self.log.write(self._topic, m)  # type: ignore[union-attr]
+        m, write, topic = self._pkt, self.log.write, self._topic
+        for m.t_sim_s, m.direction, m.data, m.wall_time_ns, m.peer, m.accepted in q:
+            write(topic, m)
+        q.clear()
 
     def write(self, topic: str, msg: Any, t_sim_s: float | None = None) -> None:
         """Log ``msg`` (its own t_sim_s, or the one given for Foxglove messages)."""
@@ -191,6 +206,7 @@ class Node:
     def close(self, status: str) -> None:
         """Final stats and status record, then close the file (footer written)."""
         if self.log is not None and not self.log.closed:
+            self.flush_datagrams()
             self.log_stats()
             self.log.metadata(f"auvlog.{self.name}.end", {
                 "status": status, "t_sim_s": repr(self.t_sim_s),

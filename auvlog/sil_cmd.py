@@ -35,6 +35,16 @@ def _peer(text: str | None):
         raise CliError(f"--peer: {exc}") from None
 
 
+def _spin_us(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        v = -1.0
+    if not 0.0 <= v <= 1e6:
+        raise argparse.ArgumentTypeError(f"expected 0..1000000 microseconds, got {text!r}")
+    return v
+
+
 def cmd_plant(args: argparse.Namespace) -> int:
     from auvlog.runfolder import read_key
     from sim import plant
@@ -44,7 +54,8 @@ def cmd_plant(args: argparse.Namespace) -> int:
                      host=args.host,
                      key=read_key(run_dir), mode=args.mode, speed=args.speed,
                      peer_timeout_s=args.peer_timeout, resend_s=args.resend,
-                     progress=args.progress, log=not args.no_log)
+                     progress=args.progress, log=not args.no_log,
+                     spin_s=args.spin_us * 1e-6)
 
 
 def cmd_controller(args: argparse.Namespace) -> int:
@@ -54,7 +65,8 @@ def cmd_controller(args: argparse.Namespace) -> int:
     run_dir = Path(args.run)
     return controller.run(run_dir, _scenario_of_run(run_dir), port=args.port, host=args.host,
                           key=read_key(run_dir), peer_timeout_s=args.peer_timeout,
-                          log=not args.no_log, gcs=_peer(args.gcs) if args.gcs else None)
+                          log=not args.no_log, gcs=_peer(args.gcs) if args.gcs else None,
+                          spin_s=args.spin_us * 1e-6)
 
 
 def cmd_sil(args: argparse.Namespace) -> int:
@@ -78,7 +90,7 @@ def cmd_sil(args: argparse.Namespace) -> int:
                             signing=not args.no_signing,
                             peer_timeout_s=args.peer_timeout, progress=not args.quiet,
                             log=not args.no_log, extra_plant=["--resend", str(args.resend)],
-                            rerun=args.rerun,
+                            rerun=args.rerun, spin_us=args.spin_us,
                             extra_controller=["--gcs", args.gcs] if args.gcs else None)
     print(f"run folder: {run_dir}")
     return code
@@ -92,6 +104,9 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--peer-timeout", type=float, default=5.0, metavar="S",
                    help="fail safe after S s of wall time without a packet from the peer")
     p.add_argument("--no-log", action="store_true", help="write no MCAP (benchmarks only)")
+    p.add_argument("--spin-us", type=_spin_us, default=0.0, metavar="US",
+                   help="poll the socket for up to US microseconds before sleeping "
+                   "(default 0; sil passes its own choice)")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -116,6 +131,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "corrupt (probabilities per datagram, times in wall s), seed")
     p.add_argument("--resend", type=float, default=0.02, metavar="S",
                    help="lockstep: the plant re-sends a step's sensors after S s")
+    p.add_argument("--spin-us", type=_spin_us, metavar="US",
+                   help="each side polls its socket for up to US microseconds before it "
+                   "sleeps (default: 1000 in lockstep on 2 or more CPUs, else 0; "
+                   "docs/link.md)")
     p.add_argument("--rerun", nargs="?", const="spawn", metavar="spawn|URL",
                    help="stream the run live to a Rerun viewer: spawn one (default) or "
                    "connect to URL, e.g. rerun+http://127.0.0.1:9876/proxy")

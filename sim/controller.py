@@ -194,7 +194,6 @@ class ControllerProcess:
             return  # stale (reordered or replayed bundle), or no mission yet
         node.t_sim_s = p.t_s
         c = self.ap.step(p)
-        self.log_step(p, c)
         reply = [actuator_message(p.t_ms, rudder_to_wire(c.total_rad,
                                                          self.sc.controller.rudder_norm_rad),
                                   c.done)]
@@ -214,6 +213,9 @@ class ControllerProcess:
         self.last_step, self.last_reply = p.step, reply
         now = time.monotonic()
         node.link.send(reply + node.hb.poll(now), peer=self.plant_peer)
+        # The plant integrates while this side logs.
+        self.log_step(p, c)
+        node.flush_datagrams()
         if self.gcs is not None:
             self.gcs.telemetry(p, c, now)
 
@@ -262,7 +264,9 @@ class ControllerProcess:
         while not self.finished:
             node.check_stop()
             dg = link.recv(0.1)
-            if dg is not None and dg.messages:
+            if dg is None:
+                node.flush_datagrams()  # idle: log what came in (garbage, retries)
+            elif dg.messages:
                 self.handle(dg)
             if self.gcs is not None:
                 self.handle_gcs()
@@ -278,12 +282,12 @@ class ControllerProcess:
 
 def run(run_dir: Path, sc: Scenario, *, port: int, key: bytes | None, peer_timeout_s: float,
         host: str = "127.0.0.1",
-        log: bool = True, gcs: tuple[str, int] | None = None) -> int:
+        log: bool = True, gcs: tuple[str, int] | None = None, spin_s: float = 0.0) -> int:
     """The controller process body; returns its exit code."""
     node = Node("controller", run_dir, host=host, port=port, peer=None, key=key,
                 system_id=VEHICLE_SYSID,
                 component_id=CONTROLLER_COMPID, mav_type=mavlink2.MAV_TYPE_SUBMARINE,
-                log_enabled=log, faults=sc.faults.get("to_plant"))
+                log_enabled=log, faults=sc.faults.get("to_plant"), spin_s=spin_s)
     print(f"READY {node.link.address[0]}:{node.link.address[1]}", flush=True)
     ground = GroundStation(gcs, sc.origin or DEFAULT_ORIGIN) if gcs else None
     c = ControllerProcess(sc, node, peer_timeout_s, ground)

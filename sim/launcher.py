@@ -144,6 +144,18 @@ def stop_follower(p: subprocess.Popen) -> None:
             p.wait()
 
 
+#: How long (us) each side of a lockstep pair polls its socket before it sleeps.
+LOCKSTEP_SPIN_US = 1000.0
+
+
+def default_spin_us(mode: str) -> float:
+    """Polling budget per wait (us): ``LOCKSTEP_SPIN_US`` in lockstep when this process may
+    use two or more CPUs (each side then polls on its own), else 0 (sleep at once; real
+    time sleeps to the wall clock anyway)."""
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return LOCKSTEP_SPIN_US if mode == "lockstep" and (cpus or 1) >= 2 else 0.0
+
+
 def supervise(plant: Side, ctl: Side, peer_timeout_s: float) -> tuple[int, int]:
     """Wait for both sides. A plant whose controller died fails safe on its own (stops in
     lockstep; in real time centres the rudder, follows a restarted controller, and gives
@@ -194,13 +206,16 @@ def upload(sc: Scenario, address: tuple[str, int], key: bytes | None) -> None:
 def run_sil(sc: Scenario, *, out: Path | None = None, runs_base: Path = Path("runs"),
             mode: str = "lockstep", speed: float = 1.0, signing: bool = True,
             peer_timeout_s: float = 5.0, progress: bool = True, log: bool = True,
-            rerun: str | None = None,
+            rerun: str | None = None, spin_us: float | None = None,
             extra_plant: list[str] | None = None,
             extra_controller: list[str] | None = None) -> tuple[int, Path]:
     """Run the SIL pair; returns (exit code, run folder)."""
     run_dir, key = prepare(sc, out, runs_base, mode=mode, speed=speed, signing=signing)
     follower = start_follower(run_dir, rerun) if rerun else None
-    common = ["--run", str(run_dir), "--peer-timeout", str(peer_timeout_s)]
+    if spin_us is None:
+        spin_us = default_spin_us(mode)
+    common = ["--run", str(run_dir), "--peer-timeout", str(peer_timeout_s),
+              "--spin-us", str(spin_us)]
     if not log:
         common.append("--no-log")
     show = Progress(progress)
@@ -228,7 +243,7 @@ def run_sil(sc: Scenario, *, out: Path | None = None, runs_base: Path = Path("ru
             paddr = plant.wait_ready()
             update_manifest(run_dir, ports={"controller": caddr[1], "plant": paddr[1]},
                             pids={"controller": ctl.proc.pid, "plant": plant.proc.pid},
-                            launcher_pid=os.getpid())
+                            launcher_pid=os.getpid(), spin_us=spin_us)
         except LaunchError as exc:
             for s in sides:
                 s.signal(signal.SIGTERM)

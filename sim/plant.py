@@ -116,15 +116,26 @@ class PlantProcess:
             return c
         return None
 
+    def publish(self) -> tuple[list, float]:
+        """Send this step's sensors, then log the step while the controller works on it.
+
+        Returns the sensor messages and when they left (monotonic s)."""
+        node = self.node
+        node.t_sim_s = self.veh.t_ms / 1000.0
+        msgs = sensor_messages(self.veh.measure())
+        node.link.send(msgs + node.hb.poll(time.monotonic()))
+        sent = time.monotonic()
+        self.log_state()
+        node.flush_datagrams()
+        return msgs, sent
+
     def run_lockstep(self) -> None:
         veh, node, link = self.veh, self.node, self.node.link
         while not veh.finished:
             node.check_stop()
-            node.t_sim_s = veh.t_ms / 1000.0
             t_ms = veh.t_ms
-            msgs = sensor_messages(veh.measure())
-            link.send(msgs + node.hb.poll(time.monotonic()))
-            resend_at = time.monotonic() + self.resend_s
+            msgs, sent = self.publish()
+            resend_at = sent + self.resend_s
             control = None
             while control is None:
                 dg = link.recv(max(resend_at - time.monotonic(), 0.0))
@@ -138,7 +149,6 @@ class PlantProcess:
                     link.send(msgs + node.hb.poll(now))
                     node.resent += 1
                     resend_at = now + self.resend_s
-            self.log_state()
             veh.advance(control)
             self.show_progress()
             if self.complete and self.sc.stop_on_complete:
@@ -154,9 +164,7 @@ class PlantProcess:
         next_tick = time.monotonic()
         while not veh.finished:
             node.check_stop()
-            node.t_sim_s = veh.t_ms / 1000.0
-            link.send(sensor_messages(veh.measure()) + node.hb.poll(time.monotonic()))
-            sent_at[veh.t_ms] = time.monotonic()
+            sent_at[veh.t_ms] = self.publish()[1]
             next_tick += period
             # Collect commands until the next tick; the newest one is held (ZOH).
             while (wait := next_tick - time.monotonic()) > 0:
@@ -189,7 +197,6 @@ class PlantProcess:
             elif not silent and centred:
                 node.event("controller back: following its commands again")
                 centred = False
-            self.log_state()
             veh.advance(0.0 if centred else control)
             self.show_progress()
             if self.complete and self.sc.stop_on_complete:
@@ -209,12 +216,12 @@ class PlantProcess:
 def run(run_dir: Path, sc: Scenario, *, peer: tuple[str, int], port: int, key: bytes | None,
         host: str = "127.0.0.1",
         mode: str, speed: float, peer_timeout_s: float, resend_s: float,
-        progress: bool, log: bool = True) -> int:
+        progress: bool, log: bool = True, spin_s: float = 0.0) -> int:
     """The plant process body; returns its exit code."""
     node = Node("plant", run_dir, host=host, port=port, peer=peer, key=key,
                 system_id=VEHICLE_SYSID,
                 component_id=PLANT_COMPID, mav_type=mavlink2.MAV_TYPE_SUBMARINE,
-                log_enabled=log, faults=sc.faults.get("to_controller"))
+                log_enabled=log, faults=sc.faults.get("to_controller"), spin_s=spin_s)
     print(f"READY {node.link.address[0]}:{node.link.address[1]}", flush=True)
     p = PlantProcess(sc, node, mode=mode, speed=speed, peer_timeout_s=peer_timeout_s,
                      resend_s=resend_s, progress=progress)

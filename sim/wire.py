@@ -9,9 +9,8 @@ lockstep SIL run and the in-process run are the same computation, bit for bit.
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import dataclass
-
-import numpy as np
 
 NAN = float("nan")
 
@@ -34,9 +33,17 @@ def packet_fields(sensor_set: tuple[str, ...]) -> tuple[str, ...]:
     return tuple(n for s in sensor_set for n in SENSOR_FIELDS[s])
 
 
+_F32 = struct.Struct("<f")
+_f32_pack, _f32_unpack = _F32.pack, _F32.unpack
+
+
 def f32(x: float) -> float:
-    """Round to the nearest float32, as a MAVLink float field does."""
-    return float(np.float32(x))
+    """Round to the nearest float32, as a MAVLink float field does (beyond float32 range:
+    +/-inf, as numpy rounds; pymavlink would refuse to pack it)."""
+    try:
+        return _f32_unpack(_f32_pack(x))[0]
+    except OverflowError:
+        return math.copysign(math.inf, x)
 
 
 @dataclass(frozen=True)

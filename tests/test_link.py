@@ -400,3 +400,26 @@ def test_close_idempotent() -> None:
     with Link() as lk2:
         assert not lk2.closed
     assert lk2.closed
+
+
+def test_polling_link_receives_and_keeps_its_timeouts(links: list[Link]) -> None:
+    """spin_s changes how recv waits, not what it returns or how long it may take."""
+    import threading
+    import time
+
+    a, b = pair(KEY, KEY, spin_s=0.002)
+    links += [a, b]
+    t0 = time.monotonic()
+    assert a.recv(0.05) is None  # nothing came: the full timeout, then None
+    assert 0.045 <= time.monotonic() - t0 < 2.0
+    t0 = time.monotonic()
+    assert a.recv(0.0) is None and time.monotonic() - t0 < 0.01  # a poll never spins
+    # answers that come while it polls, and after it gave up polling and sleeps
+    for delay in (0.0005, 0.02):
+        threading.Timer(delay, lambda: b.send([att(7)])).start()
+        d = a.recv(2.0)
+        assert d is not None and d.accepted and d.messages[0].time_boot_ms == 7
+    b.send([att(8), pos(8)])
+    d = a.recv(None)
+    assert [m.get_type() for m in d.messages] == ["ATTITUDE", "LOCAL_POSITION_NED"]
+    assert a.stats.rx_datagrams == 3 and a.stats.bad_signature == 0

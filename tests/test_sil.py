@@ -216,3 +216,17 @@ def test_location_fix_with_a_geodetic_origin(sil_run):
     x, y = global_to_local(last.latitude, last.longitude, GeoOrigin(36.6, -121.9))
     s = st.loc[loc.index[-1]]
     assert abs(x - s.x_m) < 0.01 and abs(y - s.y_m) < 0.01
+
+
+def test_every_datagram_sent_or_received_is_logged(sil_run):
+    """Datagram logging waits until the step's answer is out, and still loses none."""
+    run_dir = sil_run("fig4-17-waypoints-rectangle")
+    manifest = json.loads((run_dir / "manifest.json").read_text())
+    assert manifest["spin_us"] > 0  # the default on this (2-CPU) machine: polling
+    for side in ("plant", "controller"):
+        f = read_file(run_dir / f"{side}.mcap")
+        stats = json.loads(f.metadata[f"auvlog.{side}.end"]["link_stats"])
+        pkts = f.topics[f"/{side}/mavlink"]
+        assert (pkts.direction == 1).sum() == stats["tx_datagrams"] > 1000
+        assert (pkts.direction == 2).sum() == stats["rx_datagrams"] > 1000
+        assert pkts.index.is_monotonic_increasing  # stamped when seen, not when written
