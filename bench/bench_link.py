@@ -1,7 +1,8 @@
 """Lockstep ping-pong between two real processes over UDP on 127.0.0.1.
 
 (a) raw UDP bytes of the same sizes, (b) auvlog.link.Link with ATTITUDE +
-LOCAL_POSITION_NED one way and HIL_ACTUATOR_CONTROLS back, signing off and on.
+LOCAL_POSITION_NED one way and HIL_ACTUATOR_CONTROLS back, signing off and on, sleeping in
+recvfrom like (a), and signed with ``spin_s`` = 1 ms (polling, as ``auvlog sil`` does).
 Prints steps/s and the ratio to raw.
 
     .venv/bin/python bench/bench_link.py [--steps 20000]
@@ -38,8 +39,8 @@ def _raw_controller(conn: Connection, steps: int, reply_size: int) -> None:
         s.close()
 
 
-def _link_controller(conn: Connection, steps: int, key: bytes | None) -> None:
-    lk = Link(system_id=1, component_id=1, signing_key=key)
+def _link_controller(conn: Connection, steps: int, key: bytes | None, spin_s: float) -> None:
+    lk = Link(system_id=1, component_id=1, signing_key=key, spin_s=spin_s)
     conn.send(lk.address)
     controls = [0.0] * 16
     try:
@@ -84,14 +85,15 @@ def bench_raw(steps: int) -> float:
     return steps / dt
 
 
-def bench_link(steps: int, key: bytes | None) -> tuple[float, dict[str, int]]:
+def bench_link(steps: int, key: bytes | None, spin_s: float = 0.0) -> tuple[float, dict[str, int]]:
     """Steps/s of Link ping-pong (plant side here, controller in another process)."""
     parent, child = mp.Pipe()
-    p = mp.Process(target=_link_controller, args=(child, steps, key))
+    p = mp.Process(target=_link_controller, args=(child, steps, key, spin_s))
     p.start()
     try:
         addr = parent.recv()
-        lk = Link(system_id=2, component_id=1, signing_key=key, peer=tuple(addr))
+        lk = Link(system_id=2, component_id=1, signing_key=key, peer=tuple(addr),
+                  spin_s=spin_s)
         att = M.MAVLink_attitude_message(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         pos = M.MAVLink_local_position_ned_message(0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0)
         t0 = time.perf_counter()
@@ -127,8 +129,10 @@ def main() -> None:
     n = args.steps
     raw = max(bench_raw(n) for _ in range(args.repeat))
     print(f"raw UDP bytes        : {raw:9.0f} steps/s  (best of {args.repeat})")
-    for name, key in (("Link, signing off", None), ("Link, signing on", KEY)):
-        rate, st = max((bench_link(n, key) for _ in range(args.repeat)), key=lambda r: r[0])
+    for name, key, spin in (("Link, signing off", None, 0.0), ("Link, signing on", KEY, 0.0),
+                            ("Link, signed, polling", KEY, 1e-3)):
+        rate, st = max((bench_link(n, key, spin) for _ in range(args.repeat)),
+                       key=lambda r: r[0])
         print(f"{name:21s}: {rate:9.0f} steps/s  ({rate / raw:.2f} x raw)  "
               f"tx {st['tx_bytes'] // st['tx_datagrams']} B/step, "
               f"rx {st['rx_bytes'] // st['rx_datagrams']} B/step, "

@@ -18,10 +18,12 @@ import json
 import multiprocessing as mp
 import os
 import socket
+import statistics
 import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from sim.closedloop import run_in_process
@@ -153,28 +155,51 @@ def step_costs(n: int = 5000) -> list[tuple[str, float]]:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=20000)
+    ap.add_argument("--repeat", type=int, default=3, help="rounds; medians are reported "
+                    "(the machine is shared: single runs vary by 20-50 %%)")
     a = ap.parse_args()
     n = a.steps
-    raw = raw_pingpong(n)
-    raw_poll = raw_pingpong(n, poll=True)
-    ip = inproc(n)
-    off = sil(n, log=False)
-    on = sil(n, log=True)
-    on_sleep = sil(n, log=True, spin_us=0)
-    print(f"steps per run            {n}")
-    print(f"raw UDP ping-pong        {raw:9.0f} round trips/s (blocking recvfrom)")
-    print(f"  the same, polling      {raw_poll:9.0f} round trips/s")
-    print(f"in-process closed loop   {ip:9.0f} steps/s")
-    print(f"SIL lockstep, no logging {off:9.0f} steps/s   ratio to raw {off / raw:.2f}"
-          f"  (target >= 0.50; to polling raw {off / raw_poll:.2f})")
-    print(f"SIL lockstep, logging    {on:9.0f} steps/s   ratio to raw {on / raw:.2f}"
-          f"  (to polling raw {on / raw_poll:.2f})")
-    print(f"  logging, --spin-us 0   {on_sleep:9.0f} steps/s   ratio to raw {on_sleep / raw:.2f}")
-    print(f"logging cost             {100 * (1 - on / off):8.1f} %  (target < 30 %)")
+    cases: dict[str, Callable[[], float]] = {
+        "raw": lambda: raw_pingpong(n),
+        "raw_poll": lambda: raw_pingpong(n, poll=True),
+        "inproc": lambda: inproc(n),
+        "off": lambda: sil(n, log=False),
+        "on": lambda: sil(n, log=True),
+        "on_sleep": lambda: sil(n, log=True, spin_us=0),
+    }
+    runs: dict[str, list[float]] = {k: [] for k in cases}
+    ratios: dict[str, list[float]] = {"off": [], "on": [], "on_sleep": [], "cost": []}
+    for _ in range(a.repeat):  # interleaved, so that every ratio is of one round
+        got = {k: f() for k, f in cases.items()}
+        for k, v in got.items():
+            runs[k].append(v)
+        for k in ("off", "on", "on_sleep"):
+            ratios[k].append(got[k] / got["raw"])
+        ratios["cost"].append(1 - got["on"] / got["off"])
+    med = {k: statistics.median(v) for k, v in runs.items()}
+    rmed = {k: statistics.median(v) for k, v in ratios.items()}
+
+    def spread(k: str) -> str:
+        return f"[{min(ratios[k]):.2f}-{max(ratios[k]):.2f}]"
+
+    print(f"steps per run {n}, {a.repeat} rounds, medians (ratios: median [min-max] of the "
+          "rounds)")
+    print(f"raw UDP ping-pong        {med['raw']:9.0f} round trips/s (blocking recvfrom)")
+    print(f"  the same, polling      {med['raw_poll']:9.0f} round trips/s")
+    print(f"in-process closed loop   {med['inproc']:9.0f} steps/s")
+    print(f"SIL lockstep, no logging {med['off']:9.0f} steps/s   ratio to raw "
+          f"{rmed['off']:.2f} {spread('off')}  (target >= 0.50)")
+    print(f"SIL lockstep, logging    {med['on']:9.0f} steps/s   ratio to raw "
+          f"{rmed['on']:.2f} {spread('on')}")
+    print(f"  logging, --spin-us 0   {med['on_sleep']:9.0f} steps/s   ratio to raw "
+          f"{rmed['on_sleep']:.2f} {spread('on_sleep')}")
+    print(f"logging cost             {100 * rmed['cost']:8.1f} % [{100 * min(ratios['cost']):.1f}"
+          f"-{100 * max(ratios['cost']):.1f}]  (target < 30 %)")
+    print(f"SIL with logging vs the polling ping-pong: {med['on'] / med['raw_poll']:.2f}")
     print("where a step's CPU goes (us, one process, no sockets):")
     for label, us in step_costs():
         print(f"  {label:52s} {us:6.1f}")
-    print(f"  raw round trip for comparison                        {1e6 / raw:6.1f}")
+    print(f"  raw round trip for comparison                        {1e6 / med['raw']:6.1f}")
 
 
 if __name__ == "__main__":

@@ -73,16 +73,20 @@ class Plant:
     def __post_init__(self) -> None:
         if self.model.units != "si":
             raise ValueError("the plant runs in SI: pass model.to_si()")
+        A, B = self.model.A, self.model.B
+        # Python floats: indexing numpy arrays four times a step costs more than the sums.
+        object.__setattr__(self, "_coef", tuple(float(c) for c in (
+            A[0, 0], A[0, 1], A[1, 0], A[1, 1], B[0], B[1], self.model.u0)))
 
     def derivative(
         self, v: float, r: float, psi: float, delta: float
     ) -> tuple[float, float, float, float, float]:
         """(v_dot, r_dot, psi_dot, x_dot, y_dot) of eq. 2.40-2.42 and 2.29-2.30."""
-        A, B, u0 = self.model.A, self.model.B, self.model.u0
+        a00, a01, a10, a11, b0, b1, u0 = self._coef
         c, s = math.cos(psi), math.sin(psi)
         return (
-            A[0, 0] * v + A[0, 1] * r + B[0] * delta,
-            A[1, 0] * v + A[1, 1] * r + B[1] * delta,
+            a00 * v + a01 * r + b0 * delta,
+            a10 * v + a11 * r + b1 * delta,
             r,
             u0 * c - v * s + self.current_north_mps,
             u0 * s + v * c + self.current_east_mps,
