@@ -9,6 +9,7 @@ blueprint (map, thesis time series, event log); several runs go side by side und
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -45,6 +46,10 @@ def register(subparsers: Any) -> None:
                         "records its exit status, or SIGINT/SIGTERM; then a final poll")
     p.add_argument("--poll", type=float, default=0.5, metavar="S",
                    help="--follow: wall seconds between polls (default 0.5)")
+    p.add_argument("--nice", type=int, default=10, metavar="N",
+                   help="--follow: add N to this process's nice value (default 10: the "
+                        "live view is best effort and must not slow the loop it shows; "
+                        "it catches up when the run ends)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--progress", action="store_true",
                    help="progress lines on stderr (default: only for long replays)")
@@ -79,6 +84,8 @@ def _follow(args: argparse.Namespace, runs: list[Path]) -> int:
         raise CliError(f"--poll {args.poll}: must be > 0 s")
     from replay.live import follow
 
+    if args.nice:
+        os.nice(args.nice)  # (a spawned viewer inherits it)
     stopping = False
 
     def on_signal(signum: int, frame: object) -> None:
