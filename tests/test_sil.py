@@ -19,6 +19,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mav
 
 from auvlog.mcaplog import read_file, read_run
+from sim.launcher import default_spin_us
 from tests.conftest import auvlog_cmd, cached_run, manifest_entry, start_sil
 
 EQUAL_SCENARIOS = [
@@ -29,9 +30,14 @@ EQUAL_SCENARIOS = [
 ]
 
 
-@pytest.mark.parametrize("name", EQUAL_SCENARIOS)
-def test_lockstep_sil_equals_the_in_process_loop(sil_run, name):
-    run = read_run(sil_run(name))
+@pytest.mark.parametrize(("name", "extra"), [
+    *((n, ()) for n in EQUAL_SCENARIOS),
+    ("fig4-01-constant-heading", ("--spin-us", "0")),  # sleeping, not polling, waits
+])
+def test_lockstep_sil_equals_the_in_process_loop(sil_run, name, extra):
+    run_dir = sil_run(name, *extra)
+    assert manifest_entry(run_dir, "spin_us") == (0 if extra else default_spin_us("lockstep"))
+    run = read_run(run_dir)
     assert not run.warnings
     st = run.topics["/plant/state"]
     ref = cached_run(name)
@@ -222,7 +228,7 @@ def test_every_datagram_sent_or_received_is_logged(sil_run):
     """Datagram logging waits until the step's answer is out, and still loses none."""
     run_dir = sil_run("fig4-17-waypoints-rectangle")
     manifest = json.loads((run_dir / "manifest.json").read_text())
-    assert manifest["spin_us"] > 0  # the default on this (2-CPU) machine: polling
+    assert manifest["spin_us"] == default_spin_us("lockstep")  # polls where it has 2 CPUs
     for side in ("plant", "controller"):
         f = read_file(run_dir / f"{side}.mcap")
         stats = json.loads(f.metadata[f"auvlog.{side}.end"]["link_stats"])
