@@ -37,10 +37,9 @@ from dataclasses import dataclass, field
 from operator import attrgetter
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 import zstandard
 from google.protobuf.descriptor import Descriptor, FieldDescriptor, FileDescriptor
 from google.protobuf.descriptor_pb2 import FileDescriptorSet
@@ -50,6 +49,9 @@ from google.protobuf.message_factory import GetMessageClass
 
 from auvlog import __version__
 from auvlog import channels as _channels
+
+if TYPE_CHECKING:  # the reader imports pandas when it builds frames: writers start faster
+    import pandas as pd
 
 log = logging.getLogger(__name__)
 
@@ -862,6 +864,8 @@ def _enum_cols(
     pos = np.searchsorted(numbers, values)
     pos_c = np.minimum(pos, len(numbers) - 1)
     codes = np.where(numbers[pos_c] == values, pos_c, -1)
+    import pandas as pd
+
     return [(name, values), (name + "_name", pd.Categorical.from_codes(codes, categories=cats))]
 
 
@@ -888,6 +892,8 @@ def _frame(
     if t is None or t.dtype != np.float64:
         t = (lt - run_epoch_ns) / 1e9
     cols["log_time_ns"] = lt
+    import pandas as pd
+
     return pd.DataFrame(cols, index=pd.Index(t, name="t_sim_s", dtype=np.float64))
 
 

@@ -10,14 +10,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-
-import pandas as pd
+from typing import TYPE_CHECKING
 
 from sim.autopilot import Autopilot, ControlStep
 from sim.model import Plant, PlantState, wrap_angle
 from sim.scenario import Scenario
 from sim.sensors import Sensors
 from sim.wire import SensorPacket, mission_roundtrip, rudder_from_wire, rudder_to_wire
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 
 class Vehicle:
@@ -96,6 +98,8 @@ def run_in_process(sc: Scenario) -> Result:
         if c.done and sc.stop_on_complete:
             completed = True
             break
+    import pandas as pd  # here: the plant process imports this module, and needs no pandas
+
     frame = pd.DataFrame(rows).set_index("t_s")
     # The state after the last step, so the final position is in the table too.
     last = veh.state

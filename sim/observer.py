@@ -19,8 +19,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm
-from scipy.signal import place_poles
 
 from sim.model import wrap_angle
 from sim.params import LinearModel
@@ -31,6 +29,8 @@ DEFAULT_OBSERVER_POLES = (-0.9, -1.0, -1.1)
 
 def observer_gain(model: LinearModel, poles: tuple[float, ...]) -> np.ndarray:
     """L with eig(A - L C) = poles, by duality: place(A^T, C^T)^T."""
+    from scipy.signal import place_poles  # here: the plant process never designs (start-up)
+
     res = place_poles(model.A.T, C.reshape(3, 1), np.asarray(poles, dtype=float))
     return np.asarray(res.gain_matrix).ravel()
 
@@ -59,6 +59,8 @@ class LuenbergerObserver:
         # expm of the augmented matrix gives Phi and the held-input integral in one go.
         M = np.zeros((5, 5))
         M[:3, :3], M[:3, 3:] = F, G
+        from scipy.linalg import expm
+
         E = expm(M * dt_s)
         self._phi, self._gamma = E[:3, :3], E[:3, 3:]
         self.xhat = np.array(xhat0, dtype=float)

@@ -23,7 +23,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import place_poles
 
 from sim.model import wrap_angle
 from sim.params import FT_TO_M, LinearModel
@@ -72,6 +71,8 @@ class SmcDesign:
 
 def place_gain(model: LinearModel, poles: tuple[float, ...]) -> np.ndarray:
     """State-feedback gain K with eig(A - B K) = poles (eq. 3.9)."""
+    from scipy.signal import place_poles  # here: the plant process never designs (start-up)
+
     res = place_poles(model.A, model.B.reshape(3, 1), np.asarray(poles, dtype=float))
     return np.asarray(res.gain_matrix).ravel()
 
