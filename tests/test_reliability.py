@@ -180,13 +180,15 @@ def test_fuzz_10000_datagrams_to_each_process_changes_nothing(tmp_path, record):
         deadline = time.monotonic() + 120
         while min(sent.values()) < 10000 and time.monotonic() < deadline and p.poll() is None:
             for side in ("plant", "controller"):
-                for _ in range(50):
+                for _ in range(200):
                     try:
                         s.sendto(_garbage(rng, valid), ("127.0.0.1", ports[side]))
                         sent[side] += 1
                     except OSError:
                         pass
-            time.sleep(0.02)  # ~5000 datagrams/s in all: the run goes on meanwhile
+            # ~20,000 datagrams/s in all: 10k to each side take about 1 s, well within a run
+            # of the rectangle mission even at the lockstep pair's full speed (5-7 s here)
+            time.sleep(0.02)
         _, err = p.communicate(timeout=300)
     finally:
         s.close()
@@ -225,14 +227,13 @@ def test_attacker_with_forged_and_replayed_packets_changes_nothing(tmp_path, rec
         captured: list[tuple[str, bytes]] = []
         try:
             while not stop.is_set():
-                for t in range(0, 600000, 10):  # hard-left rudder for every step it may hit
+                for _ in range(20):  # hard-left rudder, stamped for steps it may hit
+                    t = rng.randrange(0, 600000, 10)
                     for m in (unsigned, wrong):
                         msg = mav.MAVLink_hil_actuator_controls_message(
                             t * 1000, [-1.0] + [0.0] * 15, 0, 0)
                         s.sendto(msg.pack(m), ("127.0.0.1", ports["plant"]))
                         counts["forged"] += 1
-                    if t % 2000 == 0:
-                        break
                 if not captured and (out / "controller.mcap").exists():
                     try:
                         import warnings

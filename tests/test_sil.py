@@ -104,17 +104,23 @@ def test_no_signing_runs_unsigned(sil_run):
     assert all(d[2] & mav.MAVLINK_IFLAG_SIGNED == 0 for d in pkts.data.iloc[:50])
 
 
-def test_heartbeats_both_ways(sil_run):
-    run = read_run(sil_run("fig4-17-waypoints-rectangle"))
+@pytest.mark.parametrize("name", ["fig4-17-waypoints-rectangle",
+                                  "fig4-17-waypoints-rectangle-realtime"])
+def test_heartbeats_both_ways(sil_run, name):
+    run = read_run(sil_run(name))
     for topic in ("/plant/mavlink", "/controller/mavlink"):
         pkts = run.topics[topic]
         tx = pkts[pkts.direction == 1]
         parser = mav.MAVLink(None)
         hb = [w for d, w in zip(tx.data, tx.wall_time_ns, strict=True)
-              for m in parser.parse_buffer(d) or [] if m.get_type() == "HEARTBEAT"]
+              for m in parser.parse_buffer(d) or [] if m.get_type() == "HEARTBEAT"
+              and m.system_status != mav.MAV_STATE_POWEROFF]  # (the plant's last three)
+        span_s = (tx.wall_time_ns.iloc[-1] - tx.wall_time_ns.iloc[0]) / 1e9
         gaps = np.diff(np.array(hb)) / 1e9
-        # 1 Hz of wall time all through the run (the plant's last three are its POWEROFF)
-        assert len(hb) > 10
+        # 1 Hz of wall time all through the run, however fast the run went (the real-time
+        # one lasts about 27 s, the lockstep one a few seconds)
+        assert math.floor(span_s) <= len(hb) <= math.ceil(span_s) + 1
+        assert len(hb) >= (20 if name.endswith("realtime") else 2)
         assert gaps.max() <= 1.5
         assert np.median(gaps) == pytest.approx(1.0, abs=0.05)
 
@@ -147,7 +153,7 @@ def test_ctrl_c_is_forwarded_and_both_logs_close_cleanly(tmp_path: Path):
     p, out = start_sil(tmp_path, "fig4-17-waypoints-rectangle", "--peer-timeout", "2")
     try:
         manifest_entry(out, "pids")
-        time.sleep(2.0)
+        time.sleep(1.0)  # mid-run: the lockstep mission lasts 5-7 s here
         p.send_signal(signal.SIGINT)
         _, err = p.communicate(timeout=30)
     finally:
@@ -195,7 +201,7 @@ def test_kill_9_of_the_controller_stops_a_lockstep_plant(tmp_path: Path, record)
     p, out = start_sil(tmp_path, "fig4-17-waypoints-rectangle", "--peer-timeout", "2")
     try:
         pids = manifest_entry(out, "pids")
-        time.sleep(2.0)
+        time.sleep(1.0)  # mid-run: the lockstep mission lasts 5-7 s here
         os.kill(pids["controller"], signal.SIGKILL)
         t0 = time.monotonic()
         _, err = p.communicate(timeout=60)
