@@ -13,7 +13,8 @@ Pure computation: no sockets, no files, no clocks.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import copy
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -107,6 +108,13 @@ class Autopilot:
         self.smc_design = design_smc(model_thesis, cfg.smc)
         self.smc = HeadingSmc(self.smc_design)
         self.L = observer_gain(self.model, cfg.observer.poles)
+        if cfg.kind not in ("waypoint", "smc", "observer_smc"):
+            raise ValueError(f"unknown controller kind {cfg.kind!r}")
+        self._start()
+
+    def _start(self) -> None:
+        """The state of a fresh run: no observer yet, guidance at the first leg."""
+        cfg = self.cfg
         self.observer: LuenbergerObserver | None = None
         self.guidance: WaypointGuidance | None = None
         if cfg.kind == "waypoint":
@@ -114,9 +122,15 @@ class Autopilot:
                 list(cfg.waypoints), self.model.u0, float(self.model.A[1, 1]),
                 float(self.model.B[1]), cfg.los, cfg.cte, cfg.switch,
             )
-        elif cfg.kind not in ("smc", "observer_smc"):
-            raise ValueError(f"unknown controller kind {cfg.kind!r}")
         self._prev_applied = 0.0
+
+    def with_waypoints(self, waypoints: tuple[Waypoint, ...]) -> Autopilot:
+        """A fresh autopilot flying ``waypoints`` on this one's design (not designed again:
+        the design depends on the model and the gains only)."""
+        ap = copy.copy(self)
+        ap.cfg = replace(self.cfg, waypoints=tuple(waypoints))
+        ap._start()
+        return ap
 
     def _observer_for(self, psi: float) -> LuenbergerObserver:
         if self.observer is None:

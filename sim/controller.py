@@ -104,7 +104,10 @@ class ControllerProcess:
         self.needs_mission = sc.controller.kind == "waypoint"
         self.mission = MissionServer(system_id=VEHICLE_SYSID, component_id=CONTROLLER_COMPID,
                                      stats=node.link.stats)
-        self.ap: Autopilot | None = None if self.needs_mission else Autopilot(sc.controller)
+        # Designed now, before READY: a mission then starts at once (the design imports
+        # scipy, which takes most of a second).
+        self.design = Autopilot(sc.controller)
+        self.ap: Autopilot | None = None if self.needs_mission else self.design
         self.mission_version = 0
         self.plant_peer: tuple[str, int] | None = None
         self.last_step = -1
@@ -133,10 +136,7 @@ class ControllerProcess:
 
     def start_mission(self) -> None:
         wps = [self.home(), *self.mission.waypoints]
-        cfg = self.sc.controller
-        from dataclasses import replace
-
-        self.ap = Autopilot(replace(cfg, waypoints=tuple(wps)))
+        self.ap = self.design.with_waypoints(tuple(wps))
         m = pb.Mission(t_sim_s=self.node.t_sim_s, wall_time_ns=time.time_ns(),
                        source="MAVLink mission upload")
         for w in wps:

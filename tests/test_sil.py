@@ -242,3 +242,13 @@ def test_every_datagram_sent_or_received_is_logged(sil_run):
         assert (pkts.direction == 1).sum() == stats["tx_datagrams"] > 1000
         assert (pkts.direction == 2).sum() == stats["rx_datagrams"] > 1000
         assert pkts.index.is_monotonic_increasing  # stamped when seen, not when written
+
+
+def test_a_loss_free_run_needs_no_resend(sil_run):
+    """The controller is ready to fly a mission when it says READY (its design, and scipy,
+    come before), so the plant never waits out a resend interval on a clean link."""
+    run_dir = sil_run("fig4-17-waypoints-rectangle")
+    for side in ("plant", "controller"):
+        f = read_file(run_dir / f"{side}.mcap")
+        stats = json.loads(f.metadata[f"auvlog.{side}.end"]["link_stats"])
+        assert stats["resent"] == 0 and stats["lost_by_sequence"] == 0, (side, stats)
