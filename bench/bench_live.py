@@ -13,7 +13,6 @@ Usage: ``python bench/bench_live.py [--steps 20000] [--repeat 2] [--poll 0.5]``.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
 import signal
@@ -25,6 +24,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from sim.launcher import end_process
 from sim.scenario import load_scenario
 
 SCENARIO = "fig4-17-waypoints-rectangle"
@@ -45,17 +45,7 @@ def _free_port() -> int:
 def _end(p: subprocess.Popen, timeout: float = 30) -> None:
     """End a process started with ``start_new_session=True`` and its children (the
     ``rerun`` wrapper runs the real binary as a child): signal its process group."""
-    if p.poll() is None:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(p.pid, signal.SIGTERM)
-        try:
-            p.wait(timeout)
-        except subprocess.TimeoutExpired:
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(p.pid, signal.SIGKILL)
-            p.wait()
-    with contextlib.suppress(ProcessLookupError):
-        os.killpg(p.pid, signal.SIGTERM)
+    end_process(p, signal.SIGTERM, timeout, group=True)
 
 
 def _scenario(d: Path, steps: int) -> Path:

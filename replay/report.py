@@ -86,11 +86,16 @@ def _save(fig: Any, path: Path) -> Path:
     return path
 
 
+def _frame(r: RunMetrics, topic: str) -> pd.DataFrame | None:
+    """The frame of ``topic`` the metrics were computed from (None if missing)."""
+    inp = r.inputs
+    return inp.get(topic) if inp else None
+
+
 def plot_trajectory(r: RunMetrics, path: Path) -> Path | None:
     """North-east map (thesis figs 4-13, 4-17): x = east (m), y = north (m), equal axes;
     waypoints with watch circles, planned polyline dashed, truth track from /plant/state."""
-    inp = r.inputs
-    st = inp.get("/plant/state") if inp else None
+    st = _frame(r, "/plant/state")
     if st is None:
         return None
     plt = _plt()
@@ -98,8 +103,8 @@ def plot_trajectory(r: RunMetrics, path: Path) -> Path | None:
     s = _thin(st)
     ax.plot(s["y_m"], s["x_m"], lw=1.4, label="truth track (/plant/state)")
     ax.plot(st["y_m"].iloc[0], st["x_m"].iloc[0], "go", label="start")
-    wp = _mission_waypoints(inp) if inp is not None else None
-    if wp is not None and inp.get("/controller/guidance") is not None:
+    wp = _mission_waypoints(r.inputs)  # (inputs are there: /plant/state came from them)
+    if wp is not None and _frame(r, "/controller/guidance") is not None:
         ax.plot(wp[:, 1], wp[:, 0], "k--", lw=0.8, label="planned path")
         ax.plot(wp[:, 1], wp[:, 0], "rx", label="waypoints")
         th = np.linspace(0, 2 * np.pi, 73)
@@ -116,9 +121,8 @@ def plot_trajectory(r: RunMetrics, path: Path) -> Path | None:
 def plot_heading(r: RunMetrics, path: Path) -> Path | None:
     """Heading psi (truth) and reference psi_ref (deg) against t (s) (figs 4-1, 4-4, 4-6,
     4-8, 4-10)."""
-    inp = r.inputs
-    st = inp.get("/plant/state") if inp else None
-    cmd = inp.get("/controller/command") if inp else None
+    st = _frame(r, "/plant/state")
+    cmd = _frame(r, "/controller/command")
     if st is None:
         return None
     plt = _plt()
@@ -138,8 +142,7 @@ def plot_heading(r: RunMetrics, path: Path) -> Path | None:
 
 def plot_states(r: RunMetrics, path: Path) -> Path | None:
     """Sway v (m/s), yaw rate r (deg/s) and heading psi (deg) against t (s) (fig 4-2)."""
-    inp = r.inputs
-    st = inp.get("/plant/state") if inp else None
+    st = _frame(r, "/plant/state")
     if st is None:
         return None
     plt = _plt()
@@ -167,9 +170,8 @@ def _decorate(axes, title: str) -> None:
 def plot_rudder(r: RunMetrics, path: Path) -> Path | None:
     """Rudder parts from /controller/command (nominal, switching, total) and the actual
     rudder from /plant/state, deg against t (s) (figs 4-3, 4-5, 4-7, 4-9, 4-11)."""
-    inp = r.inputs
-    cmd = inp.get("/controller/command") if inp else None
-    st = inp.get("/plant/state") if inp else None
+    cmd = _frame(r, "/controller/command")
+    st = _frame(r, "/plant/state")
     if cmd is None and st is None:
         return None
     plt = _plt()
@@ -195,8 +197,7 @@ def plot_rudder(r: RunMetrics, path: Path) -> Path | None:
 def plot_modes(r: RunMetrics, path: Path) -> Path | None:
     """Guidance mode (LOS/CTE/DONE), active waypoint and cross-track error (m) against
     t (s) from /controller/guidance (figs 4-14..4-16, 4-18, 4-19)."""
-    inp = r.inputs
-    gd = inp.get("/controller/guidance") if inp else None
+    gd = _frame(r, "/controller/guidance")
     if gd is None:
         return None
     plt = _plt()
@@ -219,9 +220,8 @@ def plot_estimation(r: RunMetrics, path: Path) -> Path | None:
     r - r_hat (deg/s) against t (s) (fig 4-12)."""
     from replay.metrics import match_times, wrap_rad
 
-    inp = r.inputs
-    est = inp.get("/controller/estimate") if inp else None
-    st = inp.get("/plant/state") if inp else None
+    est = _frame(r, "/controller/estimate")
+    st = _frame(r, "/plant/state")
     if est is None or st is None:
         return None
     ie, js = match_times(est.index, st.index)

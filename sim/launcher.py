@@ -131,17 +131,40 @@ def start_follower(run_dir: Path, rerun: str) -> subprocess.Popen:
                             stdin=subprocess.DEVNULL, start_new_session=True)
 
 
+def end_process(proc: subprocess.Popen, sig: int = signal.SIGTERM, timeout_s: float = 10.0,
+                *, group: bool = False) -> int:
+    """Send ``sig`` to a child, wait up to ``timeout_s``, then SIGKILL it; its exit code.
+
+    ``group``: signal its whole process group (a child started with
+    ``start_new_session=True`` that has children of its own, like the ``rerun`` wrapper),
+    and afterwards SIGTERM whatever of the group is left. A child that already exited is
+    only reaped.
+    """
+    def send(s: int) -> None:
+        with contextlib.suppress(ProcessLookupError):
+            if group:
+                os.killpg(proc.pid, s)
+            else:
+                proc.send_signal(s)
+
+    if proc.poll() is None:
+        send(sig)
+        try:
+            proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            send(signal.SIGKILL)
+            proc.wait()
+    if group:
+        send(signal.SIGTERM)  # children the leader left behind
+    return proc.returncode
+
+
 def stop_follower(p: subprocess.Popen) -> None:
     """Let the follower finish its last poll; then make sure it is gone."""
     try:
         p.wait(30)
     except subprocess.TimeoutExpired:
-        p.terminate()
-        try:
-            p.wait(10)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
+        end_process(p)
 
 
 #: How long (us) each side of a lockstep pair polls its socket before it sleeps.

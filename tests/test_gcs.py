@@ -19,6 +19,7 @@ import pytest
 from auvlog.link import Link, mavlink2
 from auvlog.mcaplog import read_run
 from auvlog.mission import Waypoint, upload_mission
+from sim.launcher import end_process
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "sim" / "scenarios"
 
@@ -118,12 +119,7 @@ def test_mavproxy_wp_load_of_a_qgc_file_reaches_the_controller(tmp_path: Path):
         assert out_lines.wait_for("Sent all", 30), out_lines.lines[-20:]
     finally:
         err = _stop(p)
-        mp.terminate()
-        try:
-            mp.wait(3)
-        except subprocess.TimeoutExpired:
-            mp.kill()  # interactive MAVProxy may ignore SIGTERM
-            mp.wait(10)
+        end_process(mp, timeout_s=3)  # then SIGKILL: interactive MAVProxy may ignore SIGTERM
     missions = read_run(out).topics["/controller/mission"]
     assert len(missions) == 2, err
     wps = missions.waypoints.iloc[-1]

@@ -23,6 +23,8 @@ from pathlib import Path
 import pytest
 from test_replay import _MAIN, rerun_cli, rrd_rows
 
+from sim.launcher import end_process
+
 SCENARIO = "fig4-01-constant-heading"
 
 
@@ -43,21 +45,10 @@ def _wait_port(port: int, proc: subprocess.Popen, timeout: float = 20.0) -> None
     pytest.fail(f"rerun sink did not listen on {port}")
 
 
-def _end(proc: subprocess.Popen, sig: int = signal.SIGTERM, timeout: float = 20.0) -> None:
+def _end(proc: subprocess.Popen, sig: int = signal.SIGTERM) -> None:
     """End a process started here with ``start_new_session=True``, and its own children
-    (``.venv/bin/rerun`` is a Python wrapper that runs the real binary as a child): signal
-    its process group, whose id is its pid."""
-    if proc.poll() is None:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(proc.pid, sig)
-        try:
-            proc.wait(timeout)
-        except subprocess.TimeoutExpired:
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-    with contextlib.suppress(ProcessLookupError):  # a child left behind by the wrapper
-        os.killpg(proc.pid, signal.SIGTERM)
+    (``.venv/bin/rerun`` is a Python wrapper that runs the real binary as a child)."""
+    end_process(proc, sig, 20.0, group=True)
 
 
 def _run_rows(rows: Counter, root: str) -> Counter:

@@ -72,6 +72,8 @@ def screenshot(rrd: Path, png: Path, *, width: int = 1600, height: int = 1000,
     """Serve ``rrd`` with the Rerun web viewer and screenshot it in headless Chromium."""
     from playwright.sync_api import sync_playwright
 
+    from sim.launcher import end_process
+
     rerun = str(Path(sys.executable).parent / "rerun")
     web_port, grpc_port = _free_port(), _free_port()
     with tempfile.TemporaryDirectory(prefix="rerun-home-") as home:
@@ -112,11 +114,7 @@ def screenshot(rrd: Path, png: Path, *, width: int = 1600, height: int = 1000,
                 page.screenshot(path=str(png))
                 browser.close()
         finally:
-            server.terminate()
-            try:
-                server.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                server.kill()
+            end_process(server)
 
 
 def main(argv: list[str] | None = None) -> int:
