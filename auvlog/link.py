@@ -436,20 +436,6 @@ class Link:
             hook(RX, data, wall_ns, f"{peer[0]}:{peer[1]}", accepted)
         return Datagram(msgs, data, peer, wall_ns, accepted)
 
-    def recv_messages(self, timeout_s: float) -> list[MAVLinkMessage]:
-        """Accepted messages of datagrams received within timeout_s seconds (until the first
-        datagram with an accepted packet, or the timeout); [] on timeout."""
-        deadline = time.monotonic() + timeout_s
-        while True:
-            left = deadline - time.monotonic()
-            d = self.recv(max(left, 0.0))
-            if d is None:
-                return []
-            if d.accepted:
-                return d.messages
-            if left <= 0:
-                return []
-
     def _parse(self, data: bytes) -> list[MAVLinkMessage]:
         """Split a datagram into packets, check and decode them; count every rejection."""
         st = self.stats
@@ -595,7 +581,7 @@ class Heartbeat:
     ``now`` arguments are ``time.monotonic()`` seconds. :meth:`poll` returns
     ``[HEARTBEAT]`` when due (bundle it into the step's datagram) or ``[]``.
     :meth:`peer_silent_for` is the time since the link last accepted a packet (or since
-    :meth:`saw_peer`, or since construction if nothing was ever accepted).
+    construction if nothing was ever accepted, or if there is no link).
     """
 
     def __init__(
@@ -620,7 +606,6 @@ class Heartbeat:
         t0 = time.monotonic() if now is None else now
         self._next = t0  # first one is due immediately
         self._created = t0
-        self._seen: float | None = None
 
     def message(self) -> mavlink2.MAVLink_heartbeat_message:
         """A HEARTBEAT with the current type/mode/status fields."""
@@ -641,15 +626,8 @@ class Heartbeat:
         self._next = max(self._next + self.period_s, now + 0.5 * self.period_s)
         return [self.message()]
 
-    def saw_peer(self, now: float) -> None:
-        """Note that the peer was heard at now (for use without a Link)."""
-        self._seen = now
-
     def peer_silent_for(self, now: float) -> float:
         """Seconds since the last accepted packet from the peer (or since start)."""
-        last = self._seen
-        if self.link is not None and self.link.last_accepted_monotonic is not None:
-            la = self.link.last_accepted_monotonic
-            last = la if last is None else max(last, la)
+        last = self.link.last_accepted_monotonic if self.link is not None else None
         return now - (self._created if last is None else last)
 

@@ -199,7 +199,6 @@ class McapLog:
         # open chunk
         self._buf = bytearray()
         self._nmsg_chunk = 0
-        self._chunk_opened = 0.0  # monotonic time of the chunk's first message
         self._deadline = float("inf")
         self._due = False  # set by the flusher thread: the open chunk is old, close it
         # registries and summary

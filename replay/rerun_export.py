@@ -66,7 +66,6 @@ COMPARE_RRD_NAME = "replay-compare.rrd"
 RGB = tuple[int, int, int]
 
 # Guidance modes (auvlog.Guidance.Mode): colours of the trajectory on the map.
-MODE_NAMES = {0: "UNSPECIFIED", 1: "HEADING", 2: "LOS", 3: "CTE", 4: "DONE"}
 MODE_COLORS: dict[int, RGB] = {
     0: (150, 150, 150), 1: (44, 200, 90), 2: (255, 140, 20), 3: (40, 170, 255),
     4: (170, 170, 170),

@@ -938,6 +938,8 @@ def _pool(workers: int) -> Any:
 
 def _warm() -> None:
     """Pool worker start-up: import what a run needs once, not in the first run."""
+    import scipy.signal  # noqa: F401 (the controller design imports it when it runs)
+
     import replay.metrics  # noqa: F401
     import sim.closedloop
     import sim.launcher  # noqa: F401

@@ -52,7 +52,6 @@ class Side:
                                      text=True, bufsize=1, start_new_session=True)
         self.ready = threading.Event()
         self.address: tuple[str, int] | None = None
-        self.last_line = ""
         self._on_line = on_line
         self._t = threading.Thread(target=self._read, daemon=True)
         self._t.start()
@@ -67,7 +66,6 @@ class Side:
                 self.ready.set()
             elif self._on_line is not None:
                 self._on_line(line)
-            self.last_line = line
         self.ready.set()
 
     def wait_ready(self) -> tuple[str, int]:
@@ -115,9 +113,6 @@ class Progress:
     def end(self) -> None:
         if self.enabled and self.tty:
             print(file=sys.stderr)
-
-
-DEFAULT_RERUN_URL = "rerun+http://127.0.0.1:9876/proxy"
 
 
 def start_follower(run_dir: Path, rerun: str) -> subprocess.Popen:

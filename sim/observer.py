@@ -15,7 +15,6 @@ matrix exponential; exact for held inputs, and one 3x3 product per step.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -85,8 +84,3 @@ class LuenbergerObserver:
     def estimate(self) -> tuple[float, float, float]:
         v, r, psi = self.xhat
         return float(v), float(r), float(psi)
-
-
-def is_stable(poles: np.ndarray) -> bool:
-    """All poles strictly in the open left half plane."""
-    return bool(np.all(np.real(poles) < 0.0)) and not any(math.isnan(p) for p in np.real(poles))
