@@ -30,6 +30,7 @@ from dataclasses import dataclass, field, replace
 from os import PathLike
 
 from auvlog.link import Datagram, Link, LinkStats, MAVLinkMessage, mavlink2
+from sim.waypoints import Waypoint
 
 __all__ = [
     "GLOBAL_FRAMES",
@@ -92,15 +93,6 @@ class MissionError(RuntimeError):
     def __init__(self, message: str, ack: int | None = None) -> None:
         super().__init__(message)
         self.ack = ack
-
-
-@dataclass(frozen=True)
-class Waypoint:
-    """A waypoint in local NED: x_m north (m), y_m east (m), watch_radius_m (m, > 0)."""
-
-    x_m: float
-    y_m: float
-    watch_radius_m: float
 
 
 @dataclass(frozen=True)

@@ -18,12 +18,14 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from sim.guidance import DONE, CteGains, LosGains, SwitchGains, Waypoint, WaypointGuidance
-from sim.model import Actuator, wrap_angle
+from sim.angles import wrap_angle
+from sim.guidance import DONE, CteGains, LosGains, SwitchGains, WaypointGuidance
+from sim.model import Actuator
 from sim.observer import LuenbergerObserver, ObserverGains, observer_gain
 from sim.params import AriesParams
 from sim.reference import HeadingProfile
 from sim.smc import HeadingSmc, SmcGains, design_smc
+from sim.waypoints import Waypoint
 from sim.wire import NAN, SensorPacket, rudder_roundtrip
 
 #: Sensor set each controller subscribes to (the plant sends nothing else).

@@ -594,7 +594,7 @@ def frame_inputs(result: Any) -> Any:
     import pandas as pd
 
     from replay.metrics import RunInputs
-    from sim.model import wrap_angle
+    from sim.angles import wrap_angle
     from sim.wire import mission_roundtrip
 
     sc, f = result.scenario, result.frame

@@ -12,8 +12,9 @@ import math
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
+from sim.angles import wrap_angle
 from sim.autopilot import Autopilot, ControlStep
-from sim.model import Plant, PlantState, wrap_angle
+from sim.model import Plant, PlantState
 from sim.scenario import Scenario
 from sim.sensors import Sensors
 from sim.wire import SensorPacket, mission_roundtrip, rudder_from_wire, rudder_to_wire

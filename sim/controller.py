@@ -19,8 +19,8 @@ from auvlog.mission import MissionServer
 from auvlog.node import Node, PeerLost
 from auvlog.proto import auvlog_pb2 as pb
 from sim.autopilot import Autopilot, ControlStep
-from sim.guidance import Waypoint
 from sim.scenario import Scenario
+from sim.waypoints import Waypoint
 from sim.wire import (
     CONTROLLER_COMPID,
     PLANT_COMPID,

@@ -20,9 +20,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from auvlog.mission import Waypoint  # the one waypoint type, wire and control alike
-from sim.model import wrap_angle
+from sim.angles import wrap_angle
 from sim.smc import RudderParts
+from sim.waypoints import Waypoint
 
 
 @dataclass(frozen=True)

@@ -22,14 +22,6 @@ DEFAULT_RUDDER_LIMIT_RAD = 0.4
 DEFAULT_RUDDER_RATE_RADPS = 0.35
 
 
-def wrap_angle(a: float) -> float:
-    """Wrap an angle (rad) to (-pi, pi]."""
-    w = math.fmod(a + math.pi, 2.0 * math.pi)
-    if w <= 0.0:
-        w += 2.0 * math.pi
-    return w - math.pi
-
-
 @dataclass(frozen=True)
 class Actuator:
     """Rudder servo: magnitude saturation and rate limit; ``None`` switches either off."""

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim.model import wrap_angle
+from sim.angles import wrap_angle
 from sim.params import LinearModel
 
 C = np.array([0.0, 0.0, 1.0])

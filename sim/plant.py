@@ -24,8 +24,8 @@ from auvlog.link import mavlink2
 from auvlog.mission import GeoOrigin, local_to_global
 from auvlog.node import Node, PeerLost
 from auvlog.proto import auvlog_pb2 as pb
+from sim.angles import wrap_angle
 from sim.closedloop import Vehicle
-from sim.model import wrap_angle
 from sim.scenario import Scenario
 from sim.wire import (
     CONTROLLER_COMPID,

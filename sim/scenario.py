@@ -18,8 +18,9 @@ from typing import Any
 import numpy as np
 
 from auvlog.faults import FaultSpec
+from auvlog.tomltable import Table
 from sim.autopilot import ControllerConfig
-from sim.guidance import CteGains, LosGains, SwitchGains, Waypoint
+from sim.guidance import CteGains, LosGains, SwitchGains
 from sim.model import (
     DEFAULT_RUDDER_LIMIT_RAD,
     DEFAULT_RUDDER_RATE_RADPS,
@@ -31,6 +32,7 @@ from sim.params import PERTURBABLE, AriesParams, random_factors
 from sim.reference import HeadingProfile
 from sim.sensors import SensorNoise
 from sim.smc import SmcGains
+from sim.waypoints import Waypoint, rounded_polyline
 
 
 class ScenarioError(ValueError):
@@ -91,172 +93,14 @@ class Scenario:
         return round(self.duration_s / self.dt_s)
 
 
-# ---------------------------------------------------------------- typed field access
-
-
-class _Table:
-    """A TOML table being read: typed getters that name the field on error."""
-
-    def __init__(self, data: Any, where: str, file: str) -> None:
-        self.file, self.where = file, where
-        if not isinstance(data, dict):
-            self._fail(where or "(top level)", f"must be a table (got {type(data).__name__})")
-        self.data: dict[str, Any] = data
-        self.used: set[str] = set()
-
-    def _name(self, key: str) -> str:
-        return f"{self.where}.{key}" if self.where else key
-
-    def _fail(self, name: str, msg: str) -> None:
-        raise ScenarioError(f"{self.file}: {name}: {msg}")
-
-    def has(self, key: str) -> bool:
-        return key in self.data
-
-    def table(self, key: str) -> _Table:
-        self.used.add(key)
-        return _Table(self.data.get(key, {}), self._name(key), self.file)
-
-    def number(
-        self,
-        key: str,
-        default: float | None = None,
-        *,
-        positive: bool = False,
-        nonneg: bool = False,
-    ) -> float:
-        self.used.add(key)
-        if key not in self.data:
-            if default is None:
-                self._fail(self._name(key), "is required")
-            return float(default)  # type: ignore[arg-type]
-        v = self.data[key]
-        if isinstance(v, bool) or not isinstance(v, int | float):
-            self._fail(self._name(key), f"must be a number (got {v!r})")
-        if not math.isfinite(v):
-            self._fail(self._name(key), f"must be finite (got {v!r})")
-        if positive and v <= 0:
-            self._fail(self._name(key), f"must be > 0 (got {v!r})")
-        if nonneg and v < 0:
-            self._fail(self._name(key), f"must be >= 0 (got {v!r})")
-        return float(v)
-
-    def optional_number(self, key: str, default: float | None, **kw: bool) -> float | None:
-        """A number, or ``false`` to switch the feature off."""
-        if self.data.get(key) is False:
-            self.used.add(key)
-            return None
-        if key not in self.data and default is None:
-            self.used.add(key)
-            return None
-        return self.number(key, default, **kw)
-
-    def integer(self, key: str, default: int) -> int:
-        self.used.add(key)
-        v = self.data.get(key, default)
-        if isinstance(v, bool) or not isinstance(v, int):
-            self._fail(self._name(key), f"must be an integer (got {v!r})")
-        return int(v)
-
-    def string(
-        self, key: str, default: str | None = None, choices: tuple[str, ...] | None = None
-    ) -> str:
-        self.used.add(key)
-        v = self.data.get(key, default)
-        if v is None:
-            self._fail(self._name(key), "is required")
-        if not isinstance(v, str):
-            self._fail(self._name(key), f"must be a string (got {v!r})")
-        if choices and v not in choices:
-            self._fail(self._name(key), f"must be one of {', '.join(choices)} (got {v!r})")
-        return v
-
-    def boolean(self, key: str, default: bool) -> bool:
-        self.used.add(key)
-        v = self.data.get(key, default)
-        if not isinstance(v, bool):
-            self._fail(self._name(key), f"must be true or false (got {v!r})")
-        return v
-
-    def numbers(self, key: str, length: int | None = None) -> list[float]:
-        self.used.add(key)
-        v = self.data.get(key)
-        if not isinstance(v, list) or (length is not None and len(v) != length):
-            n = f"{length} numbers" if length else "a list of numbers"
-            self._fail(self._name(key), f"must be {n} (got {v!r})")
-        for i, e in enumerate(v):
-            if isinstance(e, bool) or not isinstance(e, int | float) or not math.isfinite(e):
-                self._fail(f"{self._name(key)}[{i}]", f"must be a finite number (got {e!r})")
-        return [float(e) for e in v]
-
-    def rows(self, key: str, width: int) -> list[list[float]]:
-        self.used.add(key)
-        v = self.data.get(key)
-        if not isinstance(v, list) or not v:
-            self._fail(self._name(key), f"must be a non-empty list of [{width} numbers] rows")
-        out = []
-        for i, row in enumerate(v):
-            if not isinstance(row, list) or len(row) != width:
-                self._fail(f"{self._name(key)}[{i}]", f"must be {width} numbers (got {row!r})")
-            for e in row:
-                if isinstance(e, bool) or not isinstance(e, int | float) or not math.isfinite(e):
-                    self._fail(f"{self._name(key)}[{i}]", f"must be finite numbers (got {row!r})")
-            out.append([float(e) for e in row])
-        return out
-
-    def done(self) -> None:
-        unknown = sorted(set(self.data) - self.used)
-        if unknown:
-            self._fail(self._name(unknown[0]), "unknown key")
-
-
 # ---------------------------------------------------------------- mission geometry
 
 
-def rounded_polyline(
-    corners: list[tuple[float, float]], fillet_radius_m: float, arc_step_deg: float
-) -> list[tuple[float, float]]:
-    """Waypoints along a polyline whose inner corners are rounded by circular arcs.
-
-    Each inner corner is replaced by a fillet of the given radius tangent to both legs,
-    sampled every ``arc_step_deg`` of turn (tangent points included); end points are kept.
-    This is how the figure 4-17 rectangle is built from its four corners.
-    """
-    pts = [np.asarray(c, dtype=float) for c in corners]
-    out: list[tuple[float, float]] = [tuple(pts[0])]
-    for i in range(1, len(pts) - 1):
-        p0, p1, p2 = pts[i - 1], pts[i], pts[i + 1]
-        d_in = (p1 - p0) / np.linalg.norm(p1 - p0)
-        d_out = (p2 - p1) / np.linalg.norm(p2 - p1)
-        turn = math.atan2(d_in[0] * d_out[1] - d_in[1] * d_out[0], float(d_in @ d_out))
-        if abs(turn) < 1e-9:
-            out.append(tuple(p1))
-            continue
-        t = fillet_radius_m * math.tan(abs(turn) / 2.0)  # corner to tangent point
-        start = p1 - d_in * t
-        # Centre to starboard (turn > 0, clockwise seen from above in NED) or port.
-        side = 1.0 if turn > 0 else -1.0
-        normal = np.array([-d_in[1], d_in[0]]) * side
-        centre = start + normal * fillet_radius_m
-        n = max(1, math.ceil(math.degrees(abs(turn)) / arc_step_deg))
-        a0 = math.atan2(start[1] - centre[1], start[0] - centre[0])
-        for k in range(n + 1):
-            a = a0 + turn * k / n
-            out.append(
-                (
-                    centre[0] + fillet_radius_m * math.cos(a),
-                    centre[1] + fillet_radius_m * math.sin(a),
-                )
-            )
-    out.append(tuple(pts[-1]))
-    return [(float(x), float(y)) for x, y in out]
-
-
-def _mission(t: _Table, file: Path) -> list[Waypoint]:
+def _mission(t: Table, file: Path) -> list[Waypoint]:
     """Waypoints from ``waypoints`` rows, ``corners`` + fillet, or a QGC WPL ``file``."""
     ways = [k for k in ("waypoints", "corners", "file") if t.has(k)]
     if len(ways) != 1:
-        t._fail(t.where, "give exactly one of waypoints, corners or file")
+        t.fail(t.where, "give exactly one of waypoints, corners or file")
     if t.has("waypoints"):
         wps = [Waypoint(x, y, r) for x, y, r in t.rows("waypoints", 3)]
     elif t.has("corners"):
@@ -276,23 +120,23 @@ def _mission(t: _Table, file: Path) -> list[Waypoint]:
         try:
             got, _origin = items_to_waypoints(read_qgc_wpl(path), default_radius_m=watch or None)
         except (OSError, ValueError, MissionError) as exc:
-            t._fail(f"{t.where}.file", str(exc))
+            t.fail(f"{t.where}.file", str(exc))
         wps = list(got)
         if wps:
             wps.insert(0, Waypoint(0.0, 0.0, wps[0].watch_radius_m))
     if len(wps) < 2:
-        t._fail(t.where, f"needs at least two waypoints (got {len(wps)})")
+        t.fail(t.where, f"needs at least two waypoints (got {len(wps)})")
     for i, w in enumerate(wps):
         if not w.watch_radius_m > 0:
-            t._fail(
+            t.fail(
                 f"{t.where}.waypoints[{i}]", f"watch radius must be > 0 (got {w.watch_radius_m})"
             )
     for i in range(1, len(wps)):
         leg = math.hypot(wps[i].x_m - wps[i - 1].x_m, wps[i].y_m - wps[i - 1].y_m)
         if leg < 1e-6:
-            t._fail(f"{t.where}.waypoints[{i}]", "zero-length leg (same point as the one before)")
+            t.fail(f"{t.where}.waypoints[{i}]", "zero-length leg (same point as the one before)")
         if wps[i].watch_radius_m >= leg:
-            t._fail(
+            t.fail(
                 f"{t.where}.waypoints[{i}]",
                 f"watch radius {wps[i].watch_radius_m} m is not smaller than its leg {leg:.3f} m",
             )
@@ -317,7 +161,7 @@ def scenario_from_data(raw: dict[str, Any], file: str | Path) -> Scenario:
     """Validate parsed scenario data (TOML or the run folder's scenario.json)."""
     file = Path(file)
     fname = str(file)
-    top = _Table(raw, "", fname)
+    top = Table(raw, "", fname, ScenarioError)
     name = top.string("name", file.stem)
     description = top.string("description", "")
     figures = tuple(str(f) for f in top.data.get("figures", []))
@@ -325,7 +169,7 @@ def scenario_from_data(raw: dict[str, Any], file: str | Path) -> Scenario:
     duration = top.number("duration_s", positive=True)
     dt = top.number("dt_s", 0.01, positive=True)
     if abs(dt * 1000 - round(dt * 1000)) > 1e-9:
-        top._fail("dt_s", f"must be a whole number of milliseconds (got {dt})")
+        top.fail("dt_s", f"must be a whole number of milliseconds (got {dt})")
 
     run_t = top.table("run")
     mode = run_t.string("mode", "lockstep", ("lockstep", "realtime"))
@@ -337,9 +181,9 @@ def scenario_from_data(raw: dict[str, Any], file: str | Path) -> Scenario:
         ot = top.table("origin")
         lat, lon = ot.number("lat_deg"), ot.number("lon_deg")
         if not -90.0 < lat < 90.0:
-            ot._fail("origin.lat_deg", f"must be within (-90, 90) (got {lat})")
+            ot.fail("origin.lat_deg", f"must be within (-90, 90) (got {lat})")
         if not -180.0 <= lon <= 180.0:
-            ot._fail("origin.lon_deg", f"must be within [-180, 180] (got {lon})")
+            ot.fail("origin.lon_deg", f"must be within [-180, 180] (got {lon})")
         ot.done()
         origin = (lat, lon)
 
@@ -376,7 +220,7 @@ def scenario_from_data(raw: dict[str, Any], file: str | Path) -> Scenario:
     ft = pert.table("factors")
     for k in list(ft.data):
         if k not in PERTURBABLE:
-            ft._fail(ft._name(k), f"unknown coefficient (known: {', '.join(PERTURBABLE)})")
+            ft.fail(ft.name(k), f"unknown coefficient (known: {', '.join(PERTURBABLE)})")
         factors[k] = ft.number(k, positive=True)
     ft.done()
     pert.done()
@@ -422,7 +266,7 @@ def scenario_from_data(raw: dict[str, Any], file: str | Path) -> Scenario:
     )
     obs_poles = tuple(ctl.numbers("observer_poles", 3)) if ctl.has("observer_poles") else None
     if obs_poles and any(p >= 0 for p in obs_poles):
-        ctl._fail("controller.observer_poles", f"must all be < 0 (got {list(obs_poles)})")
+        ctl.fail("controller.observer_poles", f"must all be < 0 (got {list(obs_poles)})")
     obs_init = None
     if ctl.has("observer_initial"):
         oi = ctl.table("observer_initial")
@@ -462,7 +306,7 @@ def scenario_from_data(raw: dict[str, Any], file: str | Path) -> Scenario:
     waypoints: tuple[Waypoint, ...] = ()
     if kind == "waypoint":
         if not top.has("mission"):
-            top._fail("mission", 'is required for controller.type = "waypoint"')
+            top.fail("mission", 'is required for controller.type = "waypoint"')
         mt = top.table("mission")
         waypoints = tuple(_mission(mt, file))
         mt.boolean("stop_on_complete", True)
@@ -470,7 +314,7 @@ def scenario_from_data(raw: dict[str, Any], file: str | Path) -> Scenario:
         stop = bool(mt.data.get("stop_on_complete", True))
     else:
         if not top.has("reference"):
-            top._fail("reference", f'is required for controller.type = "{kind}"')
+            top.fail("reference", f'is required for controller.type = "{kind}"')
         rt = top.table("reference")
         pts = rt.rows("heading", 2)
         try:
@@ -478,7 +322,7 @@ def scenario_from_data(raw: dict[str, Any], file: str | Path) -> Scenario:
                 tuple(p[0] for p in pts), tuple(math.radians(p[1]) for p in pts)
             )
         except ValueError as exc:
-            rt._fail("reference.heading", str(exc))
+            rt.fail("reference.heading", str(exc))
         rt.done()
         stop = False
     top.done()

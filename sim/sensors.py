@@ -12,7 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim.model import PlantState, wrap_angle
+from sim.angles import wrap_angle
+from sim.model import PlantState
 from sim.wire import SENSOR_SETS, SensorPacket, f32
 
 

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim.model import wrap_angle
+from sim.angles import wrap_angle
 from sim.params import FT_TO_M, LinearModel
 
 APPENDIX_POLES = (0.0, -0.3, -0.5)

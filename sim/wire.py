@@ -12,6 +12,8 @@ import math
 import struct
 from dataclasses import dataclass
 
+from sim.waypoints import Waypoint
+
 NAN = float("nan")
 
 #: Sensor sets a controller may subscribe to.
@@ -157,8 +159,6 @@ LOCAL_INT_SCALE = 1e4
 
 def mission_roundtrip(waypoints):
     """The waypoints as the controller receives them (see :func:`waypoint_roundtrip`)."""
-    from auvlog.mission import Waypoint
-
     return tuple(Waypoint(*waypoint_roundtrip(w.x_m, w.y_m, w.watch_radius_m))
                  for w in waypoints)
 

@@ -18,8 +18,9 @@ import pytest
 
 from auvlog.link import Link, mavlink2
 from auvlog.mcaplog import read_run
-from auvlog.mission import Waypoint, upload_mission
+from auvlog.mission import upload_mission
 from sim.launcher import end_process
+from sim.waypoints import Waypoint
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "sim" / "scenarios"
 

@@ -20,7 +20,7 @@ from sim.guidance import (
 )
 from sim.model import Actuator, Plant, PlantState
 from sim.params import AriesParams
-from sim.scenario import rounded_polyline
+from sim.waypoints import rounded_polyline
 
 
 def test_track_geometry_eq_3_38_to_3_44():

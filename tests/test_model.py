@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from sim.model import Actuator, Plant, PlantState, wrap_angle
+from sim.angles import wrap_angle
+from sim.model import Actuator, Plant, PlantState
 from sim.params import APPENDIX_A, APPENDIX_B, FT_TO_M, AriesParams, LinearModel, random_factors
 
 
