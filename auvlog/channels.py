@@ -31,6 +31,13 @@ WRITERS: tuple[Writer, ...] = (PLANT, CONTROLLER)
 #: The frame of /plant/pose and /plant/location.
 FRAME_ID = "ned"
 
+#: /controller/guidance mode: name (``sim.guidance`` HEADING/LOS/CTE/DONE) -> enum value.
+#: The numbers are the .proto's; this is the one map between the two.
+MODE_VALUES: dict[str, int] = {
+    name: value for name, value in pb.Guidance.Mode.items() if name != "MODE_UNSPECIFIED"}
+#: enum value -> mode name, for readers of the logs.
+MODE_NAMES: dict[int, str] = {v: k for k, v in MODE_VALUES.items()}
+
 
 @dataclass(frozen=True)
 class FieldDoc:

@@ -39,7 +39,7 @@ def parse_factors(text: str | None) -> dict[str, float]:
 def load(name: str, overrides: dict | None = None):
     """A scenario by name or path, scenario errors as CLI errors (one line, exit 2)."""
     from auvlog.cli import CliError
-    from sim.scenario import ScenarioError, load_scenario
+    from auvlog.scenario import ScenarioError, load_scenario
 
     try:
         return load_scenario(name, overrides)
@@ -48,7 +48,7 @@ def load(name: str, overrides: dict | None = None):
 
 
 def cmd_scenarios(args: argparse.Namespace) -> int:
-    from sim.scenario import builtin_scenarios, load_scenario
+    from auvlog.scenario import builtin_scenarios, load_scenario
 
     for name, path in builtin_scenarios().items():
         sc = load_scenario(path)
@@ -76,9 +76,9 @@ def summarise(result) -> str:
     import numpy as np
 
     f = result.frame
-    sc = result.scenario
-    lines = [f"{sc.name}: {len(f)} steps of {sc.dt_s} s ({f.index[-1]:.2f} s simulated)"]
-    if sc.controller.kind == "waypoint":
+    rec = result.record
+    lines = [f"{rec.name}: {len(f)} steps of {rec.dt_s} s ({f.index[-1]:.2f} s simulated)"]
+    if rec.task.waypoints:
         last = f.attrs["final_state"]
         lines.append(f"  mission {'complete' if result.completed else 'NOT complete'}; "
                      f"final position ({last.x:.2f}, {last.y:.2f}) m")
@@ -102,7 +102,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
     names = args.scenario
     if not names:
-        from sim.scenario import builtin_scenarios
+        from auvlog.scenario import builtin_scenarios
 
         names = list(builtin_scenarios())
     for name in names:

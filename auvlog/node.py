@@ -23,6 +23,7 @@ from auvlog.faults import FaultSpec
 from auvlog.link import Heartbeat, Link, LinkStats
 from auvlog.mcaplog import McapLog
 from auvlog.proto import auvlog_pb2 as pb
+from auvlog.record import RECORD_METADATA, RunRecord, record_metadata
 
 LEVELS = {"debug": Log.DEBUG, "info": Log.INFO, "warning": Log.WARNING, "error": Log.ERROR}
 
@@ -66,6 +67,7 @@ class Node:
         self,
         name: str,
         run_dir: Path,
+        record: RunRecord,
         *,
         port: int = 0,
         host: str = "127.0.0.1",
@@ -89,12 +91,12 @@ class Node:
         # Crash loss bound: a chunk is handed to the OS after flush_s of wall time. In real
         # time that must stay under 1 s of *sim* time at any --speed.
         flush_s = 0.5
-        if manifest.get("mode") == "realtime":
-            flush_s = min(0.5, 0.4 / float(manifest.get("speed", 1.0)))
+        if record.mode == "realtime":
+            flush_s = min(0.5, 0.4 / record.speed)
         self.log_path = _fresh(run_dir, name)
+        metadata = {**manifest_metadata(manifest), RECORD_METADATA: record_metadata(record)}
         self.log = (
-            McapLog(self.log_path, self.run_epoch_ns, manifest_metadata(manifest),
-                    flush_interval_s=flush_s)
+            McapLog(self.log_path, self.run_epoch_ns, metadata, flush_interval_s=flush_s)
             if log_enabled
             else None
         )

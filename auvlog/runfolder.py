@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from auvlog import __version__
+from auvlog.files import write_json_atomic
 
 MANIFEST = "manifest.json"
 SCENARIO = "scenario.json"
@@ -62,10 +63,8 @@ def read_key(run_dir: Path) -> bytes | None:
 
 
 def write_json(path: Path, data: dict[str, Any]) -> None:
-    """Write atomically (temp file + rename): a reader never sees half a manifest."""
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2, sort_keys=True, default=str) + "\n")
-    os.replace(tmp, path)
+    """Write atomically: a reader never sees half a manifest."""
+    write_json_atomic(path, data, indent=2, sort_keys=True, default=str)
 
 
 def base_manifest(**fields: Any) -> dict[str, Any]:

@@ -12,16 +12,15 @@ from pathlib import Path
 from auvlog.errors import CliError
 
 
-def _scenario_of_run(run_dir: Path):
-    from sim.scenario import ScenarioError, scenario_from_data
+def _record_of_run(run_dir: Path, mode: str | None = None, speed: float | None = None):
+    """The run record of ``run_dir`` (its ``--mode``/``--speed`` override the record's)."""
+    from auvlog.record import RecordError, read_record
 
-    p = run_dir / "scenario.json"
     try:
-        import json
-
-        return scenario_from_data(json.loads(p.read_text()), p)
-    except (OSError, ValueError, ScenarioError) as exc:
-        raise CliError(f"{p}: {exc}") from None
+        rec = read_record(run_dir)
+    except RecordError as exc:
+        raise CliError(str(exc)) from None
+    return rec.with_mode(mode or rec.mode, speed)
 
 
 def _peer(text: str | None):
@@ -50,9 +49,9 @@ def cmd_plant(args: argparse.Namespace) -> int:
     from sim import plant
 
     run_dir = Path(args.run)
-    return plant.run(run_dir, _scenario_of_run(run_dir), peer=_peer(args.peer), port=args.port,
-                     host=args.host,
-                     key=read_key(run_dir), mode=args.mode, speed=args.speed,
+    rec = _record_of_run(run_dir, args.mode, args.speed)
+    return plant.run(run_dir, rec, peer=_peer(args.peer), port=args.port, host=args.host,
+                     key=read_key(run_dir), mode=rec.mode, speed=rec.speed,
                      peer_timeout_s=args.peer_timeout, resend_s=args.resend,
                      progress=args.progress, log=not args.no_log,
                      spin_s=args.spin_us * 1e-6)
@@ -63,7 +62,7 @@ def cmd_controller(args: argparse.Namespace) -> int:
     from sim import controller
 
     run_dir = Path(args.run)
-    return controller.run(run_dir, _scenario_of_run(run_dir), port=args.port, host=args.host,
+    return controller.run(run_dir, _record_of_run(run_dir), port=args.port, host=args.host,
                           key=read_key(run_dir), peer_timeout_s=args.peer_timeout,
                           log=not args.no_log, gcs=_peer(args.gcs) if args.gcs else None,
                           spin_s=args.spin_us * 1e-6)
@@ -81,12 +80,11 @@ def cmd_sil(args: argparse.Namespace) -> int:
                 overrides.setdefault("link", {}).setdefault(direction, {}).update(spec)
         except ValueError as exc:
             raise CliError(str(exc)) from None
-    sc = load(args.scenario, overrides)  # validated before anything is created
-    speed = sc.speed if args.speed is None else args.speed
-    if speed <= 0:
-        raise CliError(f"--speed: must be > 0 (got {speed})")
-    code, run_dir = run_sil(sc, out=Path(args.out) if args.out else None,
-                            mode=args.mode or sc.mode, speed=speed,
+    rec = load(args.scenario, overrides)  # validated before anything is created
+    if args.speed is not None and not args.speed > 0:
+        raise CliError(f"--speed: must be > 0 (got {args.speed})")
+    code, run_dir = run_sil(rec, out=Path(args.out) if args.out else None,
+                            mode=args.mode, speed=args.speed,
                             signing=not args.no_signing,
                             peer_timeout_s=args.peer_timeout, progress=not args.quiet,
                             log=not args.no_log, extra_plant=["--resend", str(args.resend)],
@@ -97,7 +95,7 @@ def cmd_sil(args: argparse.Namespace) -> int:
 
 
 def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--run", required=True, help="run folder (manifest.json, scenario.json)")
+    p.add_argument("--run", required=True, help="run folder (run.json, manifest.json)")
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default loopback; "
                    "another address with signing off prints a warning)")
     p.add_argument("--port", type=int, default=0, help="UDP port to bind (default 0: ephemeral)")
@@ -146,8 +144,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description="ARIES dynamics answering a controller over MAVLink/UDP.")
     _common(p)
     p.add_argument("--peer", required=True, help="controller HOST:PORT")
-    p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
-    p.add_argument("--speed", type=float, default=1.0)
+    p.add_argument("--mode", choices=("lockstep", "realtime"),
+                   help="timing (default: the run record's)")
+    p.add_argument("--speed", type=float, help="real-time scaling (default: the record's)")
     p.add_argument("--resend", type=float, default=0.02, metavar="S",
                    help="lockstep: re-send a step's sensors after S s without an answer")
     p.add_argument("--progress", action="store_true", help="print progress lines on stdout")

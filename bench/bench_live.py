@@ -24,8 +24,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from auvlog.scenario import load_scenario
 from sim.launcher import end_process
-from sim.scenario import load_scenario
 
 SCENARIO = "fig4-17-waypoints-rectangle"
 ROOT = Path(__file__).resolve().parents[1]

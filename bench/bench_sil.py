@@ -26,8 +26,8 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from auvlog.scenario import load_scenario
 from sim.closedloop import run_in_process
-from sim.scenario import load_scenario
 
 SCENARIO = "fig4-17-waypoints-rectangle"
 
@@ -112,14 +112,13 @@ def step_costs(n: int = 5000) -> list[tuple[str, float]]:
 
     from auvlog import codec
     from auvlog.link import Link
-    from sim.autopilot import Autopilot
-    from sim.closedloop import Vehicle
-    from sim.wire import actuator_message, packet_from_messages, sensor_messages
+    from sim.closedloop import Vehicle, autopilot_for, wire_task
+    from sim.messages import actuator_message, packet_from_messages, sensor_messages
 
     sc = load_scenario(SCENARIO)
     key = os.urandom(32)
     plant = Link(system_id=1, component_id=25, signing_key=key, peer=("127.0.0.1", 9))
-    veh, ap = Vehicle(sc), Autopilot(sc.controller)
+    veh, ap = Vehicle(sc), autopilot_for(sc).reset(wire_task(sc.task))
     m = veh.measure()
     sm = sensor_messages(m)
     data = plant.encode(sm)

@@ -14,27 +14,24 @@ import math
 import time
 from pathlib import Path
 
+from auvlog.channels import MODE_VALUES
 from auvlog.link import mavlink2
 from auvlog.mission import MissionServer
 from auvlog.node import Node, PeerLost
 from auvlog.proto import auvlog_pb2 as pb
-from sim.autopilot import Autopilot, ControlStep
-from sim.scenario import Scenario
-from sim.waypoints import Waypoint
-from sim.wire import (
+from auvlog.record import RunRecord
+from sim.closedloop import autopilot_for
+from sim.control import WAYPOINT_TASK, ControlStep, Task, controller_class
+from sim.messages import (
     CONTROLLER_COMPID,
     PLANT_COMPID,
-    SENSOR_SETS,
     VEHICLE_SYSID,
-    SensorPacket,
     actuator_message,
-    packet_fields,
     packet_from_messages,
-    rudder_to_wire,
 )
+from sim.waypoints import Waypoint
+from sim.wire import SENSOR_SETS, SensorPacket, packet_fields, rudder_to_wire
 
-MODES = {"HEADING": pb.Guidance.HEADING, "LOS": pb.Guidance.LOS, "CTE": pb.Guidance.CTE,
-         "DONE": pb.Guidance.DONE}
 #: Plausible magnitudes of received fields (rad, m): beyond them a bundle is rejected.
 MAX_ABS = {"yaw": math.pi + 1e-3, "yawspeed": 10.0, "x": 1e7, "y": 1e7, "vx": 100.0,
            "vy": 100.0}
@@ -71,6 +68,7 @@ class GroundStation:
     def telemetry(self, p: SensorPacket, c: ControlStep, now: float) -> None:
         """Send the periodic messages if due (wall clock ``now``, monotonic s)."""
         out = self.hb.poll(now)
+        cmd, g = c.command, c.command.guidance
         if now >= self._next:
             self._next = now + self.period
             out.append(mavlink2.MAVLink_attitude_message(p.t_ms, 0.0, 0.0, p.yaw, 0.0, 0.0,
@@ -82,11 +80,11 @@ class GroundStation:
                 hdg = round(math.degrees(p.yaw) % 360.0 * 100) % 36000
                 out.append(mavlink2.MAVLink_global_position_int_message(
                     p.t_ms, round(lat * 1e7), round(lon * 1e7), 0, 0, 0, 0, 0, hdg))
-            if not math.isnan(c.wp_dist_m):
-                bearing = round(math.degrees(c.psi_ref_rad))
+            if g is not None and not math.isnan(g.wp_dist_m):
+                bearing = round(math.degrees(cmd.psi_ref_rad))
                 out.append(mavlink2.MAVLink_nav_controller_output_message(
-                    0.0, 0.0, bearing, bearing, min(round(c.wp_dist_m), 65535), 0.0, 0.0,
-                    c.xte_m))
+                    0.0, 0.0, bearing, bearing, min(round(g.wp_dist_m), 65535), 0.0, 0.0,
+                    g.xte_m))
         if out:
             self.send(out)
 
@@ -95,19 +93,19 @@ class GroundStation:
 
 
 class ControllerProcess:
-    def __init__(self, sc: Scenario, node: Node, peer_timeout_s: float,
+    def __init__(self, rec: RunRecord, node: Node, peer_timeout_s: float,
                  gcs: GroundStation | None = None) -> None:
-        self.sc, self.node, self.peer_timeout_s = sc, node, peer_timeout_s
+        self.rec, self.node, self.peer_timeout_s = rec, node, peer_timeout_s
         self.gcs = gcs
-        self.dt_ms = round(sc.dt_s * 1000)
-        self.field_names = packet_fields(SENSOR_SETS[sc.controller.sensor_set])
-        self.needs_mission = sc.controller.kind == "waypoint"
+        self.dt_ms = rec.dt_ms
+        self.field_names = packet_fields(SENSOR_SETS[rec.controller.sensors])
+        self.needs_mission = controller_class(rec.controller.type).task_kind == WAYPOINT_TASK
         self.mission = MissionServer(system_id=VEHICLE_SYSID, component_id=CONTROLLER_COMPID,
                                      stats=node.link.stats)
         # Designed now, before READY: a mission then starts at once (the design imports
         # scipy, which takes most of a second).
-        self.design = Autopilot(sc.controller)
-        self.ap: Autopilot | None = None if self.needs_mission else self.design
+        self.design = autopilot_for(rec)
+        self.ap = None if self.needs_mission else self.design.reset(rec.task)
         self.mission_version = 0
         self.plant_peer: tuple[str, int] | None = None
         self.last_step = -1
@@ -119,7 +117,7 @@ class ControllerProcess:
         self._msgs = {name: cls() for name, cls in (
             ("in", pb.ControllerInput), ("cmd", pb.RudderCommand), ("gd", pb.Guidance),
             ("est", pb.Estimate))}
-        self._stats_every = max(1, round(1.0 / sc.dt_s))
+        self._stats_every = max(1, round(1.0 / rec.dt_s))
 
     # ---------------------------------------------------------------- mission
     def home(self) -> Waypoint:
@@ -136,7 +134,7 @@ class ControllerProcess:
 
     def start_mission(self) -> None:
         wps = [self.home(), *self.mission.waypoints]
-        self.ap = self.design.with_waypoints(tuple(wps))
+        self.ap = self.design.reset(Task(waypoints=tuple(wps)))
         m = pb.Mission(t_sim_s=self.node.t_sim_s, wall_time_ns=time.time_ns(),
                        source="MAVLink mission upload")
         for w in wps:
@@ -153,25 +151,27 @@ class ControllerProcess:
         mi.t_sim_s, mi.wall_time_ns, mi.step = t, wall, p.step
         mi.psi_rad, mi.r_radps, mi.v_mps, mi.x_m, mi.y_m = p.yaw, p.yawspeed, p.sway_mps, p.x, p.y
         node.write("/controller/input", mi)
+        cmd, g = c.command, c.command.guidance
         mc = M["cmd"]
         mc.t_sim_s, mc.wall_time_ns, mc.step = t, wall, p.step
-        mc.nominal_rad, mc.switching_rad, mc.total_rad = c.nominal_rad, c.switching_rad, c.total_rad
-        mc.applied_rad, mc.sigma = c.applied_rad, c.sigma
-        mc.psi_ref_rad, mc.psi_ref_rate_radps = c.psi_ref_rad, c.psi_ref_rate_radps
+        mc.nominal_rad, mc.switching_rad = cmd.nominal_rad, cmd.switching_rad
+        mc.total_rad, mc.applied_rad, mc.sigma = cmd.rudder_rad, c.applied_rad, cmd.sigma
+        mc.psi_ref_rad, mc.psi_ref_rate_radps = cmd.psi_ref_rad, cmd.psi_ref_rate_radps
         node.write("/controller/command", mc)
-        if c.estimate is not None:
+        if cmd.estimate is not None:
             me = M["est"]
             me.t_sim_s, me.wall_time_ns = t, wall
-            me.v_hat_mps, me.r_hat_radps, me.psi_hat_rad = c.estimate
-            me.psi_err_rad = c.psi_err_rad
+            me.v_hat_mps, me.r_hat_radps, me.psi_hat_rad = cmd.estimate
+            me.psi_err_rad = cmd.psi_err_rad
             node.write("/controller/estimate", me)
-        if self.sc.controller.kind == "waypoint":
+        if g is not None:
             mg = M["gd"]
-            mg.t_sim_s, mg.wall_time_ns, mg.wp_index, mg.mode = t, wall, c.wp_index, MODES[c.mode]
-            mg.xte_m, mg.along_track_m, mg.wp_dist_m = c.xte_m, c.along_track_m, c.wp_dist_m
-            mg.psi_cmd_rad, mg.psi_track_rad, mg.sigma = c.psi_ref_rad, c.psi_track_rad, c.sigma
+            mg.t_sim_s, mg.wall_time_ns = t, wall
+            mg.wp_index, mg.mode = g.wp_index, MODE_VALUES[g.mode]
+            mg.xte_m, mg.along_track_m, mg.wp_dist_m = g.xte_m, g.along_track_m, g.wp_dist_m
+            mg.psi_cmd_rad, mg.psi_track_rad, mg.sigma = cmd.psi_ref_rad, g.psi_track_rad, cmd.sigma
             node.write("/controller/guidance", mg)
-        for e in c.events:
+        for e in cmd.events:
             node.event(e)
         if p.step % self._stats_every == 0:
             node.log_stats()
@@ -194,20 +194,21 @@ class ControllerProcess:
             return  # stale (reordered or replayed bundle), or no mission yet
         node.t_sim_s = p.t_s
         c = self.ap.step(p)
-        reply = [actuator_message(p.t_ms, rudder_to_wire(c.total_rad,
-                                                         self.sc.controller.rudder_norm_rad),
-                                  c.done)]
-        if c.wp_index != self.last_wp and c.wp_index >= 0:
+        cmd = c.command
+        wp_index = cmd.guidance.wp_index if cmd.guidance is not None else -1
+        reply = [actuator_message(p.t_ms, rudder_to_wire(cmd.rudder_rad, self.rec.rudder_norm_rad),
+                                  cmd.done)]
+        if wp_index != self.last_wp and wp_index >= 0:
             mission_msgs = []
             if self.last_wp >= 0:
                 # seq counts the home item at 0, so waypoint i is item i + 1
                 mission_msgs.append(mavlink2.MAVLink_mission_item_reached_message(self.last_wp + 1))
-            mission_msgs.append(self.mission.set_current(c.wp_index + 1))
-            self.last_wp = c.wp_index
+            mission_msgs.append(self.mission.set_current(wp_index + 1))
+            self.last_wp = wp_index
             reply += mission_msgs
             if self.gcs is not None:
                 self.gcs.send(mission_msgs)
-        if c.done and self.gcs is not None and self.last_wp >= 0 and not self._done_sent:
+        if cmd.done and self.gcs is not None and self.last_wp >= 0 and not self._done_sent:
             self._done_sent = True
             self.gcs.send([mavlink2.MAVLink_mission_item_reached_message(self.last_wp + 1)])
         self.last_step, self.last_reply = p.step, reply
@@ -280,18 +281,18 @@ class ControllerProcess:
                 link.send(node.hb.poll(now), peer=self.plant_peer)
 
 
-def run(run_dir: Path, sc: Scenario, *, port: int, key: bytes | None, peer_timeout_s: float,
+def run(run_dir: Path, rec: RunRecord, *, port: int, key: bytes | None, peer_timeout_s: float,
         host: str = "127.0.0.1",
         log: bool = True, gcs: tuple[str, int] | None = None, spin_s: float = 0.0) -> int:
     """The controller process body; returns its exit code."""
-    node = Node("controller", run_dir, host=host, port=port, peer=None, key=key,
+    node = Node("controller", run_dir, rec, host=host, port=port, peer=None, key=key,
                 system_id=VEHICLE_SYSID,
                 component_id=CONTROLLER_COMPID, mav_type=mavlink2.MAV_TYPE_SUBMARINE,
-                log_enabled=log, faults=sc.faults.get("to_plant"), spin_s=spin_s)
+                log_enabled=log, faults=rec.faults.get("to_plant"), spin_s=spin_s)
     print(f"READY {node.link.address[0]}:{node.link.address[1]}", flush=True)
-    ground = GroundStation(gcs, sc.origin or DEFAULT_ORIGIN) if gcs else None
-    c = ControllerProcess(sc, node, peer_timeout_s, ground)
-    node.event(f"controller start: {sc.name}, {sc.controller.kind}")
+    ground = GroundStation(gcs, rec.origin or DEFAULT_ORIGIN) if gcs else None
+    c = ControllerProcess(rec, node, peer_timeout_s, ground)
+    node.event(f"controller start: {rec.name}, {rec.controller.type}")
     try:
         code, _ = node.run(c.run, lambda: f"plant lost: nothing for {peer_timeout_s:.1f} s "
                            f"after t = {node.t_sim_s:.2f} s; stopped commanding")

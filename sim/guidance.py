@@ -145,7 +145,9 @@ class SwitchGains:
     """LOS -> CTE when the error falls below this (equal: no hysteresis, as the thesis)."""
 
 
-LOS, CTE, DONE = "LOS", "CTE", "DONE"
+#: Guidance modes (thesis section 3.2), and HEADING for controllers that only hold a
+#: heading reference; the names of the /controller/guidance mode enum (auvlog.channels).
+HEADING, LOS, CTE, DONE = "HEADING", "LOS", "CTE", "DONE"
 
 
 @dataclass

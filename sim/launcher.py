@@ -16,21 +16,19 @@ import subprocess
 import sys
 import threading
 import time
-from dataclasses import asdict, replace
+from dataclasses import replace
 from pathlib import Path
 
+from auvlog.record import RunRecord, write_record
 from auvlog.runfolder import (
     MANIFEST,
-    SCENARIO,
     base_manifest,
     new_run_dir,
     update_manifest,
     write_json,
     write_key,
 )
-from sim.autopilot import Autopilot
-from sim.scenario import Scenario
-from sim.wire import CONTROLLER_COMPID, GCS_COMPID, GCS_SYSID, VEHICLE_SYSID
+from sim.messages import CONTROLLER_COMPID, GCS_COMPID, GCS_SYSID, VEHICLE_SYSID
 
 READY_TIMEOUT_S = 30.0
 
@@ -183,32 +181,26 @@ def supervise(plant: Side, ctl: Side, peer_timeout_s: float) -> tuple[int, int]:
     return code_plant, ctl.wait(peer_timeout_s + 10)
 
 
-def prepare(sc: Scenario, out: Path | None, runs_base: Path, *, mode: str, speed: float,
+def prepare(rec: RunRecord, out: Path | None, runs_base: Path, *,
             signing: bool) -> tuple[Path, bytes | None]:
-    """The run folder with manifest, resolved scenario and key (before any process)."""
-    run_dir = out if out is not None else new_run_dir(runs_base, sc.name)
+    """The run folder with its run record, manifest and key (before any process)."""
+    run_dir = out if out is not None else new_run_dir(runs_base, rec.name)
     run_dir.mkdir(parents=True, exist_ok=True)
     key = write_key(run_dir) if signing else None
-    write_json(run_dir / SCENARIO, sc.resolved())
-    ap = Autopilot(sc.controller)
+    write_record(run_dir, rec)
     write_json(run_dir / MANIFEST, base_manifest(
-        run_epoch_ns=time.time_ns(), scenario_name=sc.name, scenario_source=sc.source,
-        scenario=sc.resolved(), model_parameters=asdict(sc.params),
-        perturbation=sc.perturbation, seeds={"sensor_noise": sc.noise.seed,
-                                             "perturb": sc.raw.get("vehicle", {}).get(
-                                                 "perturb", {}).get("seed")},
-        controller_design=ap.design_summary(), mode=mode, speed=speed, signing=signing,
-        start_wall_time=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        run_epoch_ns=time.time_ns(), scenario_name=rec.name, scenario_source=rec.source,
+        signing=signing, start_wall_time=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     ))
     return run_dir, key
 
 
-def upload(sc: Scenario, address: tuple[str, int], key: bytes | None) -> None:
-    """The scenario's waypoints to the controller, as a ground station would."""
+def upload(rec: RunRecord, address: tuple[str, int], key: bytes | None) -> None:
+    """The run's waypoints to the controller, as a ground station would."""
     from auvlog.link import Link
     from auvlog.mission import MissionError, upload_mission, waypoints_to_items
 
-    start, *targets = sc.controller.waypoints
+    start, *targets = rec.task.waypoints
     items = waypoints_to_items(targets)
     # Item 0 (home) is the start of the first track line (docs/mavlink.md).
     items[0] = replace(items[0], x=start.x_m, y=start.y_m)
@@ -221,14 +213,17 @@ def upload(sc: Scenario, address: tuple[str, int], key: bytes | None) -> None:
             raise LaunchError(f"mission upload to the controller failed: {exc}") from None
 
 
-def run_sil(sc: Scenario, *, out: Path | None = None, runs_base: Path = Path("runs"),
-            mode: str = "lockstep", speed: float = 1.0, signing: bool = True,
+def run_sil(rec: RunRecord, *, out: Path | None = None, runs_base: Path = Path("runs"),
+            mode: str | None = None, speed: float | None = None, signing: bool = True,
             peer_timeout_s: float = 5.0, progress: bool = True, log: bool = True,
             rerun: str | None = None, spin_us: float | None = None,
             extra_plant: list[str] | None = None,
             extra_controller: list[str] | None = None) -> tuple[int, Path]:
-    """Run the SIL pair; returns (exit code, run folder)."""
-    run_dir, key = prepare(sc, out, runs_base, mode=mode, speed=speed, signing=signing)
+    """Run the SIL pair; returns (exit code, run folder). ``mode`` and ``speed`` override
+    the record's (the scenario's ``[run]`` table)."""
+    rec = rec.with_mode(mode or rec.mode, speed)
+    mode = rec.mode
+    run_dir, key = prepare(rec, out, runs_base, signing=signing)
     follower = start_follower(run_dir, rerun) if rerun else None
     if spin_us is None:
         spin_us = default_spin_us(mode)
@@ -252,10 +247,10 @@ def run_sil(sc: Scenario, *, out: Path | None = None, runs_base: Path = Path("ru
     try:
         try:
             caddr = ctl.wait_ready()
-            if sc.controller.kind == "waypoint":
-                upload(sc, caddr, key)
+            if rec.task.waypoints:
+                upload(rec, caddr, key)
             plant = Side("plant", _cmd("plant", *common, "--peer", f"{caddr[0]}:{caddr[1]}",
-                                       "--mode", mode, "--speed", str(speed), "--progress",
+                                       "--progress",
                                        *(extra_plant or [])), on_line=show)
             sides.append(plant)
             paddr = plant.wait_ready()

@@ -24,10 +24,10 @@ from auvlog.link import mavlink2
 from auvlog.mission import GeoOrigin, local_to_global
 from auvlog.node import Node, PeerLost
 from auvlog.proto import auvlog_pb2 as pb
+from auvlog.record import RunRecord
 from sim.angles import wrap_angle
 from sim.closedloop import Vehicle
-from sim.scenario import Scenario
-from sim.wire import (
+from sim.messages import (
     CONTROLLER_COMPID,
     FLAG_MISSION_COMPLETE,
     PLANT_COMPID,
@@ -39,18 +39,18 @@ CONTROLLER_IDS = (VEHICLE_SYSID, CONTROLLER_COMPID)
 
 
 class PlantProcess:
-    def __init__(self, sc: Scenario, node: Node, *, mode: str, speed: float,
+    def __init__(self, rec: RunRecord, node: Node, *, mode: str, speed: float,
                  peer_timeout_s: float, resend_s: float, progress: bool) -> None:
-        self.sc, self.node, self.mode, self.speed = sc, node, mode, speed
+        self.rec, self.node, self.mode, self.speed = rec, node, mode, speed
         self.peer_timeout_s, self.resend_s = peer_timeout_s, resend_s
         #: Real time: give up after this long without the controller (wall s).
         self.abort_after_s = max(10.0, 5.0 * peer_timeout_s)
-        self.veh = Vehicle(sc)
+        self.veh = Vehicle(rec)
         self.progress = progress
         self._state = pb.PlantState(u0_mps=self.veh.plant.model.u0)
-        self._pose_every = max(1, round(0.1 / sc.dt_s))  # foxglove pose at 10 Hz sim
-        self._origin = GeoOrigin(*sc.origin) if sc.origin is not None else None
-        self._stats_every = max(1, round(1.0 / sc.dt_s))  # link stats at 1 Hz sim
+        self._pose_every = max(1, round(0.1 / rec.dt_s))  # foxglove pose at 10 Hz sim
+        self._origin = GeoOrigin(*rec.origin) if rec.origin is not None else None
+        self._stats_every = max(1, round(1.0 / rec.dt_s))  # link stats at 1 Hz sim
         self.latencies: list[float] = []
         self.complete = False
         self._t0 = time.monotonic()
@@ -94,7 +94,7 @@ class PlantProcess:
         if self.progress and now - self._last_progress > 0.5:
             self._last_progress = now
             rate = self.veh.step / max(now - self._t0, 1e-9)
-            print(f"progress {self.veh.t_ms / 1000.0:.2f} {self.sc.duration_s:.2f} {rate:.0f}",
+            print(f"progress {self.veh.t_ms / 1000.0:.2f} {self.rec.duration_s:.2f} {rate:.0f}",
                   flush=True)
 
     # ---------------------------------------------------------------- stepping
@@ -151,13 +151,13 @@ class PlantProcess:
                     resend_at = now + self.resend_s
             veh.advance(control)
             self.show_progress()
-            if self.complete and self.sc.stop_on_complete:
+            if self.complete and self.rec.stop_on_complete:
                 node.event(f"mission complete at t = {veh.t_ms / 1000.0:.2f} s")
                 break
 
     def run_realtime(self) -> None:
         veh, node, link = self.veh, self.node, self.node.link
-        period = self.sc.dt_s / self.speed
+        period = self.rec.dt_s / self.speed
         sent_at: dict[int, float] = {}
         control = 0.0
         centred = False
@@ -199,7 +199,7 @@ class PlantProcess:
                 centred = False
             veh.advance(0.0 if centred else control)
             self.show_progress()
-            if self.complete and self.sc.stop_on_complete:
+            if self.complete and self.rec.stop_on_complete:
                 node.event(f"mission complete at t = {veh.t_ms / 1000.0:.2f} s")
                 break
 
@@ -213,19 +213,19 @@ class PlantProcess:
             self.node.link.send([hb])
 
 
-def run(run_dir: Path, sc: Scenario, *, peer: tuple[str, int], port: int, key: bytes | None,
+def run(run_dir: Path, rec: RunRecord, *, peer: tuple[str, int], port: int, key: bytes | None,
         host: str = "127.0.0.1",
         mode: str, speed: float, peer_timeout_s: float, resend_s: float,
         progress: bool, log: bool = True, spin_s: float = 0.0) -> int:
     """The plant process body; returns its exit code."""
-    node = Node("plant", run_dir, host=host, port=port, peer=peer, key=key,
+    node = Node("plant", run_dir, rec, host=host, port=port, peer=peer, key=key,
                 system_id=VEHICLE_SYSID,
                 component_id=PLANT_COMPID, mav_type=mavlink2.MAV_TYPE_SUBMARINE,
-                log_enabled=log, faults=sc.faults.get("to_controller"), spin_s=spin_s)
+                log_enabled=log, faults=rec.faults.get("to_controller"), spin_s=spin_s)
     print(f"READY {node.link.address[0]}:{node.link.address[1]}", flush=True)
-    p = PlantProcess(sc, node, mode=mode, speed=speed, peer_timeout_s=peer_timeout_s,
+    p = PlantProcess(rec, node, mode=mode, speed=speed, peer_timeout_s=peer_timeout_s,
                      resend_s=resend_s, progress=progress)
-    node.event(f"plant start: {sc.name}, {mode}, dt = {sc.dt_s} s")
+    node.event(f"plant start: {rec.name}, {mode}, dt = {rec.dt_s} s")
 
     def body() -> None:
         if mode == "lockstep":

@@ -14,8 +14,8 @@ from pathlib import Path
 
 import pytest
 
+from auvlog.scenario import load_scenario
 from sim.closedloop import Result, run_in_process
-from sim.scenario import load_scenario
 
 
 @functools.cache

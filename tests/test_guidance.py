@@ -112,7 +112,7 @@ def test_rounded_polyline_arcs_are_tangent_and_on_the_fillet_circle():
 def test_mission_reaches_every_waypoint_in_order_without_orbiting(run_of, name):
     r = run_of(name)
     f = r.frame
-    wps = r.scenario.controller.waypoints
+    wps = r.record.task.waypoints
     assert r.completed
     idx = f.wp_index.to_numpy()
     assert np.all(np.diff(idx) >= 0)  # in order
@@ -131,7 +131,7 @@ def test_mission_reaches_every_waypoint_in_order_without_orbiting(run_of, name):
 
 def test_rectangle_cross_track_per_leg(run_of):
     r = run_of("fig4-17-waypoints-rectangle")
-    f, wps = r.frame, r.scenario.controller.waypoints
+    f, wps = r.frame, r.record.task.waypoints
     per_leg = f.groupby("wp_index").xte_m.agg(lambda x: float(np.sqrt(np.mean(x**2))))
     sides = [i for i in range(2, len(wps))
              if math.hypot(wps[i].x_m - wps[i - 1].x_m, wps[i].y_m - wps[i - 1].y_m) > 50]

@@ -73,10 +73,11 @@ def test_observer_smc_tracks_within_2x_of_state_feedback(run_of):
 
 
 def test_observer_smc_receives_heading_only():
-    from sim.autopilot import SENSOR_SET
+    from auvlog.scenario import load_scenario
     from sim.wire import SENSOR_SETS
 
-    assert SENSOR_SETS[SENSOR_SET["observer_smc"]] == ("heading",)
+    rec = load_scenario("fig4-12-observer-estimation-error")
+    assert SENSOR_SETS[rec.controller.sensors] == ("heading",)
 
 
 def test_observer_smc_is_not_robust_to_a_20_percent_weaker_rudder():
@@ -85,8 +86,8 @@ def test_observer_smc_is_not_robust_to_a_20_percent_weaker_rudder():
     state-feedback SMC on the same plant settles. The thesis' claim holds for the latter."""
     import math
 
+    from auvlog.scenario import load_scenario
     from sim.closedloop import run_in_process
-    from sim.scenario import load_scenario
 
     weak = {"vehicle": {"perturb": {"factors": {"N_delta": 0.8}}}}
     obs = run_in_process(load_scenario("fig4-12-observer-estimation-error", weak)).frame

@@ -327,11 +327,11 @@ def test_restarted_controller_picks_the_link_up_again(tmp_path, record):
 
 
 def test_non_loopback_bind_without_signing_warns(tmp_path):
+    from auvlog.record import write_record
     from auvlog.runfolder import write_json
 
     write_json(tmp_path / "manifest.json", {"run_epoch_ns": time.time_ns()})
-    sc = cached_run("fig4-01-constant-heading").scenario
-    write_json(tmp_path / "scenario.json", sc.resolved())
+    write_record(tmp_path, cached_run("fig4-01-constant-heading").record)
     c = subprocess.Popen([sys.executable, "-m", "auvlog.cli", "controller", "--run",
                           str(tmp_path), "--host", "0.0.0.0", "--no-log"],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

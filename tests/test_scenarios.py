@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from sim.scenario import ScenarioError, builtin_scenarios, load_scenario, parse_scenario
+from auvlog.scenario import ScenarioError, builtin_scenarios, load_scenario, parse_scenario
 
 GOOD = """
 name = "t"
@@ -32,7 +32,7 @@ def test_every_thesis_figure_has_a_scenario():
 def test_degrees_at_the_edge_radians_inside():
     sc = load_scenario("fig4-01-constant-heading-saturated")
     assert sc.actuator.limit_rad == pytest.approx(0.4, abs=1e-4)
-    assert sc.controller.reference(5.0)[0] == pytest.approx(math.radians(25))
+    assert sc.task.reference(5.0)[0] == pytest.approx(math.radians(25))
 
 
 @pytest.mark.parametrize(
@@ -85,5 +85,5 @@ def test_good_scenario_loads_from_a_path(tmp_path: Path):
     p = tmp_path / "mine.toml"
     p.write_text(GOOD)
     sc = load_scenario(p)
-    assert sc.controller.kind == "waypoint" and len(sc.controller.waypoints) == 2
+    assert sc.controller.type == "waypoint" and len(sc.task.waypoints) == 2
     assert sc.steps == 1000

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from auvlog.scenario import load_scenario
 from sim.closedloop import run_in_process
 from sim.params import (
     APPENDIX_A,
@@ -17,7 +18,6 @@ from sim.params import (
     AriesParams,
     LinearModel,
 )
-from sim.scenario import load_scenario
 from sim.smc import HeadingSmc, SmcGains, design_smc
 
 

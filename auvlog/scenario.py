@@ -1,0 +1,311 @@
+"""Scenarios as data: TOML files, parsed with no code execution, validated field by field,
+resolved into the run record (``auvlog.record.RunRecord``).
+
+This is the only place scenario defaults live: every consumer reads the record.
+A bad file raises ``ScenarioError`` whose message is one line naming the file, the field
+and what is wrong, e.g. ``bad.toml: actuator.rudder_limit_deg: must be > 0 (got -5)``.
+Degrees appear only here (and in the controllers' own parameter tables), at the edge;
+the record is SI and radians. The keys are documented in ``docs/scenarios.md``.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import tomllib
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from auvlog.faults import FaultSpec
+from auvlog.record import ControllerSpec, PlantSpec, RunRecord, Seeds
+from auvlog.tomltable import Table
+from sim.control import WAYPOINT_TASK, Controller, Task, controller_class, controller_types
+from sim.model import DEFAULT_RUDDER_LIMIT_RAD, DEFAULT_RUDDER_RATE_RADPS, Actuator, PlantState
+from sim.params import PERTURBABLE, AriesParams, random_factors
+from sim.reference import HeadingProfile
+from sim.sensors import SensorNoise
+from sim.waypoints import Waypoint, rounded_polyline
+
+
+class ScenarioError(ValueError):
+    """A scenario that does not parse or validate; the message is one line."""
+
+
+# ---------------------------------------------------------------- sections
+
+def _timing(top: Table) -> tuple[float, float, str, float]:
+    """duration_s, dt_s and the [run] table's default SIL mode and speed."""
+    duration = top.number("duration_s", positive=True)
+    dt = top.number("dt_s", 0.01, positive=True)
+    if abs(dt * 1000 - round(dt * 1000)) > 1e-9:
+        top.fail("dt_s", f"must be a whole number of milliseconds (got {dt})")
+    run_t = top.table("run")
+    mode = run_t.string("mode", "lockstep", ("lockstep", "realtime"))
+    speed = run_t.number("speed", 1.0, positive=True)
+    run_t.done()
+    return duration, dt, mode, speed
+
+
+def _origin(top: Table) -> tuple[float, float] | None:
+    if not top.has("origin"):
+        return None
+    ot = top.table("origin")
+    lat, lon = ot.number("lat_deg"), ot.number("lon_deg")
+    if not -90.0 < lat < 90.0:
+        ot.fail_key("lat_deg", f"must be within (-90, 90) (got {lat})")
+    if not -180.0 <= lon <= 180.0:
+        ot.fail_key("lon_deg", f"must be within [-180, 180] (got {lon})")
+    ot.done()
+    return (lat, lon)
+
+
+def _faults(top: Table, fname: str) -> dict[str, FaultSpec]:
+    faults: dict[str, FaultSpec] = {}
+    lt = top.table("link")
+    for direction in ("to_controller", "to_plant"):
+        if lt.has(direction):
+            sub = lt.table(direction)
+            try:
+                faults[direction] = FaultSpec.from_mapping(sub.data, sub.where)
+            except ValueError as exc:
+                raise ScenarioError(f"{fname}: {exc}") from None
+    lt.done()
+    return faults
+
+
+def _perturbation(veh: Table) -> tuple[dict[str, float], int | None]:
+    """Factor per coefficient (``all``, ``percent`` + ``seed``, explicit ``factors``)."""
+    pert = veh.table("perturb")
+    factors = {k: 1.0 for k in PERTURBABLE}
+    seed = None
+    if pert.has("all"):
+        f_all = pert.number("all", positive=True)
+        factors = {k: f_all for k in PERTURBABLE}
+    if pert.has("percent"):
+        pct = pert.number("percent", nonneg=True)
+        seed = pert.integer("seed", 0)
+        factors.update(random_factors(np.random.default_rng(seed), pct))
+    ft = pert.table("factors")
+    for k in list(ft.data):
+        if k not in PERTURBABLE:
+            ft.fail_key(k, f"unknown coefficient (known: {', '.join(PERTURBABLE)})")
+        factors[k] = ft.number(k, positive=True)
+    ft.done()
+    pert.done()
+    return factors, seed
+
+
+def _plant(top: Table) -> tuple[PlantSpec, int | None]:
+    veh = top.table("vehicle")
+    ini = veh.table("initial")
+    initial = PlantState(
+        v=ini.number("v_mps", 0.0),
+        r=math.radians(ini.number("r_deg_s", 0.0)),
+        psi=math.radians(ini.number("psi_deg", 0.0)),
+        x=ini.number("x_m", 0.0),
+        y=ini.number("y_m", 0.0),
+    )
+    ini.done()
+    factors, seed = _perturbation(veh)
+    veh.done()
+    env = top.table("environment")
+    current = (env.number("current_north_mps", 0.0), env.number("current_east_mps", 0.0))
+    env.done()
+    sen = top.table("sensors")
+    noise = SensorNoise(
+        heading_rad=math.radians(sen.number("heading_noise_deg", 0.0, nonneg=True)),
+        yaw_rate_radps=math.radians(sen.number("yaw_rate_noise_deg_s", 0.0, nonneg=True)),
+        position_m=sen.number("position_noise_m", 0.0, nonneg=True),
+        seed=sen.integer("seed", 0),
+    )
+    sen.done()
+    spec = PlantSpec(AriesParams().scaled(factors), factors, initial, current, noise)
+    return spec, seed
+
+
+def _actuator(top: Table) -> Actuator:
+    act = top.table("actuator")
+    if act.boolean("saturation", True):
+        lim_deg = act.optional_number(
+            "rudder_limit_deg", math.degrees(DEFAULT_RUDDER_LIMIT_RAD), positive=True)
+        rate_deg = act.optional_number(
+            "rudder_rate_deg_s", math.degrees(DEFAULT_RUDDER_RATE_RADPS), positive=True)
+        actuator = Actuator(None if lim_deg is None else math.radians(lim_deg),
+                            None if rate_deg is None else math.radians(rate_deg))
+    else:
+        actuator = Actuator(None, None)
+        act.used.update({"rudder_limit_deg", "rudder_rate_deg_s"})
+    act.done()
+    return actuator
+
+
+def _controller(top: Table) -> tuple[type[Controller], str, Any]:
+    ctl = top.table("controller")
+    kind = ctl.string("type", choices=tuple(controller_types()))
+    cls = controller_class(kind)
+    params = cls.parse_params(ctl)
+    ctl.done()
+    return cls, kind, params
+
+
+def _reference(top: Table, kind: str) -> HeadingProfile:
+    if not top.has("reference"):
+        top.fail("reference", f'is required for controller.type = "{kind}"')
+    rt = top.table("reference")
+    pts = rt.rows("heading", 2)
+    try:
+        ref = HeadingProfile(tuple(p[0] for p in pts), tuple(math.radians(p[1]) for p in pts))
+    except ValueError as exc:
+        rt.fail_key("heading", str(exc))
+    rt.done()
+    return ref
+
+
+def _task(top: Table, cls: type[Controller], kind: str, file: Path) -> tuple[Task, bool]:
+    """The controller's task and whether the run stops when it completes."""
+    if cls.task_kind != WAYPOINT_TASK:
+        return Task(reference=_reference(top, kind)), False
+    if not top.has("mission"):
+        top.fail("mission", f'is required for controller.type = "{kind}"')
+    mt = top.table("mission")
+    waypoints = tuple(_mission(mt, file))
+    stop = mt.boolean("stop_on_complete", True)
+    mt.done()
+    return Task(waypoints=waypoints), stop
+
+
+@functools.lru_cache(maxsize=64)
+def _design_summary(kind: str, params: Any, dt_s: float, actuator: Actuator,
+                    rudder_norm_rad: float) -> dict[str, Any]:
+    """The controller's nominal design, once per distinct set of gains (campaigns)."""
+    from sim.control import DesignContext
+
+    ctx = DesignContext(AriesParams(), dt_s, actuator, rudder_norm_rad)
+    return controller_class(kind)(ctx, params).design_summary()
+
+
+
+def _mission(t: Table, file: Path) -> list[Waypoint]:
+    """Waypoints from ``waypoints`` rows, ``corners`` + fillet, or a QGC WPL ``file``."""
+    ways = [k for k in ("waypoints", "corners", "file") if t.has(k)]
+    if len(ways) != 1:
+        t.fail(t.where, "give exactly one of waypoints, corners or file")
+    if t.has("waypoints"):
+        wps = [Waypoint(x, y, r) for x, y, r in t.rows("waypoints", 3)]
+    elif t.has("corners"):
+        corners = [(x, y) for x, y in t.rows("corners", 2)]
+        radius = t.number("fillet_radius_m", positive=True)
+        step = t.number("arc_step_deg", 30.0, positive=True)
+        watch = t.number("watch_radius_m", positive=True)
+        wps = [Waypoint(x, y, watch) for x, y in rounded_polyline(corners, radius, step)]
+    else:
+        # The QGC WPL 110 reader of the link layer; item 0 is home, the track start.
+        from auvlog.mission import MissionError, items_to_waypoints, read_qgc_wpl
+
+        path = Path(t.string("file"))
+        if not path.is_absolute():
+            path = file.parent / path
+        watch = t.number("watch_radius_m", 0.0, nonneg=True)
+        try:
+            got, _origin = items_to_waypoints(read_qgc_wpl(path), default_radius_m=watch or None)
+        except (OSError, ValueError, MissionError) as exc:
+            t.fail(f"{t.where}.file", str(exc))
+        wps = list(got)
+        if wps:
+            wps.insert(0, Waypoint(0.0, 0.0, wps[0].watch_radius_m))
+    if len(wps) < 2:
+        t.fail(t.where, f"needs at least two waypoints (got {len(wps)})")
+    for i, w in enumerate(wps):
+        if not w.watch_radius_m > 0:
+            t.fail(
+                f"{t.where}.waypoints[{i}]", f"watch radius must be > 0 (got {w.watch_radius_m})"
+            )
+    for i in range(1, len(wps)):
+        leg = math.hypot(wps[i].x_m - wps[i - 1].x_m, wps[i].y_m - wps[i - 1].y_m)
+        if leg < 1e-6:
+            t.fail(f"{t.where}.waypoints[{i}]", "zero-length leg (same point as the one before)")
+        if wps[i].watch_radius_m >= leg:
+            t.fail(
+                f"{t.where}.waypoints[{i}]",
+                f"watch radius {wps[i].watch_radius_m} m is not smaller than its leg {leg:.3f} m",
+            )
+    return wps
+
+
+# ---------------------------------------------------------------- loading
+
+
+def parse_scenario(text: str, file: str | Path,
+                   overrides: dict[str, Any] | None = None) -> RunRecord:
+    """Parse and validate scenario TOML ``text`` into its run record; ``file`` names it in
+    errors; ``overrides`` are merged over the parsed tables first."""
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{file}: not valid TOML: {exc}") from None
+    return record_from_data(_merge(raw, overrides) if overrides else raw, file)
+
+
+def record_from_data(raw: dict[str, Any], file: str | Path) -> RunRecord:
+    """Validate parsed scenario data and resolve it (defaults, random draws, mission
+    files) into the run record."""
+    file = Path(file)
+    fname = str(file)
+    top = Table(raw, "", fname, ScenarioError)
+    name = top.string("name", file.stem)
+    description = top.string("description", "")
+    figures = top.strings("figures")
+    duration, dt, mode, speed = _timing(top)
+    origin = _origin(top)
+    faults = _faults(top, fname)
+    plant, perturb_seed = _plant(top)
+    actuator = _actuator(top)
+    cls, kind, params = _controller(top)
+    task, stop = _task(top, cls, kind, file)
+    top.done()
+    norm = actuator.limit_rad or DEFAULT_RUDDER_LIMIT_RAD
+    controller = ControllerSpec(kind, params, cls.sensors(params),
+                                _design_summary(kind, params, dt, actuator, norm))
+    return RunRecord(
+        name=name, description=description, source=fname, dt_s=dt, duration_s=duration,
+        plant=plant, actuator=actuator, rudder_norm_rad=norm, controller=controller,
+        task=task, stop_on_complete=stop, mode=mode, speed=speed, origin=origin,
+        faults=faults, seeds=Seeds(perturb_seed, plant.noise.seed), figures=tuple(figures))
+
+
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def builtin_dir() -> Path:
+    return Path(str(resources.files("sim") / "scenarios"))
+
+
+def builtin_scenarios() -> dict[str, Path]:
+    """Name -> path of the scenarios shipped with the package."""
+    return {p.stem: p for p in sorted(builtin_dir().glob("*.toml"))}
+
+
+def load_scenario(name_or_path: str | Path,
+                  overrides: dict[str, Any] | None = None) -> RunRecord:
+    """A built-in scenario by name, or a TOML file by path."""
+    p = Path(name_or_path)
+    if not p.exists():
+        known = builtin_scenarios()
+        if str(name_or_path) in known:
+            p = known[str(name_or_path)]
+        else:
+            raise ScenarioError(
+                f"{name_or_path}: no such scenario file or built-in name (see `auvlog scenarios`)"
+            )
+    try:
+        text = p.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(f"{p}: cannot read: {exc}") from None
+    return parse_scenario(text, p, overrides)

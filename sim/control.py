@@ -1,0 +1,255 @@
+"""The controller interface: what every steering controller of the testbed implements.
+
+A controller is designed once from the *nominal* model (whatever the plant really is),
+reset at the start of each task (a heading reference or a waypoint mission), then
+stepped once per control period from the measurements it subscribed to, to a rudder
+command that carries its parts for the logs::
+
+    ctl = controller_class("smc")(context, params)   # design (may use scipy)
+    ctl.reset(task)                                  # a fresh run
+    cmd = ctl.step(measurement)                      # one step: Command (rad, SI)
+    ctl.applied(rudder_rad)                          # what the plant will apply
+
+The same object runs in the in-process loop and in the controller process; it does no
+I/O and keeps its state explicit. The three controllers of the thesis
+(``sim.controllers``) implement it, and so can a user's own class.
+
+Units: SI and radians throughout; a ``Measurement`` is the wire's ``SensorPacket``
+(float32 values, NaN where a sensor is not subscribed).
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any, ClassVar, Protocol
+
+from sim.model import Actuator
+from sim.params import AriesParams, LinearModel
+from sim.reference import HeadingProfile
+from sim.waypoints import Waypoint
+from sim.wire import SensorPacket, rudder_roundtrip
+
+NAN = math.nan
+
+#: One step's measurements (see ``sim.wire.SensorPacket``).
+Measurement = SensorPacket
+
+#: What a controller can be asked to do.
+HEADING_TASK, WAYPOINT_TASK = "heading", "waypoints"
+
+
+@dataclass(frozen=True)
+class Task:
+    """A heading reference psi_d(t) (heading controllers) or a waypoint mission."""
+
+    reference: HeadingProfile | None = None
+    waypoints: tuple[Waypoint, ...] = ()
+    """``waypoints[0]`` is the start of the first track line (home)."""
+
+
+@dataclass(frozen=True, eq=False)
+class DesignContext:
+    """What a controller is designed from: the nominal model and the loop around it."""
+
+    params: AriesParams
+    """Nominal ARIES coefficients (thesis units, as printed in its appendix)."""
+    dt_s: float
+    """Control period (s)."""
+    actuator: Actuator
+    """The rudder servo as the controller models it (limit rad, rate rad/s)."""
+    rudder_norm_rad: float
+    """Rudder (rad) per unit of HIL_ACTUATOR_CONTROLS.controls[0]."""
+
+    @cached_property
+    def thesis_model(self) -> LinearModel:
+        """Nominal steering model in thesis units (v ft/s), where eq. 3.9/3.16 are posed."""
+        return self.params.linear_model()
+
+    @cached_property
+    def model(self) -> LinearModel:
+        """Nominal steering model, SI (v m/s, r rad/s, psi rad; u0 m/s)."""
+        return self.thesis_model.to_si()
+
+    def applied(self, command_rad: float, previous_rad: float) -> float:
+        """The rudder (rad) the plant will apply for ``command_rad``: wire rounding, then
+        the servo model from the previously applied angle."""
+        sent = rudder_roundtrip(command_rad, self.rudder_norm_rad)
+        return self.actuator.apply(sent, previous_rad, self.dt_s)
+
+
+@dataclass(frozen=True)
+class GuidanceStatus:
+    """Where a path-following controller is on its mission (logged on /controller/guidance)."""
+
+    mode: str
+    """"LOS", "CTE" or "DONE" (thesis section 3.2), or a controller's own mode name."""
+    wp_index: int
+    """Index of the target waypoint (the active leg is wp_index - 1 -> wp_index)."""
+    xte_m: float
+    along_track_m: float
+    wp_dist_m: float
+    psi_track_rad: float
+
+
+@dataclass
+class Command:
+    """A controller's output for one step: the rudder command and what led to it."""
+
+    rudder_rad: float
+    """Commanded rudder angle (rad), before the wire and the servo."""
+    nominal_rad: float = NAN
+    """Linear / equivalent-control part (rad), where the law has one."""
+    switching_rad: float = NAN
+    """Switching (nonlinear) part (rad), where the law has one."""
+    sigma: float = NAN
+    """Sliding variable, where the law has one."""
+    psi_ref_rad: float = NAN
+    """Heading the controller steers to (rad, wrapped)."""
+    psi_ref_rate_radps: float = NAN
+    estimate: tuple[float, float, float] | None = None
+    """Observer estimate [v (m/s), r (rad/s), psi (rad)], if the controller observes."""
+    psi_err_rad: float = NAN
+    """Heading estimation error psi - psi_hat (rad), if the controller observes."""
+    guidance: GuidanceStatus | None = None
+    done: bool = False
+    """The task is complete (a waypoint mission finished)."""
+    events: list[str] = field(default_factory=list)
+    internals: dict[str, float] = field(default_factory=dict)
+    """Named internal values of the controller's own (logged on their own channel)."""
+
+
+class ParamTable(Protocol):
+    """The typed getters a controller's ``parse_params`` may use (``auvlog.tomltable.Table``
+    provides them; each names the file and field in its one-line error)."""
+
+    def has(self, key: str) -> bool: ...
+    def table(self, key: str) -> ParamTable: ...
+    def number(self, key: str, default: float | None = None, **bounds: Any) -> float: ...
+    def numbers(self, key: str, length: int | None = None) -> list[float]: ...
+    def string(self, key: str, default: str | None = None,
+               choices: tuple[str, ...] | None = None) -> str: ...
+    def boolean(self, key: str, default: bool) -> bool: ...
+    def fail_key(self, key: str, msg: str) -> Any: ...
+    def done(self) -> None: ...
+
+
+class Controller(ABC):
+    """Base class of every steering controller (see the module docstring)."""
+
+    #: Which task it takes: ``HEADING_TASK`` or ``WAYPOINT_TASK``.
+    task_kind: ClassVar[str] = HEADING_TASK
+    #: Its parameters: a frozen dataclass (units in field names or docstrings).
+    Params: ClassVar[type]
+
+    @classmethod
+    @abstractmethod
+    def parse_params(cls, t: ParamTable) -> Any:
+        """The controller's parameters (a frozen dataclass) from its scenario table."""
+
+    @classmethod
+    @abstractmethod
+    def sensors(cls, params: Any) -> str:
+        """The sensor set it subscribes to (a key of ``sim.wire.SENSOR_SETS``)."""
+
+    @abstractmethod
+    def __init__(self, ctx: DesignContext, params: Any) -> None:
+        """Design from the nominal model; may be slow (scipy), done once per process."""
+
+    @abstractmethod
+    def reset(self, task: Task) -> None:
+        """Start a fresh run of ``task`` on the same design."""
+
+    @abstractmethod
+    def step(self, m: Measurement) -> Command:
+        """One control step from the measurements of step ``m.step`` (time ``m.t_s``)."""
+
+    def applied(self, rudder_rad: float) -> None:  # noqa: B027 (optional hook)
+        """The rudder (rad) the plant will apply for the last command (after the wire
+        and the servo model): observers feed on it. Default: nothing."""
+
+    def design_summary(self) -> dict[str, Any]:
+        """Gains as an engineer checks them, for manifests and reports."""
+        return {}
+
+
+# ---------------------------------------------------------------- registry
+
+_REGISTRY: dict[str, type[Controller]] = {}
+
+
+def register(name: str) -> Callable[[type[Controller]], type[Controller]]:
+    """Class decorator: make a controller available as ``controller.type = name``."""
+
+    def add(cls: type[Controller]) -> type[Controller]:
+        if name in _REGISTRY and _REGISTRY[name] is not cls:
+            raise ValueError(f"controller type {name!r} is registered twice")
+        _REGISTRY[name] = cls
+        return cls
+
+    return add
+
+
+def _load_builtins() -> None:
+    import sim.controllers  # noqa: F401 (registers the thesis controllers)
+
+
+def controller_types() -> dict[str, type[Controller]]:
+    """Every registered controller type by name."""
+    _load_builtins()
+    return dict(_REGISTRY)
+
+
+def controller_class(name: str) -> type[Controller]:
+    """The controller type registered as ``name`` (KeyError naming the known ones)."""
+    _load_builtins()
+    try:
+        return _REGISTRY[name]
+    except KeyError:
+        raise KeyError(f"unknown controller type {name!r} (known: "
+                       f"{', '.join(sorted(_REGISTRY))})") from None
+
+
+# ---------------------------------------------------------------- running one
+
+
+@dataclass
+class ControlStep:
+    """One step of a controller as run by an ``Autopilot`` (what the logs record)."""
+
+    step: int
+    t_s: float
+    command: Command
+    applied_rad: float
+    """What the plant will apply: the command after wire rounding and the servo model."""
+
+
+class Autopilot:
+    """Runs any ``Controller`` in the loop: the command, then the rudder the plant will
+    apply (fed back through ``Controller.applied``). The same object serves the
+    in-process loop and the controller process."""
+
+    def __init__(self, controller: Controller, ctx: DesignContext) -> None:
+        self.controller, self.ctx = controller, ctx
+        self._prev_applied = 0.0
+
+    def reset(self, task: Task) -> Autopilot:
+        """A fresh run of ``task`` on the same design (returns self)."""
+        self.controller.reset(task)
+        self._prev_applied = 0.0
+        return self
+
+    def step(self, m: Measurement) -> ControlStep:
+        cmd = self.controller.step(m)
+        applied = self.ctx.applied(cmd.rudder_rad, self._prev_applied)
+        self._prev_applied = applied
+        self.controller.applied(applied)
+        return ControlStep(m.step, m.t_s, cmd, applied)
+
+
+def design(type_name: str, params: Any, ctx: DesignContext) -> Autopilot:
+    """The controller ``type_name`` designed on ``ctx`` with ``params``, ready to reset."""
+    return Autopilot(controller_class(type_name)(ctx, params), ctx)

@@ -1,0 +1,143 @@
+"""The architecture, checked: imports go one way, modules and functions stay small.
+
+Layers, bottom to top (docs/architecture.md): 1 control maths, 2 run record / channels /
+MCAP / link, 3 processes, 4 readers, 5 applications. A module may import its own layer
+and those below, with two narrowings: the control maths imports only numpy, scipy and
+the standard library, and the readers (``replay``) never import ``sim``. Every import
+counts, the lazy ones inside functions included (the real import graph).
+"""
+
+from __future__ import annotations
+
+import ast
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+PACKAGES = ("auvlog", "sim", "replay")
+
+#: (module or package, layer), most specific first.
+LAYERS: tuple[tuple[str, int], ...] = (
+    ("auvlog.cli", 5),
+    ("auvlog.campaign", 5),
+    ("auvlog", 2),
+    ("sim.plant", 3),
+    ("sim.controller", 3),
+    ("sim.launcher", 3),
+    ("sim.closedloop", 3),
+    ("sim.messages", 3),
+    ("sim", 1),
+    ("replay", 4),
+)
+NAMES = {1: "control maths", 2: "run record/channels/link", 3: "processes", 4: "readers",
+         5: "applications"}
+#: Third-party packages the control maths may use (besides the standard library).
+MATHS_THIRD_PARTY = {"numpy", "scipy"}
+MAX_MODULE_LINES = 500
+MAX_FUNCTION_LINES = 80
+
+
+def layer_of(module: str) -> int | None:
+    for prefix, layer in LAYERS:
+        if module == prefix or module.startswith(prefix + "."):
+            return layer
+    return None
+
+
+def modules() -> dict[str, Path]:
+    out = {}
+    for pkg in PACKAGES:
+        for path in sorted((ROOT / pkg).rglob("*.py")):
+            if "proto" in path.parts and path.name.endswith("_pb2.py"):
+                continue
+            rel = path.relative_to(ROOT).with_suffix("")
+            parts = rel.parts[:-1] if rel.name == "__init__" else rel.parts
+            out[".".join(parts)] = path
+    return out
+
+
+def imports(path: Path, module: str) -> list[tuple[int, str]]:
+    """(line, imported module) of every import in the file, lazy ones included."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    out = []
+    pkg = module if path.name == "__init__.py" else module.rpartition(".")[0]
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out += [(node.lineno, a.name) for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                up = pkg.split(".")[: len(pkg.split(".")) - node.level + 1]
+                base = ".".join([*up, base] if base else up)
+            out.append((node.lineno, base))
+            # ``from pkg import module`` imports the module too
+            out += [(node.lineno, f"{base}.{a.name}") for a in node.names
+                    if layer_of(f"{base}.{a.name}") is not None
+                    and (ROOT / Path(*f"{base}.{a.name}".split("."))).with_suffix(".py").exists()]
+    return out
+
+
+def violations() -> list[str]:
+    found = []
+    for module, path in modules().items():
+        mine = layer_of(module)
+        if mine is None:
+            found.append(f"{module}: in no layer (add it to tests/test_layers.py LAYERS)")
+            continue
+        for line, target in imports(path, module):
+            top = target.partition(".")[0]
+            where = f"{path.relative_to(ROOT)}:{line}"
+            if top in PACKAGES:
+                theirs = layer_of(target)
+                if theirs is None:
+                    continue
+                if theirs > mine:
+                    found.append(f"{where}: {module} (layer {mine}, {NAMES[mine]}) imports "
+                                 f"{target} (layer {theirs}, {NAMES[theirs]}): upward")
+                elif mine == 4 and top == "sim":
+                    found.append(f"{where}: {module} (a reader) imports {target}: replay "
+                                 "reads runs through the run record, never sim")
+            elif mine == 1 and top not in MATHS_THIRD_PARTY \
+                    and top not in sys.stdlib_module_names and top != "__future__":
+                found.append(f"{where}: {module} (control maths) imports {target}: only "
+                             "numpy, scipy and the standard library")
+    return found
+
+
+def test_imports_only_go_down_the_layers():
+    assert violations() == []
+
+
+def test_the_layer_check_catches_an_upward_import(tmp_path, monkeypatch):
+    """The check itself: a maths module importing the link, and a reader importing sim."""
+    fake = tmp_path / "sim"
+    fake.mkdir()
+    (fake / "model.py").write_text("def f():\n    from auvlog.link import Link\n")
+    (fake / "smc.py").write_text("import pymavlink\n")
+    rep = tmp_path / "replay"
+    rep.mkdir()
+    (rep / "metrics.py").write_text("from sim.model import Plant\n")
+    monkeypatch.setattr(sys.modules[__name__], "ROOT", tmp_path)
+    got = violations()
+    assert any("sim.model (layer 1" in v and "auvlog.link" in v for v in got)
+    assert any("sim.smc (control maths) imports pymavlink" in v for v in got)
+    assert any("replay.metrics (a reader) imports sim.model" in v for v in got)
+
+
+def _long_functions(path: Path) -> list[str]:
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    return [f"{path.relative_to(ROOT)}:{n.lineno} {n.name} ({n.end_lineno - n.lineno + 1})"
+            for n in ast.walk(tree)
+            if isinstance(n, ast.FunctionDef | ast.AsyncFunctionDef)
+            and n.end_lineno - n.lineno + 1 > MAX_FUNCTION_LINES]
+
+
+@pytest.mark.parametrize("package", PACKAGES)
+def test_no_god_modules_and_no_long_functions(package):
+    paths = [p for m, p in modules().items() if m.partition(".")[0] == package]
+    big = [f"{p.relative_to(ROOT)} ({n})" for p in paths
+           if (n := len(p.read_text(encoding="utf-8").splitlines())) > MAX_MODULE_LINES]
+    long = [f for p in paths for f in _long_functions(p)]
+    assert big == [] and long == []
