@@ -149,10 +149,9 @@ class RunRecord:
             raise RecordError(f"{where}: {hint}; this auvlog reads run records of "
                               f"schema_version {SCHEMA_VERSION} only")
         try:
-            return from_data(cls, data, where)
+            return from_data(cls, data, "")
         except (TypeError, ValueError, KeyError) as exc:
-            raise RecordError(str(exc) if str(exc).startswith(where) else f"{where}: {exc}") \
-                from None
+            raise RecordError(f"{where}: {exc}") from None
 
     @classmethod
     def from_json(cls, text: str, where: str = "run record") -> RunRecord:
@@ -251,7 +250,7 @@ def from_data(tp: Any, data: Any, where: str) -> Any:
         if not isinstance(data, dict):
             raise ValueError(f"{where}: must be an object (got {data!r})")
         _, vt = typing.get_args(tp)
-        return {k: from_data(vt, v, f"{where}.{k}") for k, v in data.items()}
+        return {k: from_data(vt, v, _at(where, k)) for k, v in data.items()}
     if tp is float:
         if isinstance(data, bool) or not isinstance(data, int | float):
             raise ValueError(f"{where}: must be a number (got {data!r})")
@@ -261,6 +260,10 @@ def from_data(tp: Any, data: Any, where: str) -> Any:
             raise ValueError(f"{where}: must be {tp.__name__} (got {data!r})")
         return data
     raise TypeError(f"{where}: cannot read a {tp!r}")
+
+
+def _at(path: str, key: str) -> str:
+    return f"{path}.{key}" if path else key
 
 
 def _tuple_from(tp: Any, data: Any, where: str) -> tuple:
@@ -277,12 +280,12 @@ def _tuple_from(tp: Any, data: Any, where: str) -> tuple:
 
 def _dataclass_from(cls: type, data: Any, where: str) -> Any:
     if not isinstance(data, dict):
-        raise ValueError(f"{where}: must be an object (got {data!r})")
+        raise ValueError(f"{where or '(top level)'}: must be an object (got {data!r})")
     hints = typing.get_type_hints(cls)
     known = {f.name: f for f in dataclasses.fields(cls) if f.init}
     unknown = sorted(set(data) - set(known))
     if unknown:
-        raise ValueError(f"{where}.{unknown[0]}: unknown field")
+        raise ValueError(f"{_at(where, unknown[0])}: unknown field")
     kw: dict[str, Any] = {}
     for name in known:
         if name not in data:
@@ -290,7 +293,7 @@ def _dataclass_from(cls: type, data: Any, where: str) -> Any:
         tp = hints[name]
         if cls is ControllerSpec and name == "params":
             tp = _params_class(data["type"])
-        kw[name] = from_data(tp, data[name], f"{where}.{name}")
+        kw[name] = from_data(tp, data[name], _at(where, name))
     return cls(**kw)
 
 
