@@ -6,6 +6,7 @@ import argparse
 import importlib
 import sys
 
+from auvlog import exitcodes
 from auvlog.errors import CliError
 
 __all__ = ["CliError", "build_parser", "main"]
@@ -41,10 +42,10 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except CliError as exc:
         print(f"auvlog {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+        return exitcodes.USAGE
     except KeyboardInterrupt:
         print(f"auvlog {args.command}: interrupted", file=sys.stderr)
-        return 130
+        return exitcodes.INTERRUPTED
 
 
 if __name__ == "__main__":

@@ -19,6 +19,7 @@ from typing import Any
 
 from foxglove_schemas_protobuf.Log_pb2 import Log
 
+from auvlog import exitcodes
 from auvlog.faults import FaultSpec
 from auvlog.link import Heartbeat, Link, LinkStats
 from auvlog.mcaplog import McapLog
@@ -57,7 +58,6 @@ class PeerLost(Exception):  # noqa: N818 (control flow)
 
 
 #: Exit codes of the SIL processes (the launcher names them in its last line).
-EXIT_OK, EXIT_PEER_LOST, EXIT_STOPPED = 0, 3, 130
 
 
 class Node:
@@ -192,14 +192,14 @@ class Node:
     def run(self, body: Callable[[], None], lost: Callable[[], str]) -> tuple[int, str]:
         """Run a process body; a lost peer or a signal ends it with an event and a clean
         log (footer written). Returns (exit code, status); ``lost()`` says what was lost."""
-        status, code = "completed", EXIT_OK
+        status, code = "completed", exitcodes.OK
         try:
             body()
         except PeerLost:
-            status, code = "peer lost", EXIT_PEER_LOST
+            status, code = "peer lost", exitcodes.PEER_LOST
             self.event(lost(), "error")
         except Stop:
-            status, code = "stopped", EXIT_STOPPED
+            status, code = "stopped", exitcodes.INTERRUPTED
             self.event(f"stopped by signal at t = {self.t_sim_s:.2f} s", "warning")
         finally:
             self.close(status)

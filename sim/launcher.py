@@ -19,6 +19,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+from auvlog import exitcodes
 from auvlog.record import RunRecord, write_record
 from auvlog.runfolder import (
     MANIFEST,
@@ -267,7 +268,7 @@ def run_sil(rec: RunRecord, *, out: Path | None = None, runs_base: Path = Path("
             if follower is not None:
                 stop_follower(follower)
             print(f"auvlog sil: {exc}", file=sys.stderr)
-            return 1, run_dir
+            return exitcodes.FAILED, run_dir
         codes["plant"], codes["controller"] = supervise(plant, ctl, peer_timeout_s)
     finally:
         signal.signal(signal.SIGINT, old)
@@ -283,11 +284,9 @@ def run_sil(rec: RunRecord, *, out: Path | None = None, runs_base: Path = Path("
     failed = [n for n, c in codes.items() if c != 0]
     if interrupted:
         print("auvlog sil: interrupted; both logs closed", file=sys.stderr)
-        return 130, run_dir
+        return exitcodes.INTERRUPTED, run_dir
     if failed:
-        why = {3: "lost its peer", 130: "was stopped", -9: "was killed"}
-        text = "; ".join(f"{n} exited {codes[n]}" + (f" ({why[codes[n]]})"
-                                                    if codes[n] in why else "") for n in failed)
+        text = "; ".join(f"{n} {exitcodes.describe(codes[n])}" for n in failed)
         print(f"auvlog sil: {text}", file=sys.stderr)
-        return 1, run_dir
-    return 0, run_dir
+        return exitcodes.FAILED, run_dir
+    return exitcodes.OK, run_dir
