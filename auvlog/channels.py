@@ -21,6 +21,7 @@ from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 from google.protobuf.message import Message
 
 from auvlog.proto import auvlog_pb2 as pb
+from sim.angles import wrap_angles
 
 Writer = Literal["plant", "controller"]
 
@@ -30,6 +31,8 @@ WRITERS: tuple[Writer, ...] = (PLANT, CONTROLLER)
 
 #: The frame of /plant/pose and /plant/location.
 FRAME_ID = "ned"
+
+# Logged angles are wrapped to (-pi, pi]; readers wrap differences with ``wrap_angles``.
 
 #: /controller/guidance mode: name (``sim.guidance`` HEADING/LOS/CTE/DONE) -> enum value.
 #: The numbers are the .proto's; this is the one map between the two.
@@ -402,6 +405,8 @@ __all__ = [
     "CHANNELS",
     "CONTROLLER",
     "FRAME_ID",
+    "MODE_NAMES",
+    "MODE_VALUES",
     "PLANT",
     "WRITERS",
     "ChannelSpec",
@@ -410,6 +415,7 @@ __all__ = [
     "message_classes",
     "render_markdown",
     "topics_of",
+    "wrap_angles",
 ]
 
 if __name__ == "__main__":
