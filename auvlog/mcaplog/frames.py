@@ -1,0 +1,196 @@
+"""Reading MCAP files to pandas: :func:`read_file`, :func:`read_run` and their results.
+
+Each file is scanned (:mod:`auvlog.mcaplog.reader`), its protobuf messages decoded with the
+registered classes (or the file's own schema for unknown types) and turned into one
+DataFrame per topic (:mod:`auvlog.mcaplog.columns`).
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from auvlog.mcaplog.columns import _frame
+from auvlog.mcaplog.decode import _message_class
+from auvlog.mcaplog.format import (
+    RUN_METADATA,
+    McapReadWarning,
+    McapRecoveryWarning,
+    RunFileMissingError,
+)
+from auvlog.mcaplog.reader import _recovery_note, _run_epoch, _Scan, _scan_file
+
+if TYPE_CHECKING:  # pandas is imported when frames are built: writers start faster
+    import pandas as pd
+
+
+@dataclass
+class McapData:
+    """One MCAP file read to pandas.
+
+    ``topics``: topic -> DataFrame indexed by ``t_sim_s`` (float s), one column per proto
+    field (nested dotted, enums int + ``<name>_name`` categorical, Timestamps as int ns,
+    bytes as ``bytes``), plus ``log_time_ns``. ``schemas``: topic -> schema name.
+    ``metadata``: record name -> {key: value} (later records of the same name win; all of
+    them in ``metadata_records``). ``warnings``: recovery notes. ``complete``: footer found.
+    ``run_epoch_ns``: from the ``auvlog.run`` record (None when absent).
+    """
+
+    path: Path
+    topics: dict[str, pd.DataFrame]
+    schemas: dict[str, str]
+    metadata: dict[str, dict[str, str]]
+    metadata_records: list[tuple[str, dict[str, str]]]
+    warnings: list[str]
+    complete: bool
+    run_epoch_ns: int | None
+    profile: str = ""
+    library: str = ""
+
+    def __getitem__(self, topic: str) -> pd.DataFrame:
+        return self.topics[topic]
+
+    def __contains__(self, topic: object) -> bool:
+        return topic in self.topics
+
+    @property
+    def message_count(self) -> int:
+        """Messages decoded, all topics."""
+        return sum(len(df) for df in self.topics.values())
+
+
+@dataclass
+class RunData:
+    """Both files of a run folder. ``topics`` merges the two (topic names are disjoint)."""
+
+    path: Path
+    plant: McapData
+    controller: McapData
+    topics: dict[str, pd.DataFrame]
+    warnings: list[str]
+
+    def __getitem__(self, topic: str) -> pd.DataFrame:
+        return self.topics[topic]
+
+    def __contains__(self, topic: object) -> bool:
+        return topic in self.topics
+
+    @property
+    def run_epoch_ns(self) -> int | None:
+        """The run's epoch (ns) as stored in the plant file (or the controller file)."""
+        return self.plant.run_epoch_ns if self.plant.run_epoch_ns is not None else (
+            self.controller.run_epoch_ns
+        )
+
+
+def _warn(notes: list[str], text: str, category: type[Warning] = McapReadWarning) -> None:
+    notes.append(text)
+    warnings.warn(text, category, stacklevel=3)
+
+
+def _decode_channels(
+    scan: _Scan, run_epoch_ns: int, only: Iterable[str] | None = None
+) -> tuple[dict[str, pd.DataFrame], dict[str, str], int, list[str]]:
+    """Decode the raw messages of ``scan`` to one DataFrame per channel (or of ``only``
+    those topics: the rest is skipped undecoded, which is most of the cost saved).
+
+    Returns (topic -> DataFrame, topic -> schema name, messages decoded, problems): every
+    protobuf channel gets a frame (possibly empty); non-protobuf channels, undecodable
+    schemas and messages that fail to decode are skipped and named in ``problems``."""
+    problems: list[str] = []
+    topics: dict[str, pd.DataFrame] = {}
+    schemas: dict[str, str] = {}
+    nmsg = 0
+    wanted = None if only is None else set(only)
+    for cid, ch in scan.channels.items():
+        if wanted is not None and ch.topic not in wanted:
+            continue
+        schema = scan.schemas.get(ch.schema_id)
+        datas = scan.datas[cid]
+        if schema is None or ch.message_encoding != "protobuf":
+            if datas:
+                problems.append(f"{scan.path}: {ch.topic}: not a protobuf channel, skipped")
+            continue
+        schemas[ch.topic] = schema.name
+        cls = _message_class(schema)
+        if cls is None:
+            problems.append(f"{scan.path}: {ch.topic}: cannot decode schema {schema.name}, "
+                            "skipped")
+            continue
+        times = scan.times[cid]
+        try:
+            msgs = list(map(cls.FromString, datas))
+        except Exception:
+            msgs, keep = [], []
+            for i, d in enumerate(datas):
+                try:
+                    msgs.append(cls.FromString(d))
+                    keep.append(i)
+                except Exception:
+                    continue
+            problems.append(f"{scan.path}: {ch.topic}: {len(datas) - len(msgs)} messages "
+                            "failed to decode, skipped")
+            times = [times[i] for i in keep]
+        nmsg += len(msgs)
+        df = _frame(cls, msgs, times, run_epoch_ns)
+        if not df.index.is_monotonic_increasing:
+            df = df.sort_index(kind="stable")
+        topics[ch.topic] = df
+    return topics, schemas, nmsg, problems
+
+
+def read_file(path: str | os.PathLike[str], topics: Iterable[str] | None = None) -> McapData:
+    """Read one MCAP file into per-topic DataFrames (see :class:`McapData`); with
+    ``topics``, decode only those (the rest of the file is scanned, not decoded).
+
+    A file cut short (writer killed, torn chunk, bad CRC) is read up to the break and a
+    warning says how much was recovered (also issued as :class:`McapRecoveryWarning`).
+    Raises :class:`McapFormatError` for an empty or non-MCAP file, ``FileNotFoundError``
+    when it does not exist.
+    """
+    scan = _scan_file(path)
+    epoch = _run_epoch(scan.metadata)
+    notes: list[str] = []
+    frames, schemas, nmsg, problems = _decode_channels(scan, epoch or 0, topics)
+    for text in problems:
+        _warn(notes, text)
+    if epoch is None and nmsg:
+        _warn(notes, f"{scan.path}: no {RUN_METADATA} metadata with run_epoch_ns; t_sim_s of "
+              "messages without a t_sim_s field is log_time / 1e9")
+    if not scan.complete:
+        total = sum(map(len, scan.times.values()))
+        _warn(notes, _recovery_note(scan, total, epoch), McapRecoveryWarning)
+    meta: dict[str, dict[str, str]] = {}
+    for name, m in scan.metadata:
+        meta[name] = m
+    return McapData(
+        path=scan.path, topics=frames, schemas=schemas, metadata=meta,
+        metadata_records=list(scan.metadata), warnings=notes, complete=scan.complete,
+        run_epoch_ns=epoch, profile=scan.profile, library=scan.library,
+    )
+
+
+RUN_FILES: tuple[str, ...] = ("plant.mcap", "controller.mcap")
+
+
+def read_run(run_dir: str | os.PathLike[str], topics: Iterable[str] | None = None) -> RunData:
+    """Read ``plant.mcap`` and ``controller.mcap`` of a run folder (see :class:`RunData`);
+    ``topics`` limits what is decoded, as for :func:`read_file`.
+
+    Raises :class:`RunFileMissingError` (a ``FileNotFoundError``) naming a missing file.
+    """
+    run = Path(run_dir)
+    if not run.is_dir():
+        raise RunFileMissingError(f"{run}: no such run folder")
+    for name in RUN_FILES:
+        if not (run / name).is_file():
+            raise RunFileMissingError(f"{run}: run folder lacks {name}")
+    wanted = None if topics is None else list(topics)
+    plant = read_file(run / "plant.mcap", wanted)
+    controller = read_file(run / "controller.mcap", wanted)
+    merged = {**plant.topics, **controller.topics}
+    return RunData(run, plant, controller, merged, [*plant.warnings, *controller.warnings])
