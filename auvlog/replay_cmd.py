@@ -27,6 +27,8 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("runs", nargs="+", metavar="RUN",
                    help="run folder(s) holding plant.mcap and controller.mcap")
+    # Our own target flags, not rr.script_add_args: its --connect takes no URL and its
+    # targets do not combine (why: replay.sinks).
     p.add_argument("--rrd", metavar="OUT.rrd", type=Path,
                    help="write the recording here (default: RUN/replay.rrd for one run, "
                         "FIRST_RUN/replay-compare.rrd for several, unless streaming only)")

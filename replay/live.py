@@ -19,7 +19,6 @@ from __future__ import annotations
 import json
 import os
 import time
-import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,13 +28,8 @@ import rerun as rr
 
 from auvlog.mcaplog import RUN_FILES, McapTail
 from replay.blueprint import build_blueprint
-from replay.rerun_export import (
-    APP_ID,
-    ReplayRun,
-    _rerun_executable,
-    _RunBuilder,
-    run_labels,
-)
+from replay.rerun_export import ReplayRun, _RunBuilder, run_labels
+from replay.sinks import new_recording, open_sinks, send_header
 
 __all__ = ["FollowResult", "follow", "run_over"]
 
@@ -105,65 +99,21 @@ def follow(run_dir: str | os.PathLike[str], *, connect: str | None = None,
     t_start = time.monotonic()
     res = FollowResult()
     label = run_labels([run])[0]
-    root = f"/runs/{label}"
 
-    rec = rr.RecordingStream(APP_ID, recording_id=uuid.uuid4(), send_properties=True)
-    sinks: list[Any] = []
-    if spawn:
-        rec.spawn(port=grpc_port, connect=False, executable_path=_rerun_executable())
-        sinks.append(rr.GrpcSink(f"rerun+http://127.0.0.1:{grpc_port}/proxy"))
-    if connect:
-        sinks.append(rr.GrpcSink(connect))
-    tmp: Path | None = None
-    out = Path(rrd) if rrd is not None else None
-    if out is not None:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
-        sinks.append(rr.FileSink(str(tmp)))
-    rec.set_sinks(*sinks)
-
+    rec = new_recording()
+    sinks = open_sinks(rec, rrd=rrd, spawn=spawn, connect=connect, grpc_port=grpc_port)
     tails = {name: McapTail(run / name) for name in RUN_FILES}
-    builder: _RunBuilder | None = None
-    sent_panels: dict[str, list[str]] | None = None
+    poller: _Poller | None = None
     try:
         while True:
             manifest = _read_manifest(run)
             why = run_over(manifest) or ("stop requested" if stop() else "")
             final = bool(why)
-            if builder is None and manifest is not None:
-                rr_run = ReplayRun(run, label, None, manifest, live=True)
-                builder = _RunBuilder(rr_run, root, 0, False)
-                rec.send_recording_name(label)
-                epoch = manifest.get("run_epoch_ns")
-                if isinstance(epoch, int):
-                    rec.send_recording_start_time_nanos(epoch)
-            if builder is not None:
-                topics: dict[str, Any] = {}
-                for tail in tails.values():
-                    topics.update(tail.poll())
-                if final:
-                    builder.run.notes[:] = _notes(tails)
-                builder.feed(topics, final=final)
-                batches = builder.take()
-                panels = builder.run_panels()
-                if batches and panels.panels != sent_panels:
-                    rec.send_blueprint(build_blueprint([panels]), make_active=True,
-                                       make_default=True)
-                    sent_panels = panels.panels
-                    res.blueprints += 1
-                rows: dict[str, int] = {}
-                for b in batches:
-                    b.send(rec)
-                    if b.rows:
-                        rows[b.path] = rows.get(b.path, 0) + b.rows
-                if rows and res.first_rows_s is None:
-                    res.first_rows_s = time.monotonic() - t_start
-                res.polls += 1
-                try:
-                    rec.flush(timeout_sec=10.0)
-                except Exception as exc:  # a viewer that went away must not stop us
-                    if f"flush: {exc}" not in res.warnings:
-                        res.warnings.append(f"flush: {exc}")
+            if poller is None and manifest is not None:
+                poller = _Poller(rec, ReplayRun(run, label, None, manifest, live=True), res,
+                                 t_start)
+            if poller is not None:
+                rows = poller.poll(tails, final)
                 if on_poll is not None:
                     on_poll(res.polls, rows)
             if final:
@@ -177,13 +127,56 @@ def follow(run_dir: str | os.PathLike[str], *, connect: str | None = None,
             rec.flush(timeout_sec=30.0)
         finally:
             rec.disconnect()
-    if tmp is not None and out is not None and tmp.exists():
-        os.replace(tmp, out)
-    if builder is not None:
-        res.counts = dict(builder.counts)
+    if sinks.tmp is not None and sinks.tmp.exists():
+        sinks.commit()
+    if poller is not None:
+        res.counts = dict(poller.builder.counts)
     res.warnings += _notes(tails)
     res.seconds = time.monotonic() - t_start
     return res
+
+
+class _Poller:
+    """Sends what each poll of the tails brings, once the manifest is known: the
+    blueprint again only when a panel or entity appeared, then the new rows."""
+
+    def __init__(self, rec: rr.RecordingStream, run: ReplayRun, res: FollowResult,
+                 t_start: float) -> None:
+        self.rec, self.res, self.t_start = rec, res, t_start
+        self.builder = _RunBuilder(run, f"/runs/{run.label}", 0, False)
+        self.sent_panels: dict[str, list[str]] | None = None
+        epoch = run.manifest.get("run_epoch_ns")
+        send_header(rec, run.label, epoch if isinstance(epoch, int) else None)
+
+    def poll(self, tails: dict[str, McapTail], final: bool) -> dict[str, int]:
+        """One poll: feed the new rows, send them; returns the rows sent per entity."""
+        topics: dict[str, Any] = {}
+        for tail in tails.values():
+            topics.update(tail.poll())
+        if final:  # after this poll: it may be the one that finds the file cut short
+            self.builder.run.notes[:] = _notes(tails)
+        self.builder.feed(topics, final=final)
+        batches = self.builder.take()
+        panels = self.builder.run_panels()
+        if batches and panels.panels != self.sent_panels:
+            self.rec.send_blueprint(build_blueprint([panels]), make_active=True,
+                                    make_default=True)
+            self.sent_panels = panels.panels
+            self.res.blueprints += 1
+        rows: dict[str, int] = {}
+        for b in batches:
+            b.send(self.rec)
+            if b.rows:
+                rows[b.path] = rows.get(b.path, 0) + b.rows
+        if rows and self.res.first_rows_s is None:
+            self.res.first_rows_s = time.monotonic() - self.t_start
+        self.res.polls += 1
+        try:
+            self.rec.flush(timeout_sec=10.0)
+        except Exception as exc:  # a viewer that went away must not stop us
+            if f"flush: {exc}" not in self.res.warnings:
+                self.res.warnings.append(f"flush: {exc}")
+        return rows
 
 
 def _notes(tails: dict[str, McapTail]) -> list[str]:

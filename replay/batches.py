@@ -1,0 +1,179 @@
+"""Frames to Rerun column batches: what one entity gets, and the writer the panels share.
+
+Pure: numpy/pandas in, :class:`Batch` objects out; nothing is sent here except by
+:meth:`Batch.send`. Bulk data goes as one ``send_columns`` call per batch (never a loop of
+``rr.log`` per sample); style archetypes are logged once per entity as static data.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import pandas as pd
+import rerun as rr
+
+from replay.blueprint import MAP
+
+if TYPE_CHECKING:
+    from replay.runs import ReplayRun
+
+__all__ = ["RGB", "SIM_TIME", "WALL_TIME", "Batch", "BatchWriter", "Topics"]
+
+SIM_TIME = "sim_time"
+"""Main timeline: sim time since the run's start (Rerun duration, s)."""
+WALL_TIME = "wall_time"
+"""Second timeline: the wall clock of each sample (Rerun timestamp, from wall_time_ns)."""
+
+RGB = tuple[int, int, int]
+
+
+def _t(df: pd.DataFrame) -> np.ndarray:
+    return df.index.to_numpy(dtype=np.float64)
+
+
+def _wall(df: pd.DataFrame, col: str = "wall_time_ns") -> np.ndarray | None:
+    if col not in df:
+        return None
+    w = df[col].to_numpy()
+    if w.dtype.kind not in "iu":
+        return None
+    return w.astype(np.int64).astype("datetime64[ns]")
+
+
+@dataclass
+class Batch:
+    """What one entity gets: static archetypes logged once, then (optionally) one
+    ``send_columns`` call with its time columns."""
+
+    path: str
+    static: list[Any] = field(default_factory=list)
+    indexes: list[Any] | None = None
+    columns: Any = None
+    rows: int = 0
+
+    def send(self, rec: rr.RecordingStream) -> None:
+        for arch in self.static:
+            rec.log(self.path, arch, static=True)
+        if self.columns is not None and self.rows:
+            rec.send_columns(self.path, indexes=self.indexes or [], columns=self.columns)
+
+
+def _shade(rgb: RGB, run_index: int) -> RGB:
+    """The colour of a series for the run_index-th run of a comparison (0: unchanged)."""
+    if run_index == 0:
+        return rgb
+    f = (0.45, 0.55, 0.7, 0.3)[(run_index - 1) % 4]
+    if run_index % 2:  # darker
+        return tuple(int(c * (1 - f)) for c in rgb)  # type: ignore[return-value]
+    return tuple(int(c + (255 - c) * f) for c in rgb)  # type: ignore[return-value]
+
+
+Topics = Mapping[str, pd.DataFrame]
+
+
+def _rows(topics: Topics, name: str) -> pd.DataFrame | None:
+    df = topics.get(name)
+    return df if df is not None and len(df) else None
+
+
+def _cat(parts: list[np.ndarray]) -> np.ndarray:
+    return parts[0] if len(parts) == 1 else np.concatenate(parts)
+
+
+class _Pending:
+    """Rows of one series held back until they can be sent (time, values, wall clock)."""
+
+    def __init__(self) -> None:
+        self.t: list[np.ndarray] = []
+        self.v: list[np.ndarray] = []
+        self.w: list[np.ndarray | None] = []
+
+    def add(self, t: np.ndarray, v: np.ndarray, w: np.ndarray | None) -> None:
+        self.t.append(np.asarray(t, dtype=np.float64))
+        self.v.append(np.asarray(v))
+        self.w.append(w)
+
+    def __len__(self) -> int:
+        return sum(len(t) for t in self.t)
+
+    def take(self) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        t, v = _cat(self.t), _cat(self.v)
+        w = None if any(x is None for x in self.w) else _cat(self.w)  # type: ignore[arg-type]
+        self.t, self.v, self.w = [], [], []
+        return t, v, w
+
+
+
+class BatchWriter:
+    """Collects the batches of one run under ``root`` and what the blueprint needs of them
+    (panel -> entity paths) and the rows per entity. ``run_index`` shades the colours of
+    the run_index-th run of a comparison; ``multi`` prefixes series names with the label."""
+
+    def __init__(self, run: ReplayRun, root: str, run_index: int, multi: bool) -> None:
+        self.run, self.root, self.i, self.multi = run, root, run_index, multi
+        self.batches: list[Batch] = []
+        self.panels: dict[str, list[str]] = {}
+        self.counts: dict[str, int] = {}
+        self._styled: set[str] = set()
+
+    def _name(self, name: str) -> str:
+        return f"{self.run.label}: {name}" if self.multi else name
+
+    def _time_cols(self, t: np.ndarray, wall: np.ndarray | None) -> list[Any]:
+        cols = [rr.TimeColumn(SIM_TIME, duration=np.asarray(t, dtype=np.float64))]
+        if wall is not None:
+            cols.append(rr.TimeColumn(WALL_TIME, timestamp=wall))
+        return cols
+
+    def _styles(self, path: str, static: Iterable[Any]) -> list[Any]:
+        """The entity's static style archetypes, only the first time."""
+        if path in self._styled:
+            return []
+        self._styled.add(path)
+        return list(static)
+
+    def _register(self, panel: str, path: str, rows: int) -> None:
+        paths = self.panels.setdefault(panel, [])
+        if path not in paths:
+            paths.append(path)
+        self.counts[path] = self.counts.get(path, 0) + rows
+
+    def series(self, panel: str, leaf: str, name: str, color: RGB, t: np.ndarray,
+               values: np.ndarray, wall: np.ndarray | None = None, *, step: bool = False,
+               width: float = 1.5) -> None:
+        """One scalar time series: ``<root>/<panel>/<leaf>``, one sample per row."""
+        path = f"{self.root}/{panel}/{leaf}"
+        values = np.asarray(values, dtype=np.float64)
+        if not len(values):
+            return
+        style = rr.SeriesLines(colors=[_shade(color, self.i)], names=[self._name(name)],
+                               widths=[width],
+                               interpolation_mode="StepAfter" if step else None)
+        self.batches.append(Batch(path, self._styles(path, [style]), self._time_cols(t, wall),
+                                  rr.Scalars.columns(scalars=values), len(values)))
+        self._register(panel, path, len(values))
+
+    def static(self, leaf: str, *archetypes: Any) -> None:
+        """Static map furniture (logging it again replaces it)."""
+        path = f"{self.root}/{MAP}/{leaf}"
+        self.batches.append(Batch(path, list(archetypes)))
+        self._register(MAP, path, 0)
+
+    def columns(self, panel: str, leaf: str, t: np.ndarray, wall: np.ndarray | None,
+                columns: Any, rows: int, static: Iterable[Any] = ()) -> None:
+        """Any archetype's columns (``rows`` rows) at ``<root>/<panel>/<leaf>``, with the
+        entity's ``static`` style archetypes the first time."""
+        if not rows:
+            return
+        path = f"{self.root}/{panel}/{leaf}"
+        self.batches.append(Batch(path, self._styles(path, static), self._time_cols(t, wall),
+                                  columns, rows))
+        self._register(panel, path, rows)
+
+    def take(self) -> list[Batch]:
+        """The batches made since the last call (and forget them)."""
+        out, self.batches = self.batches, []
+        return out

@@ -1,0 +1,208 @@
+"""Run folders read for replay: :class:`ReplayRun`, loading, labels and the cheap checks.
+
+A run folder holds ``plant.mcap`` and ``controller.mcap`` (read with
+:func:`auvlog.mcaplog.read_run`) and usually ``manifest.json``. Labels name each run's
+entity subtree (``/runs/<label>/``), so they are made entity-path safe and unique here.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from auvlog.mcaplog import McapReadWarning, RunData, read_run
+
+__all__ = ["ReplayRun", "check_run_folder", "load_run", "load_runs", "run_labels"]
+
+
+@dataclass
+class ReplayRun:
+    """One run folder read for replay: both MCAP files plus what the manifest says.
+
+    ``data`` is None for a run followed live (:mod:`replay.live`): its rows come poll by
+    poll, and ``notes`` holds the follower's warnings."""
+
+    path: Path
+    label: str
+    data: RunData | None
+    manifest: dict[str, Any]
+    live: bool = False
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def scenario(self) -> dict[str, Any]:
+        """The resolved scenario content stored in the manifest ({} when unknown)."""
+        sc = self.manifest.get("scenario")
+        return sc if isinstance(sc, dict) else {}
+
+    @property
+    def warnings(self) -> list[str]:
+        """Recovery notes of the reader (truncated file, undecodable messages)."""
+        return self.data.warnings if self.data is not None else self.notes
+
+    def topic(self, name: str) -> pd.DataFrame | None:
+        """The topic's DataFrame, or None when absent or empty."""
+        df = self.data.topics.get(name) if self.data is not None else None
+        return df if df is not None and len(df) else None
+
+    def waypoints(self, mission: pd.DataFrame | None = None) -> np.ndarray | None:
+        """Mission waypoints as an (N, 3) array [x_m north, y_m east, watch_radius_m]: from
+        the manifest's scenario, else the last ``/controller/mission`` message (of
+        ``mission`` when given, else of the run's data)."""
+        wps = self.scenario.get("mission", {}).get("waypoints") if self.scenario else None
+        if wps:
+            try:
+                arr = np.asarray(wps, dtype=np.float64).reshape(-1, 3)
+                if len(arr):
+                    return arr
+            except (TypeError, ValueError):
+                pass
+        if mission is None or not len(mission):
+            mission = self.topic("/controller/mission")
+        if mission is not None:
+            rows = mission["waypoints"].iloc[-1]
+            try:
+                arr = np.array([[w["x_m"], w["y_m"], w.get("watch_radius_m", 0.0)]
+                                for w in rows], dtype=np.float64).reshape(-1, 3)
+                return arr if len(arr) else None
+            except (TypeError, KeyError, ValueError):
+                return None
+        return None
+
+    def rudder_limit_rad(self) -> float | None:
+        """The actuator's rudder limit (rad), None without saturation or when unknown."""
+        if not self.scenario:
+            return None
+        act = self.scenario.get("actuator", {}) or {}
+        if not act.get("saturation", True):
+            return None
+        if "rudder_limit_deg" in act:
+            try:
+                return math.radians(float(act["rudder_limit_deg"]))
+            except (TypeError, ValueError):
+                return None
+        from sim.model import DEFAULT_RUDDER_LIMIT_RAD
+
+        return DEFAULT_RUDDER_LIMIT_RAD
+
+    def current_ne_mps(self) -> tuple[float, float] | None:
+        """The ocean current (north, east) in m/s from the scenario, None when absent/zero."""
+        env = self.scenario.get("environment", {}) or {}
+        try:
+            cn = float(env.get("current_north_mps", 0.0))
+            ce = float(env.get("current_east_mps", 0.0))
+        except (TypeError, ValueError):
+            return None
+        return (cn, ce) if math.hypot(cn, ce) > 0 else None
+
+
+def _manifest(run_dir: Path, data: RunData) -> dict[str, Any]:
+    """manifest.json, else the ``auvlog.manifest`` metadata record of the MCAP files."""
+    p = run_dir / "manifest.json"
+    try:
+        m = json.loads(p.read_text())
+        if isinstance(m, dict):
+            return m
+    except (OSError, ValueError):
+        pass
+    rec = data.plant.metadata.get("auvlog.manifest") or data.controller.metadata.get(
+        "auvlog.manifest") or {}
+    out: dict[str, Any] = {}
+    for k, v in rec.items():
+        try:
+            out[k] = json.loads(v)
+        except ValueError:
+            out[k] = v
+    return out
+
+
+def _safe_part(text: str) -> str:
+    s = "".join(c if c.isalnum() or c in "-_." else "_" for c in text).strip("._")
+    return s or "run"
+
+
+def run_labels(paths: Sequence[Path], scenario_names: Sequence[str | None] = ()) -> list[str]:
+    """Unique entity-path-safe labels: the folder names; on a clash the scenario names
+    (when those are unique), else the folder name with ``_2``, ``_3``... appended."""
+    base = [_safe_part(p.resolve().name) for p in paths]
+    if len(set(base)) == len(base):
+        return base
+    names = [_safe_part(n) if n else b for n, b in
+             zip(list(scenario_names) + [None] * len(paths), base, strict=False)]
+    if len(set(names)) == len(names):
+        return names
+    out: list[str] = []
+    for b in base:
+        lab, k = b, 2
+        while lab in out:
+            lab, k = f"{b}_{k}", k + 1
+        out.append(lab)
+    return out
+
+
+def load_run(run_dir: str | os.PathLike[str], label: str | None = None) -> ReplayRun:
+    """Read a run folder for replay.
+
+    Raises what :func:`auvlog.mcaplog.read_run` raises: ``RunFileMissingError`` (missing
+    folder or file), ``McapFormatError`` (empty or not MCAP). A truncated file is read up to
+    the break; the notes are in :attr:`ReplayRun.warnings` (the ``McapReadWarning``\\ s are
+    not re-issued).
+    """
+    path = Path(run_dir)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", McapReadWarning)
+        data = read_run(path)
+    return ReplayRun(path, label or _safe_part(path.resolve().name), data, _manifest(path, data))
+
+
+def check_run_folder(run_dir: str | os.PathLike[str]) -> int:
+    """Cheap checks before any reading: the folder and both files exist, are non-empty and
+    start with the MCAP magic. Returns the files' total size (bytes).
+
+    Raises ``RunFileMissingError`` / ``McapFormatError`` (one-line messages), so a bad run
+    among several fails before anything is printed or written.
+    """
+    from auvlog.mcaplog import MAGIC, RUN_FILES, McapFormatError, RunFileMissingError
+
+    run = Path(run_dir)
+    if not run.is_dir():
+        raise RunFileMissingError(f"{run}: no such run folder")
+    total = 0
+    for name in RUN_FILES:
+        f = run / name
+        if not f.is_file():
+            raise RunFileMissingError(f"{run}: run folder lacks {name}")
+        with f.open("rb") as fh:
+            head = fh.read(len(MAGIC))
+        if not head:
+            raise McapFormatError(f"{f}: empty file, not MCAP")
+        if head != MAGIC:
+            raise McapFormatError(f"{f}: not an MCAP file (no MCAP magic)")
+        total += f.stat().st_size
+    return total
+
+
+def load_runs(run_dirs: Sequence[str | os.PathLike[str]],
+              prog: Callable[[str], None] | None = None) -> list[ReplayRun]:
+    """:func:`load_run` for each folder (``prog`` told before each), then the labels made
+    unique across them with :func:`run_labels`."""
+    runs = []
+    for k, p in enumerate(run_dirs, 1):
+        if prog is not None:
+            prog(f"reading run {k}/{len(run_dirs)}: {p}")
+        runs.append(load_run(p))
+    labels = run_labels([r.path for r in runs],
+                        [r.manifest.get("scenario_name") for r in runs])
+    for r, lab in zip(runs, labels, strict=True):
+        r.label = lab
+    return runs
+
