@@ -60,8 +60,8 @@ def register(subparsers: Any) -> None:
 def cmd_campaign(args: argparse.Namespace) -> int:
     """Handler of ``auvlog campaign``: 0 when every run passed, 1 when some failed, 130
     when interrupted (the finished runs are kept; ``--resume`` continues)."""
+    from auvlog.campaign import SpecError, load_spec, run_campaign
     from auvlog.errors import CliError
-    from sim.campaign import SpecError, load_spec, run_campaign
 
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
     if workers < 1:

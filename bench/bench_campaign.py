@@ -18,7 +18,7 @@ import argparse
 import tempfile
 from pathlib import Path
 
-from sim.campaign import parse_spec, run_campaign
+from auvlog.campaign import parse_spec, run_campaign
 
 SPEC = """
 name = "bench"

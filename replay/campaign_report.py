@@ -28,6 +28,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from replay.campaign_table import META, ROWS, TABLE, assemble_table, worst_order
+
 __all__ = ["CampaignReport", "CampaignReportError", "failure_correlation", "load_table",
            "success_rates", "wilson", "write_campaign_report"]
 
@@ -59,19 +61,17 @@ def load_table(campaign_dir: Path) -> tuple[pd.DataFrame, dict[str, Any]]:
     d = Path(campaign_dir)
     if not d.is_dir():
         raise CampaignReportError(f"{d}: no such campaign folder")
-    meta_p = d / "campaign.json"
+    meta_p = d / META
     meta = {}
     if meta_p.is_file():
         try:
             meta = json.loads(meta_p.read_text())
         except ValueError as exc:
             raise CampaignReportError(f"{meta_p}: not valid JSON ({exc})") from None
-    tp = d / "results.parquet"
+    tp = d / TABLE
     if tp.is_file():
         df = pd.read_parquet(tp)
-    elif (d / "rows").is_dir():
-        from sim.campaign import assemble_table
-
+    elif (d / ROWS).is_dir():
         df = assemble_table(d)
     else:
         raise CampaignReportError(f"{d}: not a campaign folder (no results.parquet or rows/)")
@@ -245,8 +245,6 @@ def _histogram(g: pd.DataFrame, metric: str, limits: list[str], path: Path, titl
 def write_campaign_report(campaign_dir: Path, out: Path | None = None, worst: int = 5
                           ) -> CampaignReport:
     """Write ``campaign.md`` and the histograms; returns what it wrote and a summary."""
-    from replay.metrics import METRICS
-
     d = Path(campaign_dir)
     df, meta = load_table(d)
     out = Path(out) if out is not None else d / "report"
@@ -254,10 +252,28 @@ def write_campaign_report(campaign_dir: Path, out: Path | None = None, worst: in
     figdir.mkdir(parents=True, exist_ok=True)
     rates = success_rates(df)
     name = meta.get("name", d.name)
+    total = meta.get("total", len(df))
+    md = _overview(d, df, meta, rates, name, total)
+    figures: list[Path] = []
+    correlations: dict[str, pd.DataFrame] = {}
+    summary = [f"campaign {name}: {len(df)}/{total} runs"]
+    for case, g in df.groupby("case", sort=False):
+        sec = _case_section(case, g, meta, figdir, worst)
+        md += sec.md
+        figures += sec.figures
+        correlations[str(case)] = sec.corr
+        summary += _case_summary(case, rates, sec)
+    path = out / "campaign.md"
+    path.write_text("\n".join(md) + "\n")
+    return CampaignReport(path, figures, "\n".join(summary), rates, correlations)
+
+
+def _overview(d: Path, df: pd.DataFrame, meta: dict[str, Any], rates: pd.DataFrame,
+              name: str, total: int) -> list[str]:
+    """The report's title, the campaign's facts and the success rate table."""
     md: list[str] = [f"# Campaign {name}", ""]
     if meta.get("description"):
         md += [meta["description"], ""]
-    total = meta.get("total", len(df))
     how = ("real SIL pairs, lockstep" if meta.get("mode") == "sil" else
            "in-process screening: same scenarios and metric functions")
     md += [f"- folder: `{d}`", f"- mode: {meta.get('mode', '?')} ({how})",
@@ -265,7 +281,6 @@ def write_campaign_report(campaign_dir: Path, out: Path | None = None, worst: in
                                                "`auvlog campaign SPEC --resume`)"),
            f"- wall time: {meta.get('wall_s', math.nan):.0f} s" if "wall_s" in meta else
            "- wall time: -", f"- spec sha256: `{meta.get('spec_sha256', '?')[:16]}`", ""]
-
     md += ["## Success rate per case", ""]
     md.append(_md(["case", "controller", "runs", "passed", "failed", "errors", "success %",
                    "95 % interval"],
@@ -273,90 +288,127 @@ def write_campaign_report(campaign_dir: Path, out: Path | None = None, worst: in
                     f"{r.success_pct:.1f}", f"{r.ci95_lo_pct:.1f}..{r.ci95_hi_pct:.1f}"]
                    for r in rates.itertuples()]))
     md.append("")
-    figures: list[Path] = []
-    correlations: dict[str, pd.DataFrame] = {}
-    summary = [f"campaign {name}: {len(df)}/{total} runs"]
-    for case, g in df.groupby("case", sort=False):
-        cm = _case_meta(meta, str(case))
-        limits = list(cm.get("limits", []))
-        keep_by = cm.get("keep_by") or (str(g["keep_by"].iloc[0]) if "keep_by" in g else "")
-        lnames = _limit_names(limits)
-        md += [f"## Case {case} ({_first(g, 'controller')}, `{cm.get('scenario', '')}`)", ""]
-        md.append("Limits: " + (", ".join(f"`{e}`" for e in limits) or "none") + ".")
-        md.append("")
-        lf = limit_failures(g)
-        if lf:
-            md += ["Failures by limit:", "", _md(["limit", "runs failing", "% of runs"],
-                   [[f"`{k}`", v, f"{100.0 * v / len(g):.1f}"] for k, v in lf.items()]), ""]
-        # quantiles
-        mets = [m for m in [*lnames, keep_by, *HEADLINE] if m and m in g.columns]
-        mets = list(dict.fromkeys(m for m in mets
-                                  if pd.to_numeric(g[m], errors="coerce").notna().any()))
-        rows = []
-        for m in mets:
-            x = pd.to_numeric(g[m], errors="coerce").to_numpy(float)
-            fin = x[np.isfinite(x)]
-            qs = [float(np.quantile(fin, q)) if len(fin) else math.nan for _, q in QUANTILES]
-            rows.append([f"`{m}`", METRICS.get(m, ("",))[0], *map(_fmt, qs),
-                         _fmt(float(fin.mean()) if len(fin) else math.nan),
-                         int((~np.isfinite(x)).sum())])
-        md += ["Metric distributions (quantiles over the runs; NaN runs counted apart):", "",
-               _md(["metric", "unit", *[q for q, _ in QUANTILES], "mean", "NaN"], rows), ""]
-        for m in [m for m in lnames if m in g.columns] or mets[:1]:
-            p = figdir / f"{case}-{m}.png"
-            if _histogram(g, m, limits, p, f"{case}: {m}"):
-                figures.append(p)
-                md += [f"![{case} {m}](figures/{p.name})", ""]
-        # correlation with failure
-        corr = failure_correlation(g)
-        correlations[str(case)] = corr
-        if len(corr):
-            md += ["Inputs that correlate with failure (point-biserial r with fail = 1; "
-                   "diff = (mean over failed - mean over passed) / sd):", "",
-                   _md(["rank", "input", "r_pb", "mean passed", "mean failed", "diff (sd)"],
-                       [[i + 1, f"`{r.input}`", f"{r.r_pb:+.3f}", _fmt(r.mean_pass),
-                         _fmt(r.mean_fail), f"{r.diff_sd:+.2f}"]
-                        for i, r in enumerate(corr.head(10).itertuples())]), ""]
-        else:
-            md += ["Inputs that correlate with failure: none to rank (every run "
-                   + ("passed" if g["passed"].all() else "failed") + ").", ""]
-        # worst runs
-        from sim.campaign import _worst_order
+    return md
 
-        worst_is = meta.get("keep", {}).get("worst_is", "max")
-        order = _worst_order(g.to_dict("records"), keep_by, worst_is) if keep_by else []
-        failed_first = [r for r in order if not r.get("passed", True)]
-        shown = list(dict.fromkeys(r["run_id"] for r in order[:worst]))
-        shown += [r["run_id"] for r in failed_first if r["run_id"] not in shown][
-            : max(0, worst - len(shown))]
-        recs = {r["run_id"]: r for r in order}
-        top_inputs = list(corr["input"].head(3)) if len(corr) else []
-        wrows = []
-        for rid in shown:
-            r = recs[rid]
-            rd = str(r.get("run_dir") or "")
-            if rd and rd != "pruned":
-                cmd = f"`auvlog replay {rd}`"
-            elif rd == "pruned":
-                cmd = "pruned"
-            else:
-                cmd = "in-process only (not kept)"
-            wrows.append([f"`{rid}`", _fmt(r.get(keep_by)), r.get("failed_limits") or "-",
-                          *[_fmt(r.get(c)) for c in top_inputs], cmd])
-        if wrows:
-            md += [f"Worst runs by `{keep_by}` ({'higher' if worst_is == 'max' else 'lower'}"
-                   " is worse; NaN first):", "",
-                   _md(["run", keep_by, "failed limits", *[f"`{c}`" for c in top_inputs],
-                        "replay"], wrows), ""]
-        rr = rates[rates["case"] == case].iloc[0]
-        line = (f"  {case}: {rr.passed}/{rr.runs} passed ({rr.success_pct:.1f} %, 95 % "
-                f"{rr.ci95_lo_pct:.1f}..{rr.ci95_hi_pct:.1f})")
-        if len(corr):
-            line += f"; failure most correlated with {corr['input'].iloc[0]} " \
-                    f"(r = {corr['r_pb'].iloc[0]:+.2f})"
-        summary.append(line)
-        if wrows:
-            summary.append(f"    worst: {shown[0]} ({keep_by} = {wrows[0][1]}) {wrows[0][-1]}")
-    path = out / "campaign.md"
-    path.write_text("\n".join(md) + "\n")
-    return CampaignReport(path, figures, "\n".join(summary), rates, correlations)
+
+@dataclass
+class _CaseSection:
+    """One case's part of the report."""
+
+    md: list[str]
+    figures: list[Path]
+    corr: pd.DataFrame
+    """failure_correlation of the case's runs."""
+    keep_by: str
+    worst_ids: list[str]
+    worst: list[list[str]]
+    """Rows of the worst-runs table: run, keep metric, failed limits, inputs, replay."""
+
+
+def _case_section(case: Any, g: pd.DataFrame, meta: dict[str, Any], figdir: Path,
+                  worst: int) -> _CaseSection:
+    """Limits and their failures, metric distributions and histograms, inputs that
+    correlate with failure and the worst runs of case ``case`` (its runs ``g``)."""
+    cm = _case_meta(meta, str(case))
+    limits = list(cm.get("limits", []))
+    keep_by = cm.get("keep_by") or (str(g["keep_by"].iloc[0]) if "keep_by" in g else "")
+    lnames = _limit_names(limits)
+    md = [f"## Case {case} ({_first(g, 'controller')}, `{cm.get('scenario', '')}`)", ""]
+    md.append("Limits: " + (", ".join(f"`{e}`" for e in limits) or "none") + ".")
+    md.append("")
+    lf = limit_failures(g)
+    if lf:
+        md += ["Failures by limit:", "", _md(["limit", "runs failing", "% of runs"],
+               [[f"`{k}`", v, f"{100.0 * v / len(g):.1f}"] for k, v in lf.items()]), ""]
+    mets = [m for m in [*lnames, keep_by, *HEADLINE] if m and m in g.columns]
+    mets = list(dict.fromkeys(m for m in mets
+                              if pd.to_numeric(g[m], errors="coerce").notna().any()))
+    md += ["Metric distributions (quantiles over the runs; NaN runs counted apart):", "",
+           _md(["metric", "unit", *[q for q, _ in QUANTILES], "mean", "NaN"],
+               _quantile_rows(g, mets)), ""]
+    figures = []
+    for m in [m for m in lnames if m in g.columns] or mets[:1]:
+        p = figdir / f"{case}-{m}.png"
+        if _histogram(g, m, limits, p, f"{case}: {m}"):
+            figures.append(p)
+            md += [f"![{case} {m}](figures/{p.name})", ""]
+    corr = failure_correlation(g)
+    md += _correlation_md(g, corr)
+    worst_is = meta.get("keep", {}).get("worst_is", "max")
+    top_inputs = list(corr["input"].head(3)) if len(corr) else []
+    shown, wrows = _worst_runs(g, keep_by, worst_is, worst, top_inputs)
+    if wrows:
+        md += [f"Worst runs by `{keep_by}` ({'higher' if worst_is == 'max' else 'lower'}"
+               " is worse; NaN first):", "",
+               _md(["run", keep_by, "failed limits", *[f"`{c}`" for c in top_inputs],
+                    "replay"], wrows), ""]
+    return _CaseSection(md, figures, corr, keep_by, shown, wrows)
+
+
+def _quantile_rows(g: pd.DataFrame, mets: list[str]) -> list[list[Any]]:
+    """Per metric: name, unit, the QUANTILES, mean (of the finite values) and NaN count."""
+    from replay.metrics import METRICS
+
+    rows = []
+    for m in mets:
+        x = pd.to_numeric(g[m], errors="coerce").to_numpy(float)
+        fin = x[np.isfinite(x)]
+        qs = [float(np.quantile(fin, q)) if len(fin) else math.nan for _, q in QUANTILES]
+        rows.append([f"`{m}`", METRICS.get(m, ("",))[0], *map(_fmt, qs),
+                     _fmt(float(fin.mean()) if len(fin) else math.nan),
+                     int((~np.isfinite(x)).sum())])
+    return rows
+
+
+def _correlation_md(g: pd.DataFrame, corr: pd.DataFrame) -> list[str]:
+    """The ranked inputs that correlate with failure (or why there are none)."""
+    if not len(corr):
+        return ["Inputs that correlate with failure: none to rank (every run "
+                + ("passed" if g["passed"].all() else "failed") + ").", ""]
+    return ["Inputs that correlate with failure (point-biserial r with fail = 1; "
+            "diff = (mean over failed - mean over passed) / sd):", "",
+            _md(["rank", "input", "r_pb", "mean passed", "mean failed", "diff (sd)"],
+                [[i + 1, f"`{r.input}`", f"{r.r_pb:+.3f}", _fmt(r.mean_pass),
+                  _fmt(r.mean_fail), f"{r.diff_sd:+.2f}"]
+                 for i, r in enumerate(corr.head(10).itertuples())]), ""]
+
+
+def _worst_runs(g: pd.DataFrame, keep_by: str, worst_is: str, worst: int,
+                top_inputs: list[str]) -> tuple[list[str], list[list[str]]]:
+    """(run ids, table rows) of the ``worst`` worst runs by ``keep_by`` (failed runs fill
+    up the list); a row: run, metric, failed limits, ``top_inputs``, how to replay it."""
+    order = worst_order(g.to_dict("records"), keep_by, worst_is) if keep_by else []
+    failed_first = [r for r in order if not r.get("passed", True)]
+    shown = list(dict.fromkeys(r["run_id"] for r in order[:worst]))
+    shown += [r["run_id"] for r in failed_first if r["run_id"] not in shown][
+        : max(0, worst - len(shown))]
+    recs = {r["run_id"]: r for r in order}
+    wrows = []
+    for rid in shown:
+        r = recs[rid]
+        rd = str(r.get("run_dir") or "")
+        if rd and rd != "pruned":
+            cmd = f"`auvlog replay {rd}`"
+        elif rd == "pruned":
+            cmd = "pruned"
+        else:
+            cmd = "in-process only (not kept)"
+        wrows.append([f"`{rid}`", _fmt(r.get(keep_by)), r.get("failed_limits") or "-",
+                      *[_fmt(r.get(c)) for c in top_inputs], cmd])
+    return shown, wrows
+
+
+def _case_summary(case: Any, rates: pd.DataFrame, sec: _CaseSection) -> list[str]:
+    """The terminal summary lines of one case."""
+    rr = rates[rates["case"] == case].iloc[0]
+    line = (f"  {case}: {rr.passed}/{rr.runs} passed ({rr.success_pct:.1f} %, 95 % "
+            f"{rr.ci95_lo_pct:.1f}..{rr.ci95_hi_pct:.1f})")
+    corr = sec.corr
+    if len(corr):
+        line += f"; failure most correlated with {corr['input'].iloc[0]} " \
+                f"(r = {corr['r_pb'].iloc[0]:+.2f})"
+    out = [line]
+    if sec.worst:
+        w = sec.worst[0]
+        out.append(f"    worst: {sec.worst_ids[0]} ({sec.keep_by} = {w[1]}) {w[-1]}")
+    return out

@@ -21,8 +21,8 @@ import pandas as pd
 import pytest
 
 from auvlog import campaign_cmd
+from auvlog.campaign import SpecError, load_spec, parse_spec, run_campaign
 from replay.campaign_report import failure_correlation, write_campaign_report
-from sim.campaign import SpecError, load_spec, parse_spec, run_campaign
 from sim.params import PERTURBABLE
 
 HEADING_SPEC = """
@@ -111,7 +111,7 @@ def test_cli_spec_error_exit_2_one_line(tmp_path, capsys):
 
 def test_draws_are_seeded_per_run_and_in_range(tmp_path):
     spec = parse_spec(write_spec(tmp_path).read_text(), tmp_path / "s.toml")
-    from sim.campaign import generate
+    from auvlog.campaign import generate
 
     a, b = generate(spec), generate(spec)
     assert [t.inputs for t in a] == [t.inputs for t in b]
