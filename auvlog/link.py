@@ -10,19 +10,14 @@ The dialect is ``pymavlink.dialects.v20.common`` imported explicitly (MAVLink 2 
 format whatever ``MAVLINK20`` says); build messages with :data:`mavlink2` classes or the
 ``*_encode`` methods of :attr:`Link.mav`.
 
-Signing (MAVLink 2 message signing, https://mavlink.io/en/guide/message_signing.html) is
-checked here, not by pymavlink: the receive-side ``MAVLink`` object has no key, and
-:class:`Link` verifies the SHA-256 signature and the per-stream timestamp itself, so that
-(a) unsigned, badly signed and replayed packets are told apart in the counters and
-(b) a forged packet cannot advance a stream's timestamp (pymavlink's ``check_signature``
-stores the timestamp before it compares the signature). See docs/link.md.
+Signing: outgoing packets are signed here (:meth:`Link.encode`); what received packets
+must pass (framing, CRC, signature, replay) and the sequence accounting are in
+:mod:`auvlog.rxcheck`. HEARTBEAT: :mod:`auvlog.heartbeat`. Both are re-exported here.
 """
 
 from __future__ import annotations
 
 import contextlib
-import hashlib
-import hmac
 import ipaddress
 import math
 import os
@@ -30,12 +25,24 @@ import socket
 import time
 import warnings
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from auvlog.codec import decode, pack
+from auvlog.codec import pack
 from auvlog.faults import FaultSpec
+from auvlog.heartbeat import Heartbeat
+
+# NEW_STREAM_MAX_AGE and RESYNC_AFTER were module-level names here before the split (not
+# in __all__): still importable from here, still not exported by `import *`.
+from auvlog.rxcheck import NEW_STREAM_MAX_AGE as NEW_STREAM_MAX_AGE
+from auvlog.rxcheck import RESYNC_AFTER as RESYNC_AFTER
+from auvlog.rxcheck import (
+    SIGNING_EPOCH_UNIX_S,
+    LinkStats,
+    RxChecker,
+    signing_timestamp_now,
+)
 
 __all__ = [
     "DEFAULT_MAX_DATAGRAM",
@@ -66,24 +73,6 @@ UDP_MAX_PAYLOAD = 65507
 #: about 100 bytes; anything far larger is not ours.
 DEFAULT_MAX_DATAGRAM = 4096
 
-#: The signing timestamp epoch, 2015-01-01T00:00:00Z, in Unix seconds.
-SIGNING_EPOCH_UNIX_S = 1420070400
-#: A new signed stream is refused if its timestamp is more than this far behind the local
-#: signing timestamp (10 µs units: 6,000,000 = one minute; the spec's and pymavlink's value).
-NEW_STREAM_MAX_AGE = 6_000_000
-#: After this many consecutive packets at/behind a sender's last sequence number that fill
-#: no gap, the sender is taken to have restarted (or jumped >= 128) and is re-synchronised;
-#: those packets are then not counted as duplicates.
-RESYNC_AFTER = 8
-
-_MARKER_V1 = mavlink2.PROTOCOL_MARKER_V1  # 0xFE
-_MARKER_V2 = mavlink2.PROTOCOL_MARKER_V2  # 0xFD
-_IFLAG_SIGNED = mavlink2.MAVLINK_IFLAG_SIGNED
-_SIG_LEN = mavlink2.MAVLINK_SIGNATURE_BLOCK_LEN  # 13
-_V2_OVERHEAD = mavlink2.HEADER_LEN_V2 + 2  # header + CRC = 12
-_V1_OVERHEAD = mavlink2.HEADER_LEN_V1 + 2  # 8
-_MARKERS = (bytes([_MARKER_V2]), bytes([_MARKER_V1]))
-
 #: ``on_datagram(direction, data, wall_time_ns, peer, accepted)``: direction is :data:`TX`
 #: or :data:`RX`, peer is ``"host:port"``, accepted is True for every sent datagram and, for
 #: a received one, whether at least one packet in it was accepted.
@@ -92,53 +81,6 @@ DatagramHook = Callable[[int, bytes, int, str, bool], None]
 
 class LinkError(RuntimeError):
     """A local misuse of a :class:`Link` (no peer, datagram too large, closed socket)."""
-
-
-def signing_timestamp_now() -> int:
-    """The current wall time as a MAVLink signing timestamp (10 µs units since 2015-01-01)."""
-    return (time.time_ns() // 10_000) - SIGNING_EPOCH_UNIX_S * 100_000
-
-
-@dataclass
-class LinkStats:
-    """Counters of one :class:`Link` (all counts; bytes are UDP payload bytes).
-
-    Every received datagram counts in ``rx_datagrams``/``rx_bytes``. An ``oversize``
-    datagram is dropped whole. Otherwise each packet in it is either accepted
-    (``rx_packets``) or counted once in exactly one of ``bad_crc``, ``bad_signature``,
-    ``unsigned_rejected``, ``replayed``, ``unknown_msgid``; bytes that do not frame as a
-    packet (a run of garbage, a truncated packet, bad header flags) count one
-    ``parse_errors`` per run. ``lost_by_sequence`` is inferred from gaps in the 8-bit
-    sequence number per (sysid, compid) sender, modulo 256: a forward jump of the sequence
-    by g + 1 counts g lost, a late (reordered) packet that fills such a gap within 128
-    sequence numbers takes its loss back, and an accepted packet at or behind the last
-    sequence number that fills no gap counts in ``duplicates`` (until RESYNC_AFTER such
-    packets in a row re-synchronise the sender: a restart). ``rejected_values`` is
-    for the caller (domain checks), ``resent`` for protocol retransmissions (mission
-    upload retries) through this link.
-    """
-
-    tx_packets: int = 0
-    rx_packets: int = 0
-    tx_bytes: int = 0
-    rx_bytes: int = 0
-    tx_datagrams: int = 0
-    rx_datagrams: int = 0
-    bad_crc: int = 0
-    bad_signature: int = 0
-    unsigned_rejected: int = 0
-    replayed: int = 0
-    lost_by_sequence: int = 0
-    unknown_msgid: int = 0
-    parse_errors: int = 0
-    oversize: int = 0
-    rejected_values: int = 0
-    resent: int = 0
-    duplicates: int = 0
-
-    def as_dict(self) -> dict[str, int]:
-        """All counters as a plain dict (field name -> count)."""
-        return asdict(self)
 
 
 @dataclass(slots=True)
@@ -242,13 +184,8 @@ class Link:
             self.mav.signing.link_id = link_id
             self.mav.signing.sign_outgoing = True
             self.mav.signing.timestamp = signing_timestamp_now()
-        # RX side: a key-less decoder (decode() is stateless without a key); signature and
-        # replay checks are done in _parse.
-        self._rx = mavlink2.MAVLink(None)
-        self._streams: dict[tuple[int, int, int], int] = {}  # (link_id, sys, comp) -> ts
-        self._last_seq: dict[tuple[int, int], int] = {}  # (sys, comp) -> seq
-        self._missing: dict[tuple[int, int], set[int]] = {}  # seqs in gaps, < 128 old
-        self._behind_run: dict[tuple[int, int], int] = {}  # consecutive "duplicates"
+        # RX side: framing, CRC, signature, replay and sequence checks.
+        self._check = RxChecker(signing_key, self.mav, self.stats)
 
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
@@ -438,196 +375,4 @@ class Link:
 
     def _parse(self, data: bytes) -> list[MAVLinkMessage]:
         """Split a datagram into packets, check and decode them; count every rejection."""
-        st = self.stats
-        out: list[MAVLinkMessage] = []
-        n = len(data)
-        i = 0
-        key = self._key
-        rx = self._rx
-        while i < n:
-            b = data[i]
-            if b == _MARKER_V2:
-                if n - i < 3:
-                    st.parse_errors += 1
-                    break
-                iflags = data[i + 2]
-                if iflags & ~_IFLAG_SIGNED:
-                    # unknown incompat flag: not a packet we may parse; resync after marker
-                    st.parse_errors += 1
-                    i = self._resync(data, i + 1)
-                    continue
-                plen = data[i + 1] + _V2_OVERHEAD + (_SIG_LEN if iflags & _IFLAG_SIGNED else 0)
-                v2 = True
-            elif b == _MARKER_V1:
-                if n - i < 2:
-                    st.parse_errors += 1
-                    break
-                plen = data[i + 1] + _V1_OVERHEAD
-                iflags = 0
-                v2 = False
-            else:
-                st.parse_errors += 1
-                i = self._resync(data, i)
-                continue
-            if i + plen > n:
-                st.parse_errors += 1  # truncated packet
-                break
-            pkt = data[i : i + plen]
-            i += plen
-            try:
-                m = decode(pkt, rx)
-            except mavlink2.MAVError as e:
-                if "CRC" in e.message:
-                    st.bad_crc += 1
-                else:
-                    st.parse_errors += 1
-                continue
-            except Exception:  # pymavlink internals on hostile input: never propagate
-                st.parse_errors += 1
-                continue
-            if isinstance(m, mavlink2.MAVLink_unknown):
-                st.unknown_msgid += 1
-                continue
-            hdr = m._header
-            if key is not None:
-                if not v2 or not (iflags & _IFLAG_SIGNED):
-                    st.unsigned_rejected += 1
-                    continue
-                digest = hashlib.sha256(key + pkt[:-6]).digest()[:6]
-                if not hmac.compare_digest(digest, pkt[-6:]):
-                    st.bad_signature += 1
-                    continue
-                link_id = pkt[-13]
-                ts = int.from_bytes(pkt[-12:-6], "little")
-                skey = (link_id, hdr.srcSystem, hdr.srcComponent)
-                last = self._streams.get(skey)
-                if last is None:
-                    local = max(self.mav.signing.timestamp, signing_timestamp_now())
-                    if ts + NEW_STREAM_MAX_AGE < local:
-                        st.replayed += 1
-                        continue
-                elif ts <= last:
-                    st.replayed += 1
-                    continue
-                self._streams[skey] = ts
-                if ts > self.mav.signing.timestamp:
-                    self.mav.signing.timestamp = ts  # spec: local ts follows accepted ones
-                m._signed = True
-                m._link_id = link_id
-            # sequence accounting per sender
-            sk = (hdr.srcSystem, hdr.srcComponent)
-            seq = hdr.seq
-            last_seq = self._last_seq.get(sk)
-            if last_seq is None:
-                self._last_seq[sk] = seq
-            else:
-                gap = (seq - last_seq - 1) & 0xFF
-                if gap == 0:
-                    self._last_seq[sk] = seq
-                    if sk in self._missing:
-                        self._prune_missing(sk, seq)
-                elif gap < 128:  # forward jump: gap packets missing (for now)
-                    st.lost_by_sequence += gap
-                    self._last_seq[sk] = seq
-                    miss = self._missing.setdefault(sk, set())
-                    miss.update((last_seq + k) & 0xFF for k in range(1, gap + 1))
-                    self._prune_missing(sk, seq)
-                else:  # at or behind the last seq: a late (reordered) one or a duplicate
-                    miss = self._missing.get(sk)
-                    if miss is not None and seq in miss:
-                        miss.discard(seq)
-                        st.lost_by_sequence -= 1
-                    else:
-                        st.duplicates += 1
-                        run = self._behind_run.get(sk, 0) + 1
-                        if run >= RESYNC_AFTER:
-                            # the sender restarted or jumped >= 128: not duplicates after all
-                            st.duplicates -= run
-                            self._last_seq[sk] = seq
-                            self._missing.pop(sk, None)
-                            run = 0
-                        self._behind_run[sk] = run
-                        st.rx_packets += 1
-                        out.append(m)
-                        continue
-                if self._behind_run.get(sk):
-                    self._behind_run[sk] = 0
-            st.rx_packets += 1
-            out.append(m)
-        return out
-
-    def _prune_missing(self, sk: tuple[int, int], seq: int) -> None:
-        """Forget gap seqs of sender sk that are 128 or more behind seq (lost for good)."""
-        miss = self._missing[sk]
-        for k in [k for k in miss if (seq - k) & 0xFF >= 128 or k == seq]:
-            miss.discard(k)
-        if not miss:
-            del self._missing[sk]
-
-    def _resync(self, data: bytes, start: int) -> int:
-        """Index of the next packet marker at or after start (len(data) if none)."""
-        n = len(data)
-        best = n
-        for mk in _MARKERS:
-            j = data.find(mk, start)
-            if 0 <= j < best:
-                best = j
-        return best
-
-
-class Heartbeat:
-    """HEARTBEAT at a fixed wall-clock period, plus peer-silence tracking.
-
-    ``now`` arguments are ``time.monotonic()`` seconds. :meth:`poll` returns
-    ``[HEARTBEAT]`` when due (bundle it into the step's datagram) or ``[]``.
-    :meth:`peer_silent_for` is the time since the link last accepted a packet (or since
-    construction if nothing was ever accepted, or if there is no link).
-    """
-
-    def __init__(
-        self,
-        link: Link | None = None,
-        *,
-        mav_type: int = mavlink2.MAV_TYPE_SUBMARINE,
-        autopilot: int = mavlink2.MAV_AUTOPILOT_GENERIC,
-        base_mode: int = 0,
-        custom_mode: int = 0,
-        system_status: int = mavlink2.MAV_STATE_ACTIVE,
-        period_s: float = 1.0,
-        now: float | None = None,
-    ) -> None:
-        self.link = link
-        self.period_s = period_s
-        self.mav_type = mav_type
-        self.autopilot = autopilot
-        self.base_mode = base_mode
-        self.custom_mode = custom_mode
-        self.system_status = system_status
-        t0 = time.monotonic() if now is None else now
-        self._next = t0  # first one is due immediately
-        self._created = t0
-
-    def message(self) -> mavlink2.MAVLink_heartbeat_message:
-        """A HEARTBEAT with the current type/mode/status fields."""
-        return mavlink2.MAVLink_heartbeat_message(
-            self.mav_type, self.autopilot, self.base_mode, self.custom_mode,
-            self.system_status, 3,
-        )
-
-    def due(self, now: float) -> bool:
-        """True if a HEARTBEAT should go out at now (s, monotonic)."""
-        return now >= self._next
-
-    def poll(self, now: float) -> list[MAVLinkMessage]:
-        """[HEARTBEAT] if due at now (and schedule the next), else []."""
-        if now < self._next:
-            return []
-        # catch up without bursts after a stall
-        self._next = max(self._next + self.period_s, now + 0.5 * self.period_s)
-        return [self.message()]
-
-    def peer_silent_for(self, now: float) -> float:
-        """Seconds since the last accepted packet from the peer (or since start)."""
-        last = self.link.last_accepted_monotonic if self.link is not None else None
-        return now - (self._created if last is None else last)
-
+        return self._check.parse(data)

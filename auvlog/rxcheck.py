@@ -1,0 +1,304 @@
+"""What a received datagram's packets must pass before a :class:`~auvlog.link.Link`
+delivers them: framing, CRC and message id, signature and replay, sequence accounting.
+
+:class:`RxChecker` holds the per-sender state of one link's receive side and counts every
+rejection in the link's :class:`LinkStats`. :meth:`RxChecker.parse` runs once per
+datagram, each stage over all of the datagram's packets (the stages share no state, so
+this is the same as running each packet through all stages in turn), because it is the
+hot path of a 10k steps/s lockstep loop.
+
+Signing (MAVLink 2 message signing, https://mavlink.io/en/guide/message_signing.html) is
+checked here, not by pymavlink: the receive-side ``MAVLink`` object has no key, and
+:class:`RxChecker` verifies the SHA-256 signature and the per-stream timestamp itself, so
+that (a) unsigned, badly signed and replayed packets are told apart in the counters and
+(b) a forged packet cannot advance a stream's timestamp (pymavlink's ``check_signature``
+stores the timestamp before it compares the signature). See docs/link.md.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+import time
+from dataclasses import asdict, dataclass
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+from auvlog.codec import decode
+
+__all__ = [
+    "NEW_STREAM_MAX_AGE",
+    "RESYNC_AFTER",
+    "SIGNING_EPOCH_UNIX_S",
+    "LinkStats",
+    "RxChecker",
+    "signing_timestamp_now",
+]
+
+#: The signing timestamp epoch, 2015-01-01T00:00:00Z, in Unix seconds.
+SIGNING_EPOCH_UNIX_S = 1420070400
+#: A new signed stream is refused if its timestamp is more than this far behind the local
+#: signing timestamp (10 µs units: 6,000,000 = one minute; the spec's and pymavlink's value).
+NEW_STREAM_MAX_AGE = 6_000_000
+#: After this many consecutive packets at/behind a sender's last sequence number that fill
+#: no gap, the sender is taken to have restarted (or jumped >= 128) and is re-synchronised;
+#: those packets are then not counted as duplicates.
+RESYNC_AFTER = 8
+
+_MARKER_V1 = mavlink2.PROTOCOL_MARKER_V1  # 0xFE
+_MARKER_V2 = mavlink2.PROTOCOL_MARKER_V2  # 0xFD
+_IFLAG_SIGNED = mavlink2.MAVLINK_IFLAG_SIGNED
+_SIG_LEN = mavlink2.MAVLINK_SIGNATURE_BLOCK_LEN  # 13
+_V2_OVERHEAD = mavlink2.HEADER_LEN_V2 + 2  # header + CRC = 12
+_V1_OVERHEAD = mavlink2.HEADER_LEN_V1 + 2  # 8
+_MARKERS = (bytes([_MARKER_V2]), bytes([_MARKER_V1]))
+
+
+def signing_timestamp_now() -> int:
+    """The current wall time as a MAVLink signing timestamp (10 µs units since 2015-01-01)."""
+    return (time.time_ns() // 10_000) - SIGNING_EPOCH_UNIX_S * 100_000
+
+
+@dataclass
+class LinkStats:
+    """Counters of one :class:`~auvlog.link.Link` (all counts; bytes are UDP payload bytes).
+
+    Every received datagram counts in ``rx_datagrams``/``rx_bytes``. An ``oversize``
+    datagram is dropped whole. Otherwise each packet in it is either accepted
+    (``rx_packets``) or counted once in exactly one of ``bad_crc``, ``bad_signature``,
+    ``unsigned_rejected``, ``replayed``, ``unknown_msgid``; bytes that do not frame as a
+    packet (a run of garbage, a truncated packet, bad header flags) count one
+    ``parse_errors`` per run. ``lost_by_sequence`` is inferred from gaps in the 8-bit
+    sequence number per (sysid, compid) sender, modulo 256: a forward jump of the sequence
+    by g + 1 counts g lost, a late (reordered) packet that fills such a gap within 128
+    sequence numbers takes its loss back, and an accepted packet at or behind the last
+    sequence number that fills no gap counts in ``duplicates`` (until RESYNC_AFTER such
+    packets in a row re-synchronise the sender: a restart). ``rejected_values`` is
+    for the caller (domain checks), ``resent`` for protocol retransmissions (mission
+    upload retries) through this link.
+    """
+
+    tx_packets: int = 0
+    rx_packets: int = 0
+    tx_bytes: int = 0
+    rx_bytes: int = 0
+    tx_datagrams: int = 0
+    rx_datagrams: int = 0
+    bad_crc: int = 0
+    bad_signature: int = 0
+    unsigned_rejected: int = 0
+    replayed: int = 0
+    lost_by_sequence: int = 0
+    unknown_msgid: int = 0
+    parse_errors: int = 0
+    oversize: int = 0
+    rejected_values: int = 0
+    resent: int = 0
+    duplicates: int = 0
+
+    def as_dict(self) -> dict[str, int]:
+        """All counters as a plain dict (field name -> count)."""
+        return asdict(self)
+
+
+class RxChecker:
+    """The receive-side checks of one link and the per-sender state they keep.
+
+    signing_key: 32-byte secret, or None to accept unsigned packets. mav: the link's
+    sending ``MAVLink`` object; its ``signing.timestamp`` is the local signing time that
+    a new stream is compared with, and it follows the timestamps of accepted packets
+    (spec). stats: the link's counters.
+    """
+
+    def __init__(
+        self, signing_key: bytes | None, mav: mavlink2.MAVLink, stats: LinkStats
+    ) -> None:
+        self.stats = stats
+        self._key = signing_key
+        self._mav = mav
+        # A key-less decoder: decode() is stateless without a key, so the signature and
+        # replay checks can be ours (see the module docstring).
+        self._rx = mavlink2.MAVLink(None)
+        self._streams: dict[tuple[int, int, int], int] = {}  # (link_id, sys, comp) -> ts
+        self._last_seq: dict[tuple[int, int], int] = {}  # (sys, comp) -> seq
+        self._missing: dict[tuple[int, int], set[int]] = {}  # seqs in gaps, < 128 old
+        self._behind_run: dict[tuple[int, int], int] = {}  # consecutive "duplicates"
+
+    def parse(self, data: bytes) -> list[mavlink2.MAVLink_message]:
+        """Split a datagram into packets, check and decode them; count every rejection."""
+        st = self.stats
+        rx = self._rx
+        pkts: list[bytes] = []
+        msgs: list[mavlink2.MAVLink_message] = []
+        for pkt in self._frames(data):
+            try:
+                m = decode(pkt, rx)
+            except mavlink2.MAVError as e:
+                if "CRC" in e.message:
+                    st.bad_crc += 1
+                else:
+                    st.parse_errors += 1
+                continue
+            except Exception:  # pymavlink internals on hostile input: never propagate
+                st.parse_errors += 1
+                continue
+            if isinstance(m, mavlink2.MAVLink_unknown):
+                st.unknown_msgid += 1
+                continue
+            pkts.append(pkt)
+            msgs.append(m)
+        if self._key is not None:
+            msgs = self._check_signatures(pkts, msgs)
+        if msgs:
+            self._count_sequence(msgs)
+        return msgs
+
+    def _frames(self, data: bytes) -> list[bytes]:
+        """The byte strings of data that frame as packets (marker, length, header flags);
+        one ``parse_errors`` per run of bytes that does not, which is skipped."""
+        st = self.stats
+        out: list[bytes] = []
+        n = len(data)
+        i = 0
+        while i < n:
+            b = data[i]
+            if b == _MARKER_V2:
+                if n - i < 3:
+                    st.parse_errors += 1
+                    break
+                iflags = data[i + 2]
+                if iflags & ~_IFLAG_SIGNED:
+                    # unknown incompat flag: not a packet we may parse; resync after marker
+                    st.parse_errors += 1
+                    i = _resync(data, i + 1)
+                    continue
+                plen = data[i + 1] + _V2_OVERHEAD + (_SIG_LEN if iflags & _IFLAG_SIGNED else 0)
+            elif b == _MARKER_V1:
+                if n - i < 2:
+                    st.parse_errors += 1
+                    break
+                plen = data[i + 1] + _V1_OVERHEAD
+            else:
+                st.parse_errors += 1
+                i = _resync(data, i)
+                continue
+            if i + plen > n:
+                st.parse_errors += 1  # truncated packet
+                break
+            out.append(data[i : i + plen])
+            i += plen
+        return out
+
+    def _check_signatures(
+        self, pkts: list[bytes], msgs: list[mavlink2.MAVLink_message]
+    ) -> list[mavlink2.MAVLink_message]:
+        """The msgs (decoded from pkts) that are signed with our key and fresh."""
+        st = self.stats
+        key = self._key
+        assert key is not None
+        streams = self._streams
+        signing = self._mav.signing
+        out: list[mavlink2.MAVLink_message] = []
+        for pkt, m in zip(pkts, msgs, strict=True):
+            # MAVLink 1 has no signature: only a MAVLink 2 packet with the flag may pass
+            if pkt[0] != _MARKER_V2 or not (pkt[2] & _IFLAG_SIGNED):
+                st.unsigned_rejected += 1
+                continue
+            digest = hashlib.sha256(key + pkt[:-6]).digest()[:6]
+            if not hmac.compare_digest(digest, pkt[-6:]):
+                st.bad_signature += 1
+                continue
+            hdr = m._header
+            link_id = pkt[-13]
+            ts = int.from_bytes(pkt[-12:-6], "little")
+            skey = (link_id, hdr.srcSystem, hdr.srcComponent)
+            last = streams.get(skey)
+            if last is None:
+                local = max(signing.timestamp, signing_timestamp_now())
+                if ts + NEW_STREAM_MAX_AGE < local:
+                    st.replayed += 1
+                    continue
+            elif ts <= last:
+                st.replayed += 1
+                continue
+            # only now, after the signature matched: a forged packet cannot move it
+            streams[skey] = ts
+            if ts > signing.timestamp:
+                signing.timestamp = ts  # spec: local ts follows accepted ones
+            m._signed = True
+            m._link_id = link_id
+            out.append(m)
+        return out
+
+    def _count_sequence(self, msgs: list[mavlink2.MAVLink_message]) -> None:
+        """Loss and duplicate accounting of accepted msgs by sender sequence number."""
+        last_seqs = self._last_seq
+        behind_run = self._behind_run
+        for m in msgs:
+            hdr = m._header
+            sk = (hdr.srcSystem, hdr.srcComponent)
+            seq = hdr.seq
+            last_seq = last_seqs.get(sk)
+            if last_seq is None:
+                last_seqs[sk] = seq
+            else:
+                gap = (seq - last_seq - 1) & 0xFF
+                if gap == 0:  # the common case: in order, nothing lost
+                    last_seqs[sk] = seq
+                    if sk in self._missing:
+                        self._prune_missing(sk, seq)
+                elif gap < 128:
+                    self._jumped(sk, last_seq, seq, gap)
+                elif self._behind(sk, seq):
+                    continue  # a duplicate: the run of them goes on
+            if behind_run.get(sk):
+                behind_run[sk] = 0
+        self.stats.rx_packets += len(msgs)
+
+    def _jumped(self, sk: tuple[int, int], last_seq: int, seq: int, gap: int) -> None:
+        """Sender sk jumped forward from last_seq to seq: the gap packets are missing (for
+        now: a late one takes its loss back)."""
+        self.stats.lost_by_sequence += gap
+        self._last_seq[sk] = seq
+        miss = self._missing.setdefault(sk, set())
+        miss.update((last_seq + k) & 0xFF for k in range(1, gap + 1))
+        self._prune_missing(sk, seq)
+
+    def _behind(self, sk: tuple[int, int], seq: int) -> bool:
+        """Sender sk sent seq at or behind its last one: True if that is a duplicate, False
+        if it is a late (reordered) packet that fills a gap."""
+        st = self.stats
+        miss = self._missing.get(sk)
+        if miss is not None and seq in miss:
+            miss.discard(seq)
+            st.lost_by_sequence -= 1
+            return False
+        st.duplicates += 1
+        run = self._behind_run.get(sk, 0) + 1
+        if run >= RESYNC_AFTER:
+            # the sender restarted or jumped >= 128: not duplicates after all
+            st.duplicates -= run
+            self._last_seq[sk] = seq
+            self._missing.pop(sk, None)
+            run = 0
+        self._behind_run[sk] = run
+        return True
+
+    def _prune_missing(self, sk: tuple[int, int], seq: int) -> None:
+        """Forget gap seqs of sender sk that are 128 or more behind seq (lost for good)."""
+        miss = self._missing[sk]
+        for k in [k for k in miss if (seq - k) & 0xFF >= 128 or k == seq]:
+            miss.discard(k)
+        if not miss:
+            del self._missing[sk]
+
+
+def _resync(data: bytes, start: int) -> int:
+    """Index of the next packet marker at or after start (len(data) if none)."""
+    n = len(data)
+    best = n
+    for mk in _MARKERS:
+        j = data.find(mk, start)
+        if 0 <= j < best:
+            best = j
+    return best
