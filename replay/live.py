@@ -27,6 +27,7 @@ from typing import Any
 import rerun as rr
 
 from auvlog.mcaplog import RUN_FILES, McapTail
+from auvlog.record import read_record
 from replay.blueprint import build_blueprint
 from replay.rerun_export import ReplayRun, _RunBuilder, run_labels
 from replay.sinks import new_recording, open_sinks, send_header
@@ -110,8 +111,8 @@ def follow(run_dir: str | os.PathLike[str], *, connect: str | None = None,
             why = run_over(manifest) or ("stop requested" if stop() else "")
             final = bool(why)
             if poller is None and manifest is not None:
-                poller = _Poller(rec, ReplayRun(run, label, None, manifest, live=True), res,
-                                 t_start)
+                poller = _Poller(rec, ReplayRun(run, label, None, read_record(run), manifest,
+                                                live=True), res, t_start)
             if poller is not None:
                 rows = poller.poll(tails, final)
                 if on_poll is not None:

@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 import rerun as rr
 
+from auvlog.channels import wrap_angles
 from replay.batches import RGB, BatchWriter, Topics, _cat, _Pending, _rows, _shade, _t, _wall
 from replay.blueprint import MapBounds, RunPanels
 from replay.map_panel import MapPanel
@@ -24,11 +25,6 @@ __all__ = ["LOG_LEVELS", "_RunBuilder"]
 
 # foxglove.Log.Level -> Rerun TextLogLevel.
 LOG_LEVELS = {0: "INFO", 1: "DEBUG", 2: "INFO", 3: "WARN", 4: "ERROR", 5: "CRITICAL"}
-
-
-def _wrap(a: np.ndarray) -> np.ndarray:
-    """Wrap angles (rad) to [-pi, pi)."""
-    return (a + np.pi) % (2 * np.pi) - np.pi
 
 
 class HeadingPanel:
@@ -77,7 +73,7 @@ class HeadingPanel:
             return
         if len(self._ref_u):
             near = np.interp(tc, self._ref_t, self._ref_u)
-            ref = near + _wrap(ref - near)
+            ref = near + wrap_angles(ref - near)
             # Later commands come after tc[-1]: keep the state from just before it on.
             k = max(int(np.searchsorted(self._ref_t, tc[-1], side="right")) - 1, 0)
             self._ref_t, self._ref_u = self._ref_t[k:], self._ref_u[k:]
@@ -263,7 +259,7 @@ class LinkPanel:
             self._have_loop_latency = True
             self.out.series("latency", "loop_ms", "loop latency (plant)", (140, 86, 75), _t(lat),
                             lat["latency_s"].to_numpy() * 1e3, _wall(lat))
-        if self.out.run.live and self.out.run.manifest.get("mode") == "realtime":
+        if self.out.run.live and self.out.run.record.mode == "realtime":
             self._have_loop_latency = True  # /plant/latency comes with every realtime step
         for side, rgb in (("plant", (255, 127, 14)), ("controller", (31, 119, 255))):
             ls = _rows(topics, f"/{side}/link")

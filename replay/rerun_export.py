@@ -25,7 +25,6 @@ Map frame and angle units: see :mod:`replay.map_panel` and :mod:`replay.panels`.
 from __future__ import annotations
 
 import os
-import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -34,6 +33,7 @@ from typing import TextIO
 
 import rerun as rr
 
+from auvlog.progress import Progress
 from replay.batches import (  # noqa: F401  (re-exported)
     RGB,
     SIM_TIME,
@@ -50,7 +50,7 @@ from replay.batches import (  # noqa: F401  (re-exported)
 )
 from replay.blueprint import RunPanels, build_blueprint
 from replay.map_panel import HEADING_TRAJ_COLOR, MODE_COLORS  # noqa: F401  (re-exported)
-from replay.panels import LOG_LEVELS, _RunBuilder, _wrap  # noqa: F401  (re-exported)
+from replay.panels import LOG_LEVELS, _RunBuilder  # noqa: F401  (re-exported)
 from replay.runs import (  # noqa: F401  (re-exported)
     ReplayRun,
     _manifest,
@@ -105,16 +105,6 @@ class ReplayResult:
     seconds: float = 0.0
 
 
-class _Progress:
-    def __init__(self, enabled: bool, out: TextIO | None = None) -> None:
-        self.enabled, self.out, self.t0 = enabled, out or sys.stderr, time.perf_counter()
-
-    def __call__(self, msg: str) -> None:
-        if self.enabled:
-            self.out.write(f"replay [{time.perf_counter() - self.t0:6.1f} s] {msg}\n")
-            self.out.flush()
-
-
 def default_rrd_path(run_dirs: Sequence[str | os.PathLike[str]]) -> Path:
     """RUN/replay.rrd for one run; FIRST_RUN/replay-compare.rrd for several."""
     first = Path(run_dirs[0])
@@ -165,7 +155,8 @@ def replay(run_dirs: Sequence[str | os.PathLike[str]], *, rrd: str | os.PathLike
         raise ValueError("no run folders given")
     t_start = time.perf_counter()
     size = sum(check_run_folder(p) for p in run_dirs)
-    prog = _Progress(size >= LONG_REPLAY_BYTES if progress is None else progress, progress_out)
+    prog = Progress(size >= LONG_REPLAY_BYTES if progress is None else progress,
+                    out=progress_out, stamp="replay").line
     runs = load_runs(run_dirs, prog)
     labels = [r.label for r in runs]
     if on_loaded is not None:

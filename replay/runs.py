@@ -1,7 +1,9 @@
 """Run folders read for replay: :class:`ReplayRun`, loading, labels and the cheap checks.
 
 A run folder holds ``plant.mcap`` and ``controller.mcap`` (read with
-:func:`auvlog.mcaplog.read_run`) and usually ``manifest.json``. Labels name each run's
+:func:`auvlog.mcaplog.read_run`), its run record (``run.json``, read with
+:func:`auvlog.record.read_record`: how the run was set up) and ``manifest.json`` (what
+happened: epoch, ports, exit statuses). Labels name each run's
 entity subtree (``/runs/<label>/``), so they are made entity-path safe and unique here.
 """
 
@@ -20,13 +22,14 @@ import numpy as np
 import pandas as pd
 
 from auvlog.mcaplog import McapReadWarning, RunData, read_run
+from auvlog.record import RunRecord, read_record
 
 __all__ = ["ReplayRun", "check_run_folder", "load_run", "load_runs", "run_labels"]
 
 
 @dataclass
 class ReplayRun:
-    """One run folder read for replay: both MCAP files plus what the manifest says.
+    """One run folder read for replay: both MCAP files, the run record and the manifest.
 
     ``data`` is None for a run followed live (:mod:`replay.live`): its rows come poll by
     poll, and ``notes`` holds the follower's warnings."""
@@ -34,15 +37,10 @@ class ReplayRun:
     path: Path
     label: str
     data: RunData | None
+    record: RunRecord
     manifest: dict[str, Any]
     live: bool = False
     notes: list[str] = field(default_factory=list)
-
-    @property
-    def scenario(self) -> dict[str, Any]:
-        """The resolved scenario content stored in the manifest ({} when unknown)."""
-        sc = self.manifest.get("scenario")
-        return sc if isinstance(sc, dict) else {}
 
     @property
     def warnings(self) -> list[str]:
@@ -56,16 +54,11 @@ class ReplayRun:
 
     def waypoints(self, mission: pd.DataFrame | None = None) -> np.ndarray | None:
         """Mission waypoints as an (N, 3) array [x_m north, y_m east, watch_radius_m]: from
-        the manifest's scenario, else the last ``/controller/mission`` message (of
-        ``mission`` when given, else of the run's data)."""
-        wps = self.scenario.get("mission", {}).get("waypoints") if self.scenario else None
+        the run record, else the last ``/controller/mission`` message (of ``mission`` when
+        given, else of the run's data)."""
+        wps = self.record.task.waypoints
         if wps:
-            try:
-                arr = np.asarray(wps, dtype=np.float64).reshape(-1, 3)
-                if len(arr):
-                    return arr
-            except (TypeError, ValueError):
-                pass
+            return np.array([[w.x_m, w.y_m, w.watch_radius_m] for w in wps], dtype=np.float64)
         if mission is None or not len(mission):
             mission = self.topic("/controller/mission")
         if mission is not None:
@@ -79,29 +72,12 @@ class ReplayRun:
         return None
 
     def rudder_limit_rad(self) -> float | None:
-        """The actuator's rudder limit (rad), None without saturation or when unknown."""
-        if not self.scenario:
-            return None
-        act = self.scenario.get("actuator", {}) or {}
-        if not act.get("saturation", True):
-            return None
-        if "rudder_limit_deg" in act:
-            try:
-                return math.radians(float(act["rudder_limit_deg"]))
-            except (TypeError, ValueError):
-                return None
-        from sim.model import DEFAULT_RUDDER_LIMIT_RAD
-
-        return DEFAULT_RUDDER_LIMIT_RAD
+        """The actuator's rudder limit (rad), None when the run has none."""
+        return self.record.actuator.limit_rad
 
     def current_ne_mps(self) -> tuple[float, float] | None:
-        """The ocean current (north, east) in m/s from the scenario, None when absent/zero."""
-        env = self.scenario.get("environment", {}) or {}
-        try:
-            cn = float(env.get("current_north_mps", 0.0))
-            ce = float(env.get("current_east_mps", 0.0))
-        except (TypeError, ValueError):
-            return None
+        """The ocean current (north, east) in m/s, None when there is none."""
+        cn, ce = self.record.plant.current_ne_mps
         return (cn, ce) if math.hypot(cn, ce) > 0 else None
 
 
@@ -153,7 +129,8 @@ def load_run(run_dir: str | os.PathLike[str], label: str | None = None) -> Repla
     """Read a run folder for replay.
 
     Raises what :func:`auvlog.mcaplog.read_run` raises: ``RunFileMissingError`` (missing
-    folder or file), ``McapFormatError`` (empty or not MCAP). A truncated file is read up to
+    folder or file), ``McapFormatError`` (empty or not MCAP); ``RecordError`` for a run
+    record of another version or shape. A truncated file is read up to
     the break; the notes are in :attr:`ReplayRun.warnings` (the ``McapReadWarning``\\ s are
     not re-issued).
     """
@@ -161,7 +138,8 @@ def load_run(run_dir: str | os.PathLike[str], label: str | None = None) -> Repla
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", McapReadWarning)
         data = read_run(path)
-    return ReplayRun(path, label or _safe_part(path.resolve().name), data, _manifest(path, data))
+    return ReplayRun(path, label or _safe_part(path.resolve().name), data, read_record(path),
+                     _manifest(path, data))
 
 
 def check_run_folder(run_dir: str | os.PathLike[str]) -> int:
@@ -201,7 +179,7 @@ def load_runs(run_dirs: Sequence[str | os.PathLike[str]],
             prog(f"reading run {k}/{len(run_dirs)}: {p}")
         runs.append(load_run(p))
     labels = run_labels([r.path for r in runs],
-                        [r.manifest.get("scenario_name") for r in runs])
+                        [r.record.name for r in runs])
     for r, lab in zip(runs, labels, strict=True):
         r.label = lab
     return runs

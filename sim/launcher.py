@@ -20,6 +20,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from auvlog import exitcodes
+from auvlog.progress import Progress
 from auvlog.record import RunRecord, write_record
 from auvlog.runfolder import (
     MANIFEST,
@@ -85,33 +86,27 @@ class Side:
             return self.proc.wait()
 
 
-class Progress:
-    """Progress of the plant: a live line on a terminal, occasional lines otherwise."""
+class PlantProgress:
+    """The plant's progress lines (``progress T TOTAL RATE``, ``done ...``) shown through the
+    one progress display of the tools (``auvlog.progress``)."""
 
     def __init__(self, enabled: bool) -> None:
-        self.enabled = enabled
-        self.tty = sys.stderr.isatty()
-        self._last_pct = -10.0
+        self.display = Progress(enabled, every_pct=10.0)
         self.done: list[str] = []
         """The plant's last line: status, t_sim_s, steps, steps/s."""
 
     def __call__(self, line: str) -> None:
         if line.startswith("done "):
             self.done = line.split()[1:]
-        if not self.enabled or not line.startswith("progress "):
+        if not line.startswith("progress "):
             return
         t, total, rate = (float(x) for x in line.split()[1:4])
-        pct = 100.0 * t / total if total else 0.0
-        msg = f"sim {t:8.2f} / {total:.2f} s  ({pct:5.1f} %)  {rate:7.0f} steps/s"
-        if self.tty:
-            print("\r" + msg, end="", file=sys.stderr, flush=True)
-        elif pct - self._last_pct >= 10.0:
-            self._last_pct = pct
-            print(msg, file=sys.stderr, flush=True)
+        frac = t / total if total else 0.0
+        self.display.update(f"sim {t:8.2f} / {total:.2f} s  ({100 * frac:5.1f} %)  "
+                            f"{rate:7.0f} steps/s", frac)
 
     def end(self) -> None:
-        if self.enabled and self.tty:
-            print(file=sys.stderr)
+        self.display.end()
 
 
 def start_follower(run_dir: Path, rerun: str) -> subprocess.Popen:
@@ -232,7 +227,7 @@ def run_sil(rec: RunRecord, *, out: Path | None = None, runs_base: Path = Path("
               "--spin-us", str(spin_us)]
     if not log:
         common.append("--no-log")
-    show = Progress(progress)
+    show = PlantProgress(progress)
     ctl = Side("controller", _cmd("controller", *common, *(extra_controller or [])))
     sides = [ctl]
     codes: dict[str, int | None] = {}

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from auvlog.campaign.spec import CampaignSpec, SpecError, merge
+from auvlog.record import RunRecord
 from replay.campaign_table import RUNS
 from sim.params import PERTURBABLE
 
@@ -85,16 +86,17 @@ def _draw_run(spec: CampaignSpec, case_idx: int, index: int
     return over, inputs
 
 
-def _scenario_inputs(sc: Any) -> dict[str, float]:
-    """The inputs a built scenario actually has (``in.*``, SI units but degrees)."""
-    out = {f"in.{k}": float(sc.perturbation.get(k, 1.0)) for k in PERTURBABLE}
-    out["in.heading_noise_deg"] = math.degrees(sc.noise.heading_rad)
-    out["in.yaw_rate_noise_deg_s"] = math.degrees(sc.noise.yaw_rate_radps)
-    out["in.position_noise_m"] = sc.noise.position_m
-    n, e = sc.current_ne_mps
+def _record_inputs(rec: RunRecord) -> dict[str, float]:
+    """The inputs a run record actually has (``in.*``, SI units but degrees)."""
+    p = rec.plant
+    out = {f"in.{k}": float(p.perturbation.get(k, 1.0)) for k in PERTURBABLE}
+    out["in.heading_noise_deg"] = math.degrees(p.noise.heading_rad)
+    out["in.yaw_rate_noise_deg_s"] = math.degrees(p.noise.yaw_rate_radps)
+    out["in.position_noise_m"] = p.noise.position_m
+    n, e = p.current_ne_mps
     out["in.current_north_mps"], out["in.current_east_mps"] = n, e
-    out["in.psi0_deg"] = math.degrees(sc.initial.psi)
-    out["in.x0_m"], out["in.y0_m"] = sc.initial.x, sc.initial.y
+    out["in.psi0_deg"] = math.degrees(p.initial.psi)
+    out["in.x0_m"], out["in.y0_m"] = p.initial.x, p.initial.y
     return out
 
 
@@ -102,7 +104,7 @@ def generate(spec: CampaignSpec, *, mode: str = "sil", out: Path | None = None,
              validate: bool = True) -> list[RunTask]:
     """Every run of the campaign, in order (case by case), each validated as a scenario
     (``SpecError`` naming the case and run when a draw makes a bad scenario)."""
-    from sim.scenario import ScenarioError, load_scenario
+    from auvlog.scenario import ScenarioError, load_scenario
 
     tasks = []
     for ci, case in enumerate(spec.cases):
@@ -113,10 +115,10 @@ def generate(spec: CampaignSpec, *, mode: str = "sil", out: Path | None = None,
             over = merge(case.overrides, draw)
             if validate:
                 try:
-                    sc = load_scenario(case.scenario, over)
+                    rec = load_scenario(case.scenario, over)
                 except ScenarioError as exc:
                     raise SpecError(f"{spec.source}: case[{ci}] run {i}: {exc}") from None
-                inputs = {**_scenario_inputs(sc), **inputs}
+                inputs = {**_record_inputs(rec), **inputs}
             run_dir = str(out / RUNS / run_id) if (out is not None and mode == "sil") else ""
             tasks.append(RunTask(run_id, case.name, i, case.scenario, over, case.limits,
                                  case.keep_by, inputs, mode, run_dir))

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from auvlog.tomltable import Table, is_number
+from sim.control import controller_types
 from sim.params import PERTURBABLE
 
 __all__ = ["FAULT_KEYS", "NONNEG_INPUTS", "PROBABILITY_KEYS", "SCALAR_INPUTS", "CampaignSpec",
@@ -280,7 +281,7 @@ def _parse_case(ct: Table, i: int, names: set[str], defaults: dict[str, Any], ru
         ct.fail_key("overrides", "must be a table of scenario data")
     over = merge(defaults, over)
     if ct.data.get("controller") is not None:
-        kind = ct.string("controller", choices=("smc", "observer_smc", "waypoint"))
+        kind = ct.string("controller", choices=tuple(controller_types()))
         over = merge(over, {"controller": {"type": kind}})
     cname = ct.string("name", f"case{i}")
     if cname in names or not cname or "/" in cname:
@@ -295,7 +296,7 @@ def _parse_case(ct: Table, i: int, names: set[str], defaults: dict[str, Any], ru
 
 
 def _validate_base(scen: str, over: dict[str, Any], t: Table) -> None:
-    from sim.scenario import ScenarioError, load_scenario
+    from auvlog.scenario import ScenarioError, load_scenario
 
     try:
         load_scenario(scen, over)
