@@ -44,8 +44,6 @@ print(n)
 CLI = """\
 import sys
 import auvlog.cli as cli
-if "auvlog.metrics_cmd" not in cli.COMMAND_MODULES:
-    cli.COMMAND_MODULES = (*cli.COMMAND_MODULES, "auvlog.metrics_cmd")
 sys.exit(cli.main(["metrics", sys.argv[1], "--format", "json"]))
 """
 

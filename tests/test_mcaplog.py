@@ -409,13 +409,6 @@ def test_read_run_merges_and_names_missing_files(tmp_path: Path) -> None:
 # inspect
 
 
-@pytest.fixture
-def cli_with_inspect(monkeypatch: pytest.MonkeyPatch) -> None:
-    if "auvlog.inspect_cmd" not in cli.COMMAND_MODULES:
-        monkeypatch.setattr(cli, "COMMAND_MODULES", (*cli.COMMAND_MODULES, "auvlog.inspect_cmd"))
-
-
-@pytest.mark.usefixtures("cli_with_inspect")
 def test_inspect_run_folder(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     with McapLog(tmp_path / "plant.mcap", EPOCH, {"auvlog.run": {"process": "plant"}}) as w:
         for k in range(101):
@@ -433,7 +426,6 @@ def test_inspect_run_folder(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
     assert "psi_ref_rad" not in out and "along_track_m: double" in out
 
 
-@pytest.mark.usefixtures("cli_with_inspect")
 def test_inspect_bad_file_one_line_exit_2(tmp_path: Path,
                                           capsys: pytest.CaptureFixture[str]) -> None:
     bad = tmp_path / "notes.txt"
@@ -447,7 +439,6 @@ def test_inspect_bad_file_one_line_exit_2(tmp_path: Path,
     assert "plant.mcap" in capsys.readouterr().err
 
 
-@pytest.mark.usefixtures("cli_with_inspect")
 def test_inspect_killed_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     p = tmp_path / "k.mcap"
     w = McapLog(p, EPOCH)

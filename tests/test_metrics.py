@@ -42,10 +42,7 @@ def sil(sil_run):
 
 
 @pytest.fixture
-def cli_main(monkeypatch):
-    monkeypatch.setattr(cli, "COMMAND_MODULES", (*cli.COMMAND_MODULES, "auvlog.metrics_cmd")
-                        if "auvlog.metrics_cmd" not in cli.COMMAND_MODULES
-                        else cli.COMMAND_MODULES)
+def cli_main():
     return cli.main
 
 

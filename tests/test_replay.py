@@ -22,18 +22,10 @@ from replay.blueprint import panel_keys
 RECT = "fig4-17-waypoints-rectangle"
 OBS = "fig4-12-observer-estimation-error"
 
-# Until the lead adds auvlog.replay_cmd to COMMAND_MODULES, add it for the subprocess.
-_MAIN = (
-    "import sys, auvlog.cli as c\n"
-    "m = 'auvlog.replay_cmd'\n"
-    "c.COMMAND_MODULES = c.COMMAND_MODULES if m in c.COMMAND_MODULES "
-    "else (*c.COMMAND_MODULES, m)\n"
-    "sys.exit(c.main(sys.argv[1:]))\n"
-)
 
 
 def auvlog_replay(*args: str | Path) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-c", _MAIN, "replay", *map(str, args)],
+    return subprocess.run([sys.executable, "-m", "auvlog.cli", "replay", *map(str, args)],
                           capture_output=True, text=True, timeout=180)
 
 

@@ -11,7 +11,7 @@ DEMO_SCENARIO = "fig4-17-waypoints-rectangle"
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from auvlog.commands import load
+    from auvlog.cli.scenarios import load
     from replay.metrics import compute, format_metrics
     from replay.report import write_report
     from replay.rerun_export import write_rrd

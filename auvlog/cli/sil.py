@@ -69,7 +69,7 @@ def cmd_controller(args: argparse.Namespace) -> int:
 
 
 def cmd_sil(args: argparse.Namespace) -> int:
-    from auvlog.commands import load
+    from auvlog.cli.scenarios import load
     from auvlog.faults import parse_cli
     from sim.launcher import run_sil
 

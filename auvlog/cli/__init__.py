@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 from auvlog import exitcodes
@@ -14,13 +15,13 @@ __all__ = ["CliError", "build_parser", "main"]
 # Each entry is a module exposing ``register(subparsers)``; the subcommand's handler is
 # imported only when that subcommand runs, so ``auvlog --help`` stays fast.
 COMMAND_MODULES: tuple[str, ...] = (
-    "auvlog.commands",
-    "auvlog.sil_cmd",
-    "auvlog.inspect_cmd",
-    "auvlog.metrics_cmd",
-    "auvlog.replay_cmd",
-    "auvlog.demo_cmd",
-    "auvlog.campaign_cmd",
+    "auvlog.cli.scenarios",
+    "auvlog.cli.sil",
+    "auvlog.cli.inspect",
+    "auvlog.cli.metrics",
+    "auvlog.cli.replay",
+    "auvlog.cli.demo",
+    "auvlog.cli.campaign",
 )
 
 
@@ -46,7 +47,8 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"auvlog {args.command}: interrupted", file=sys.stderr)
         return exitcodes.INTERRUPTED
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+    except BrokenPipeError:
+        # the reader went away (``auvlog scenarios | head``): not an error of ours; point
+        # stdout at /dev/null so the interpreter's final flush does not raise again
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return exitcodes.OK

@@ -132,15 +132,3 @@ def cmd_campaign_report(args: argparse.Namespace) -> int:
     return 0
 
 
-def main(argv: list[str] | None = None) -> int:
-    """``python -m auvlog.campaign_cmd ARGS``: the ``auvlog`` CLI with these commands
-    registered (until ``auvlog.cli.COMMAND_MODULES`` lists this module)."""
-    import auvlog.cli as cli
-
-    if "auvlog.campaign_cmd" not in cli.COMMAND_MODULES:
-        cli.COMMAND_MODULES = (*cli.COMMAND_MODULES, "auvlog.campaign_cmd")
-    return cli.main(argv)
-
-
-if __name__ == "__main__":
-    sys.exit(main())
