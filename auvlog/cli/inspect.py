@@ -13,6 +13,8 @@ import math
 from pathlib import Path
 from typing import Any, TextIO
 
+from auvlog.record import RECORD_METADATA
+
 
 def register(subparsers: Any) -> None:
     """Add the ``inspect`` subcommand to the ``auvlog`` CLI's subparsers."""
@@ -87,8 +89,42 @@ def print_summary(summary: Any, out: TextIO, fields: bool = False) -> None:
     if s.metadata:
         out.write("  metadata:\n")
         for name, meta in s.metadata:
+            if name == RECORD_METADATA:  # the whole record: summarised by record_lines
+                out.write(f"    {name}: schema_version={meta.get('schema_version')} "
+                          f"({len(meta.get('json', ''))} bytes of JSON)\n")
+                continue
             items = ", ".join(f"{k}={v}" for k, v in meta.items())
             out.write(f"    {name}: {items}\n")
+
+
+def record_lines(rec: Any) -> list[str]:
+    """What a run was set up to do, from its run record (degrees only for display)."""
+    act = rec.actuator
+    limit = "none" if act.limit_rad is None else f"{math.degrees(act.limit_rad):.1f} deg"
+    rate = "none" if act.rate_radps is None else f"{math.degrees(act.rate_radps):.1f} deg/s"
+    spread = max(abs(f - 1.0) for f in rec.plant.perturbation.values())
+    task = (f"{len(rec.task.waypoints)} waypoints" if rec.task.waypoints
+            else "heading reference")
+    return [
+        f"run record (schema {rec.schema_version}): scenario {rec.name}, controller "
+        f"{rec.controller.type} (sensors {rec.controller.sensors}), {task}",
+        f"  dt {rec.dt_s:g} s, duration {rec.duration_s:g} s, {rec.mode}"
+        + (f" x{rec.speed:g}" if rec.mode == "realtime" else "")
+        + f"; rudder limit {limit}, rate {rate}; current {rec.plant.current_ne_mps} m/s; "
+        f"perturbation up to {100 * spread:.1f} %",
+    ]
+
+
+def _record_of(path: Path) -> list[str]:
+    """The record summary of a run folder or of one file's metadata copy (none: [])."""
+    from auvlog.cli import CliError
+    from auvlog.record import RecordError, read_record, record_from_mcap
+
+    try:
+        rec = read_record(path) if path.is_dir() else record_from_mcap(path)
+    except RecordError as exc:
+        raise CliError(str(exc)) from None
+    return record_lines(rec) if rec is not None else []
 
 
 def inspect_paths(path: str | Path) -> list[Path]:
@@ -124,6 +160,8 @@ def run(args: argparse.Namespace) -> int:
         except OSError as exc:
             raise CliError(f"{f}: {exc.strerror or exc}") from None
     out = sys.stdout
+    for line in _record_of(Path(args.path)):
+        out.write(line + "\n")
     for i, summary in enumerate(summaries):
         if i:
             out.write("\n")
