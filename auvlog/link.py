@@ -18,7 +18,6 @@ must pass (framing, CRC, signature, replay) and the sequence accounting are in
 from __future__ import annotations
 
 import contextlib
-import ipaddress
 import math
 import os
 import socket
@@ -29,6 +28,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from auvlog.addresses import LOOPBACK, is_loopback
 from auvlog.codec import pack
 from auvlog.faults import FaultSpec
 from auvlog.heartbeat import Heartbeat
@@ -113,13 +113,6 @@ def finite_fields(msg: MAVLinkMessage) -> bool:
     return True
 
 
-def _is_loopback(host: str) -> bool:
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return host == "localhost"
-
-
 class Link:
     """One UDP socket carrying MAVLink 2, one datagram per :meth:`send`.
 
@@ -137,7 +130,7 @@ class Link:
 
     def __init__(
         self,
-        host: str = "127.0.0.1",
+        host: str = LOOPBACK,
         port: int = 0,
         *,
         peer: tuple[str, int] | None = None,
@@ -201,7 +194,7 @@ class Link:
         self._sock.settimeout(None)
         self._buf = bytearray(65536)  # larger than any UDP payload: never truncates
         self._view = memoryview(self._buf)
-        if signing_key is None and not _is_loopback(self.address[0]):
+        if signing_key is None and not is_loopback(self.address[0]):
             warnings.warn(
                 f"auvlog.link: bound {self.address[0]}:{self.address[1]} (not loopback) with "
                 "signing off: anyone on the network can command this process",

@@ -20,6 +20,7 @@ from typing import Any
 from foxglove_schemas_protobuf.Log_pb2 import Log
 
 from auvlog import exitcodes
+from auvlog.addresses import LOOPBACK
 from auvlog.faults import FaultSpec
 from auvlog.link import Heartbeat, Link, LinkStats
 from auvlog.mcaplog import McapLog
@@ -70,7 +71,7 @@ class Node:
         record: RunRecord,
         *,
         port: int = 0,
-        host: str = "127.0.0.1",
+        host: str = LOOPBACK,
         peer: tuple[str, int] | None,
         key: bytes | None,
         system_id: int,
@@ -219,12 +220,3 @@ class Node:
             })
             self.log.close()
         self.link.close()
-
-
-def parse_hostport(text: str) -> tuple[str, int]:
-    """``"127.0.0.1:14550"`` or ``"udp:127.0.0.1:14550"`` -> (host, port)."""
-    t = text.removeprefix("udp:").removeprefix("udpout:")
-    host, _, port = t.rpartition(":")
-    if not host or not port.isdigit() or not 0 < int(port) < 65536:
-        raise ValueError(f"expected HOST:PORT, got {text!r}")
-    return host, int(port)

@@ -33,6 +33,7 @@ from typing import TextIO
 
 import rerun as rr
 
+from auvlog.addresses import LOOPBACK
 from auvlog.progress import Progress
 from replay.batches import (  # noqa: F401  (re-exported)
     RGB,
@@ -139,7 +140,7 @@ def _send(rec: rr.RecordingStream, builders: list[_RunBuilder],
 def replay(run_dirs: Sequence[str | os.PathLike[str]], *, rrd: str | os.PathLike[str] | None = None,
            spawn: bool = False, serve_web: bool = False, connect: str | None = None,
            progress: bool | None = False, web_port: int = 9090, grpc_port: int = 9876,
-           bind: str = "127.0.0.1", progress_out: TextIO | None = None,
+           bind: str = LOOPBACK, progress_out: TextIO | None = None,
            on_loaded: Callable[[list[ReplayRun]], None] | None = None) -> ReplayResult:
     """Replay runs to an .rrd file and/or viewers; see the module docstring.
 

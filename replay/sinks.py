@@ -56,7 +56,7 @@ def new_recording() -> rr.RecordingStream:
 
 def open_sinks(rec: rr.RecordingStream, *, rrd: str | os.PathLike[str] | None = None,
                spawn: bool = False, connect: str | None = None, grpc_port: int = 9876,
-               serve_web: bool = False, bind: str = "127.0.0.1") -> Sinks:
+               serve_web: bool = False, bind: str = LOOPBACK) -> Sinks:
     """Point ``rec`` at every target asked for (see the module docstring); ``spawn`` starts
     the native viewer on ``grpc_port``, ``serve_web`` a gRPC server on ``bind:grpc_port``."""
     out = Sinks()
@@ -80,9 +80,9 @@ def open_sinks(rec: rr.RecordingStream, *, rrd: str | os.PathLike[str] | None = 
 
 def serve_web_viewer(server: Any, web_port: int, bind: str) -> str:
     """Serve the web viewer on ``web_port``, connected to ``server``; returns its URL."""
-    uri = server.uri.replace("0.0.0.0", "127.0.0.1")
+    uri = server.uri.replace("0.0.0.0", LOOPBACK)
     rr.serve_web_viewer(web_port=web_port, open_browser=False, connect_to=uri)
-    host = "127.0.0.1" if bind in ("0.0.0.0", "") else bind
+    host = LOOPBACK if bind in ("0.0.0.0", "") else bind
     return f"http://{host}:{web_port}/?url={quote(uri, safe='')}"
 
 

@@ -14,6 +14,7 @@ import math
 import time
 from pathlib import Path
 
+from auvlog.addresses import LOOPBACK
 from auvlog.channels import MODE_VALUES
 from auvlog.link import mavlink2
 from auvlog.mission import MissionServer
@@ -282,7 +283,7 @@ class ControllerProcess:
 
 
 def run(run_dir: Path, rec: RunRecord, *, port: int, key: bytes | None, peer_timeout_s: float,
-        host: str = "127.0.0.1",
+        host: str = LOOPBACK,
         log: bool = True, gcs: tuple[str, int] | None = None, spin_s: float = 0.0) -> int:
     """The controller process body; returns its exit code."""
     node = Node("controller", run_dir, rec, host=host, port=port, peer=None, key=key,

@@ -20,6 +20,7 @@ from pathlib import Path
 from foxglove_schemas_protobuf.LocationFix_pb2 import LocationFix
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 
+from auvlog.addresses import LOOPBACK
 from auvlog.link import mavlink2
 from auvlog.mission import GeoOrigin, local_to_global
 from auvlog.node import Node, PeerLost
@@ -214,7 +215,7 @@ class PlantProcess:
 
 
 def run(run_dir: Path, rec: RunRecord, *, peer: tuple[str, int], port: int, key: bytes | None,
-        host: str = "127.0.0.1",
+        host: str = LOOPBACK,
         mode: str, speed: float, peer_timeout_s: float, resend_s: float,
         progress: bool, log: bool = True, spin_s: float = 0.0) -> int:
     """The plant process body; returns its exit code."""

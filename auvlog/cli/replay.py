@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from auvlog.addresses import LOOPBACK
 from auvlog.errors import CliError
 
 
@@ -40,7 +41,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--web-port", type=int, default=9090, help="web viewer port (default 9090)")
     p.add_argument("--grpc-port", type=int, default=9876,
                    help="gRPC port for --serve-web / --spawn (default 9876)")
-    p.add_argument("--bind", default="127.0.0.1",
+    p.add_argument("--bind", default=LOOPBACK,
                    help="address --serve-web listens on (default 127.0.0.1)")
     p.add_argument("--follow", action="store_true",
                    help="follow one run while it runs: stream new rows every --poll seconds "

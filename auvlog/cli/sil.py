@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from auvlog.addresses import LOOPBACK
 from auvlog.errors import CliError
 
 
@@ -24,7 +25,7 @@ def _record_of_run(run_dir: Path, mode: str | None = None, speed: float | None =
 
 
 def _peer(text: str | None):
-    from auvlog.node import parse_hostport
+    from auvlog.addresses import parse_hostport
 
     if text is None:
         return None
@@ -96,7 +97,7 @@ def cmd_sil(args: argparse.Namespace) -> int:
 
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--run", required=True, help="run folder (run.json, manifest.json)")
-    p.add_argument("--host", default="127.0.0.1", help="address to bind (default loopback; "
+    p.add_argument("--host", default=LOOPBACK, help="address to bind (default loopback; "
                    "another address with signing off prints a warning)")
     p.add_argument("--port", type=int, default=0, help="UDP port to bind (default 0: ephemeral)")
     p.add_argument("--peer-timeout", type=float, default=5.0, metavar="S",
