@@ -22,6 +22,8 @@ from urllib.parse import quote
 
 import rerun as rr
 
+from auvlog.addresses import LOOPBACK
+
 __all__ = ["APP_ID", "Sinks", "new_recording", "open_sinks", "send_header", "serve_web_viewer"]
 
 APP_ID = "auvlog_replay"
