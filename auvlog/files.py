@@ -16,11 +16,16 @@ from pathlib import Path
 from typing import Any
 
 
+def temp_path(final: str | os.PathLike[str]) -> Path:
+    """The temporary name ``final`` is written under (hidden, per process, same folder)."""
+    final = Path(final)
+    return final.with_name(f".{final.name}.{os.getpid()}.tmp")
+
+
 @contextlib.contextmanager
 def atomic_path(final: str | os.PathLike[str]) -> Iterator[Path]:
     """A temporary path next to ``final``; renamed to ``final`` when the block succeeds."""
-    final = Path(final)
-    tmp = final.with_name(f".{final.name}.{os.getpid()}.tmp")
+    tmp = temp_path(final)
     try:
         yield tmp
         os.replace(tmp, final)

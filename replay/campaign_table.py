@@ -15,10 +15,11 @@ from __future__ import annotations
 import contextlib
 import json
 import math
-import os
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
+
+from auvlog.files import atomic_path
 
 __all__ = ["META", "ROWS", "RUNS", "SIL_ONLY_PREFIXES", "SPEC_COPY", "TABLE", "TABLE_CSV",
            "assemble_table", "max_rel_diff", "read_rows", "worst_order"]
@@ -123,9 +124,8 @@ def assemble_table(out: Path, order: Iterable[str] | None = None, csv: bool = Fa
                 with contextlib.suppress(ValueError, TypeError):
                     df[c] = pd.to_numeric(df[c])
     # written under a temporary name: a reader never sees half a table
-    tmp = out / f".{TABLE}.tmp"
-    df.to_parquet(tmp, index=False)
-    os.replace(tmp, out / TABLE)
+    with atomic_path(out / TABLE) as tmp:
+        df.to_parquet(tmp, index=False)
     if csv:
         df.to_csv(out / TABLE_CSV, index=False)
     return df

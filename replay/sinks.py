@@ -23,6 +23,7 @@ from urllib.parse import quote
 import rerun as rr
 
 from auvlog.addresses import LOOPBACK
+from auvlog.files import temp_path
 
 __all__ = ["APP_ID", "Sinks", "new_recording", "open_sinks", "send_header", "serve_web_viewer"]
 
@@ -66,7 +67,7 @@ def open_sinks(rec: rr.RecordingStream, *, rrd: str | os.PathLike[str] | None = 
     if rrd is not None:
         out.out = Path(rrd)
         out.out.parent.mkdir(parents=True, exist_ok=True)
-        out.tmp = out.out.with_name(f".{out.out.name}.{os.getpid()}.tmp")
+        out.tmp = temp_path(out.out)
         sinks.append(rr.FileSink(str(out.tmp)))
     if spawn:
         rec.spawn(port=grpc_port, connect=False, executable_path=_rerun_executable())

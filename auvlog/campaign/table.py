@@ -7,14 +7,13 @@ shared with the report; this module adds what only the writer does.
 
 from __future__ import annotations
 
-import json
-import os
 import shutil
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
 from auvlog.campaign.spec import KeepPolicy
+from auvlog.files import write_json_atomic
 from replay.campaign_table import ROWS, assemble_table, read_rows, worst_order
 
 __all__ = ["assemble_table", "atomic_json", "keep_set", "prune", "read_rows", "write_row"]
@@ -23,18 +22,12 @@ __all__ = ["assemble_table", "atomic_json", "keep_set", "prune", "read_rows", "w
 def write_row(out: Path, row: Mapping[str, Any], suffix: str = "") -> None:
     """``rows/<run_id><suffix>.json`` written atomically (temp file + rename): a campaign
     killed mid-write leaves no half row for ``--resume`` to trust."""
-    d = out / ROWS
-    final = d / f"{row['run_id']}{suffix}.json"
-    tmp = d / f".{row['run_id']}{suffix}.{os.getpid()}.tmp"
-    tmp.write_text(json.dumps(dict(row), default=float))
-    os.replace(tmp, final)
+    write_json_atomic(out / ROWS / f"{row['run_id']}{suffix}.json", dict(row), default=float)
 
 
 def atomic_json(path: Path, data: Any) -> None:
     """``data`` as indented JSON at ``path``, written atomically."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(data, indent=2, default=str))
-    os.replace(tmp, path)
+    write_json_atomic(path, data, indent=2, default=str)
 
 
 def keep_set(rows: Iterable[Mapping[str, Any]], keep: KeepPolicy) -> set[str]:
