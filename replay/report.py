@@ -38,10 +38,10 @@ from replay.metrics import (
     WAYPOINT_METRICS,
     RunMetrics,
     _fmt,
-    _mission_waypoints,
     compute,
     markdown_table,
     metrics_rows,
+    mission_waypoints,
     run_labels,
 )
 
@@ -103,7 +103,8 @@ def plot_trajectory(r: RunMetrics, path: Path) -> Path | None:
     s = _thin(st)
     ax.plot(s["y_m"], s["x_m"], lw=1.4, label="truth track (/plant/state)")
     ax.plot(st["y_m"].iloc[0], st["x_m"].iloc[0], "go", label="start")
-    wp = _mission_waypoints(r.inputs)  # (inputs are there: /plant/state came from them)
+    # (inputs are there: /plant/state came from them)
+    wp = mission_waypoints(r.inputs.record, _frame(r, "/controller/mission"))
     if wp is not None and _frame(r, "/controller/guidance") is not None:
         ax.plot(wp[:, 1], wp[:, 0], "k--", lw=0.8, label="planned path")
         ax.plot(wp[:, 1], wp[:, 0], "rx", label="waypoints")

@@ -23,6 +23,7 @@ import pandas as pd
 
 from auvlog.mcaplog import McapReadWarning, RunData, read_run
 from auvlog.record import RunRecord, read_record
+from replay.metrics.inputs import mission_waypoints
 
 __all__ = ["ReplayRun", "check_run_folder", "load_run", "load_runs", "run_labels"]
 
@@ -53,23 +54,12 @@ class ReplayRun:
         return df if df is not None and len(df) else None
 
     def waypoints(self, mission: pd.DataFrame | None = None) -> np.ndarray | None:
-        """Mission waypoints as an (N, 3) array [x_m north, y_m east, watch_radius_m]: from
-        the run record, else the last ``/controller/mission`` message (of ``mission`` when
-        given, else of the run's data)."""
-        wps = self.record.task.waypoints
-        if wps:
-            return np.array([[w.x_m, w.y_m, w.watch_radius_m] for w in wps], dtype=np.float64)
+        """Mission waypoints as an (N, 3) array [x_m north, y_m east, watch_radius_m], as
+        the metrics take them (:func:`replay.metrics.mission_waypoints`); ``mission``: the
+        ``/controller/mission`` rows read so far (default: the run's)."""
         if mission is None or not len(mission):
             mission = self.topic("/controller/mission")
-        if mission is not None:
-            rows = mission["waypoints"].iloc[-1]
-            try:
-                arr = np.array([[w["x_m"], w["y_m"], w.get("watch_radius_m", 0.0)]
-                                for w in rows], dtype=np.float64).reshape(-1, 3)
-                return arr if len(arr) else None
-            except (TypeError, KeyError, ValueError):
-                return None
-        return None
+        return mission_waypoints(self.record, mission)
 
     def rudder_limit_rad(self) -> float | None:
         """The actuator's rudder limit (rad), None when the run has none."""

@@ -32,36 +32,36 @@ def frame_inputs(result: Any) -> Any:
     """``replay.metrics.RunInputs`` from an in-process ``sim.closedloop.Result``: the frame
     mapped onto the MCAP channel fields (``/plant/state`` with the final state appended,
     ``/controller/command``, ``/controller/guidance``, ``/controller/estimate``,
-    ``/controller/mission``) and a manifest holding the resolved scenario, so the same
-    pure metric functions give the same numbers as for the SIL run folder."""
+    ``/controller/mission``) with the run record, so the same pure metric functions give
+    the same numbers as for the SIL run folder."""
     import pandas as pd
 
+    from auvlog.channels import MODE_VALUES
     from replay.metrics import RunInputs
     from sim.angles import wrap_angle
     from sim.wire import mission_roundtrip
 
-    sc, f = result.scenario, result.frame
-    u0 = float(sc.params.linear_model().to_si().u0)
+    rec, f = result.record, result.frame
+    u0 = float(rec.plant.params.linear_model().to_si().u0)
     st = pd.DataFrame({"v_mps": f["v_mps"], "r_radps": f["r_radps"], "psi_rad": f["psi_rad"],
                        "x_m": f["x_m"], "y_m": f["y_m"], "rudder_rad": f["rudder_prev_rad"],
                        "u0_mps": u0})
     fs = f.attrs.get("final_state")
     if fs is not None and len(f):
-        t_last = round(float(f.index[-1]) * 1000 + sc.dt_s * 1000) / 1000.0
+        t_last = round(float(f.index[-1]) * 1000 + rec.dt_s * 1000) / 1000.0
         st.loc[t_last] = [fs.v, fs.r, wrap_angle(fs.psi), fs.x, fs.y, fs.rudder, u0]
     st.index.name = "t_sim_s"
     cmd = f[["nominal_rad", "switching_rad", "total_rad", "applied_rad", "sigma",
              "psi_ref_rad"]].copy()
     cmd.index.name = "t_sim_s"
     topics: dict[str, pd.DataFrame] = {"/plant/state": st, "/controller/command": cmd}
-    if sc.controller.kind == "waypoint":
-        modes = {"HEADING": 1, "LOS": 2, "CTE": 3, "DONE": 4}
+    if (f["wp_index"] >= 0).any():  # the controller reported guidance (GuidanceStatus)
         g = f[["wp_index", "xte_m", "along_track_m", "wp_dist_m"]].copy()
-        g["mode"] = f["mode"].map(modes).fillna(0).astype(int)
+        g["mode"] = f["mode"].map(MODE_VALUES).fillna(0).astype(int)
         g["psi_cmd_rad"] = f["psi_ref_rad"]
         g.index.name = "t_sim_s"
         topics["/controller/guidance"] = g
-        wps = mission_roundtrip(sc.controller.waypoints)
+        wps = mission_roundtrip(rec.task.waypoints)
         topics["/controller/mission"] = pd.DataFrame(
             {"waypoints": [[{"x_m": w.x_m, "y_m": w.y_m, "watch_radius_m": w.watch_radius_m}
                             for w in wps]]}, index=pd.Index([0.0], name="t_sim_s"))
@@ -69,8 +69,7 @@ def frame_inputs(result: Any) -> Any:
         est = f[["v_hat_mps", "r_hat_radps", "psi_hat_rad", "psi_err_rad"]].copy()
         est.index.name = "t_sim_s"
         topics["/controller/estimate"] = est
-    manifest = {"scenario": sc.resolved(), "scenario_name": sc.name, "mode": "in-process"}
-    return RunInputs(Path(sc.name), topics, manifest)
+    return RunInputs(Path(rec.name), topics, rec, "in-process")
 
 
 def _judge(flat: Mapping[str, float], limits: Iterable[str]) -> list[str]:
@@ -101,14 +100,14 @@ def execute(task: RunTask) -> dict[str, Any]:
     return execute_here(task)
 
 
-def _run_metrics(task: RunTask, sc: Any, row: dict[str, Any]) -> tuple[Any, int]:
-    """(metrics, exit code) of the loaded scenario ``sc`` run the task's way; a SIL run
+def _run_metrics(task: RunTask, rec: Any, row: dict[str, Any]) -> tuple[Any, int]:
+    """(metrics, exit code) of the run record ``rec`` run the task's way; a SIL run
     records its folder in ``row``."""
     if task.mode == "in-process":
         from replay.metrics import compute_inputs
         from sim.closedloop import run_in_process
 
-        return compute_inputs(frame_inputs(run_in_process(sc))), 0
+        return compute_inputs(frame_inputs(run_in_process(rec))), 0
     from replay.metrics import compute
     from sim.launcher import run_sil
 
@@ -116,7 +115,7 @@ def _run_metrics(task: RunTask, sc: Any, row: dict[str, Any]) -> tuple[Any, int]
     if run_dir.exists():
         shutil.rmtree(run_dir)  # a run in flight when the campaign was stopped
     run_dir.parent.mkdir(parents=True, exist_ok=True)
-    code, _ = run_sil(sc, out=run_dir, mode="lockstep", progress=False)
+    code, _ = run_sil(rec, out=run_dir, mode="lockstep", progress=False)
     m = compute(run_dir)
     row["run_dir"] = str(run_dir)
     return m, code
@@ -131,11 +130,11 @@ def execute_here(task: RunTask) -> dict[str, Any]:
                            "started_at": time.time()}
     row.update(task.inputs)
     try:
-        from sim.scenario import load_scenario
+        from auvlog.scenario import load_scenario
 
-        sc = load_scenario(task.scenario, task.overrides)
-        row["controller"] = sc.controller.kind
-        m, code = _run_metrics(task, sc, row)
+        rec = load_scenario(task.scenario, task.overrides)
+        row["controller"] = rec.controller.type
+        m, code = _run_metrics(task, rec, row)
         flat = m.flat(per_leg=True)
         row.update(m.values)
         for lim in task.limits:  # per-segment/leg names used by a limit

@@ -68,8 +68,7 @@ from replay.metrics.heading import (
 )
 from replay.metrics.inputs import TOPICS as TOPICS
 from replay.metrics.inputs import MetricsError, RunInputs, load_run
-from replay.metrics.inputs import _actuator_limits as _actuator_limits
-from replay.metrics.inputs import _mission_waypoints as _mission_waypoints
+from replay.metrics.inputs import mission_waypoints as mission_waypoints
 from replay.metrics.limits import Limit, check_limits, load_limits, parse_check
 from replay.metrics.limits import known_metric as known_metric
 from replay.metrics.mission import cross_track, leg_metrics, waypoint_metrics

@@ -10,9 +10,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from auvlog.channels import MODE_VALUES
+
 DEG = 180.0 / math.pi
-#: ``auvlog.Guidance.Mode`` numbers (auvlog/proto/auvlog.proto).
-MODE_HEADING, MODE_LOS, MODE_CTE, MODE_DONE = 1, 2, 3, 4
+#: ``auvlog.Guidance.Mode`` numbers (auvlog/proto/auvlog.proto, via auvlog.channels).
+MODE_HEADING, MODE_LOS, MODE_CTE, MODE_DONE = (MODE_VALUES[n] for n in
+                                               ("HEADING", "LOS", "CTE", "DONE"))
 
 #: name -> (unit, meaning), in report order (:attr:`RunMetrics.values` follows it).
 METRICS: dict[str, tuple[str, str]] = {

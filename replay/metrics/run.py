@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -17,6 +16,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from auvlog.record import RunRecord
 from replay.metrics.actuation import link_metrics, mode_metrics, observer_metrics, rudder_metrics
 from replay.metrics.catalogue import (
     DEG,
@@ -32,7 +32,7 @@ from replay.metrics.heading import (
     segments_from_breakpoints,
     segments_from_command,
 )
-from replay.metrics.inputs import RunInputs, _actuator_limits, _mission_waypoints, load_run
+from replay.metrics.inputs import RunInputs, load_run, mission_waypoints
 from replay.metrics.mission import cross_track, leg_metrics, waypoint_metrics
 
 #: A topic's frame, or None when the run lacks it (:meth:`RunInputs.get`).
@@ -95,14 +95,9 @@ def _clip(df: pd.DataFrame | None, t_end: float) -> pd.DataFrame | None:
 def compute_inputs(inp: RunInputs, opts: MetricOptions = MetricOptions()) -> RunMetrics:
     """All metrics of a run from what :func:`load_run` read (see :class:`RunMetrics`)."""
     notes = list(inp.warnings)
-    scen = inp.manifest.get("scenario", {}) or {}
-    ctrl = (scen.get("controller", {}) or {}).get("type", "")
-    info: dict[str, Any] = {
-        "scenario": inp.manifest.get("scenario_name", scen.get("name", "")),
-        "mode": inp.manifest.get("mode", ""),
-        "controller": ctrl,
-        "figures": scen.get("figures", []),
-    }
+    rec = inp.record
+    info: dict[str, Any] = {"scenario": rec.name, "mode": inp.mode,
+                            "controller": rec.controller.type, "figures": list(rec.figures)}
     state = inp.get("/plant/state")
     cmd = inp.get("/controller/command")
     gd = inp.get("/controller/guidance")
@@ -120,11 +115,11 @@ def compute_inputs(inp: RunInputs, opts: MetricOptions = MetricOptions()) -> Run
                          "the break, not the end of the run")
 
     vals = _span_metrics(state)
-    h_vals, segs = _heading_group(state, cmd, gd, scen, opts, notes)
+    h_vals, segs = _heading_group(state, cmd, gd, rec, opts, notes)
     vals.update(h_vals)
-    m_vals, legs, wps = _mission_group(inp, state, gd, ctrl, opts, notes)
+    m_vals, legs, wps = _mission_group(inp, state, gd, opts, notes)
     vals.update(m_vals)
-    vals.update(_actuation_group(inp, state, cmd, est, scen, ctrl, opts, notes))
+    vals.update(_actuation_group(inp, state, cmd, est, opts))
     ordered = {k: float(vals[k]) for k in METRICS if k in vals}
     return RunMetrics(inp.path, inp.path.name, ordered, segs, legs, wps, info, notes, inp)
 
@@ -171,12 +166,12 @@ _WAYPOINT_RUN_HEADING = ("heading_err_rms_deg", "heading_err_max_deg", "heading_
                          "heading_ise_deg2_s")
 
 
-def _heading_group(state: Frame, cmd: Frame, gd: Frame, scen: Mapping[str, Any],
+def _heading_group(state: Frame, cmd: Frame, gd: Frame, rec: RunRecord,
                    opts: MetricOptions, notes: list[str]
                    ) -> tuple[dict[str, float], pd.DataFrame]:
     """Heading metrics and the segment table (empty in a waypoint run, i.e. with guidance).
 
-    Segments come from the manifest's reference breakpoints, else (with a warning) from
+    Segments come from the run record's reference breakpoints, else (with a warning) from
     the changes of the command's reference.
     """
     if state is None or cmd is None:
@@ -187,29 +182,32 @@ def _heading_group(state: Frame, cmd: Frame, gd: Frame, scen: Mapping[str, Any],
         return {k: v for k, v in h.items() if k in _WAYPOINT_RUN_HEADING}, pd.DataFrame()
     psi0 = float(err["psi_rad"].iloc[0]) * DEG if len(err) else 0.0
     t_end_s = float(err.index[-1]) if len(err) else 0.0
-    bps = (scen.get("reference", {}) or {}).get("heading")
+    ref = rec.task.reference
+    bps = [[t, h * DEG] for t, h in zip(ref.times_s, ref.headings_rad, strict=True)] \
+        if ref is not None else None
     t_start = float(err.index[0]) if len(err) else 0.0
     if bps:
         seg_def = segments_from_breakpoints(bps, t_end_s, psi0, t_start)
     else:
         seg_def = segments_from_command(cmd, psi0)
-        notes.append("no reference breakpoints in the manifest: heading segments from "
+        notes.append("no heading reference in the run record: heading segments from "
                      "changes of psi_ref_rad in /controller/command")
     return heading_metrics(err, seg_def, opts)
 
 
-def _mission_group(inp: RunInputs, state: Frame, gd: Frame, ctrl: str, opts: MetricOptions,
+def _mission_group(inp: RunInputs, state: Frame, gd: Frame, opts: MetricOptions,
                    notes: list[str]) -> tuple[dict[str, float], pd.DataFrame, pd.DataFrame]:
     """Cross-track, waypoint and mode metrics with the leg and waypoint tables (empty when
     the run has no guidance or no mission waypoints)."""
     vals: dict[str, float] = {}
     legs = wps = pd.DataFrame()
-    wp = _mission_waypoints(inp) if gd is not None else None
-    if ctrl == "waypoint" and gd is None:
+    wp = mission_waypoints(inp.record, inp.get("/controller/mission")) if gd is not None \
+        else None
+    if inp.record.task.waypoints and gd is None:
         notes.append("no /controller/guidance: cross-track, waypoint and mode metrics not "
                      "computed")
     if gd is not None and wp is None:
-        notes.append("no mission waypoints (/controller/mission or manifest): cross-track "
+        notes.append("no mission waypoints (/controller/mission or run record): cross-track "
                      "and waypoint metrics not computed")
     if state is not None and gd is not None and wp is not None:
         xt = cross_track(state, gd, wp, opts.match_tol_s)
@@ -229,17 +227,14 @@ def _mission_group(inp: RunInputs, state: Frame, gd: Frame, ctrl: str, opts: Met
 
 
 def _actuation_group(inp: RunInputs, state: Frame, cmd: Frame, est: Frame,
-                     scen: Mapping[str, Any], ctrl: str, opts: MetricOptions, notes: list[str]
-                     ) -> dict[str, float]:
-    """Rudder (limits from the manifest's scenario), observer and link metrics."""
+                     opts: MetricOptions) -> dict[str, float]:
+    """Rudder (limits from the run record), observer and link metrics."""
     vals: dict[str, float] = {}
     if state is not None:
-        lim, rate = _actuator_limits(scen)
-        vals.update(rudder_metrics(state, cmd, lim, rate, opts))
+        act = inp.record.actuator
+        vals.update(rudder_metrics(state, cmd, act.limit_rad, act.rate_radps, opts))
     if est is not None and state is not None:
         vals.update(observer_metrics(est, state, opts))
-    elif ctrl == "observer_smc":
-        notes.append("no /controller/estimate: observer metrics not computed")
     # the link counters are cumulative: their last sample counts, wherever the span ends
     vals.update(link_metrics(_clip(inp.get("/plant/link"), math.inf),
                              inp.get("/controller/link"), inp.get("/plant/latency"), state))

@@ -13,11 +13,10 @@ from typing import Any
 
 import numpy as np
 
+from auvlog.channels import wrap_angles
 
-def wrap_rad(a: Any) -> np.ndarray:
-    """Angles (rad) wrapped to (-pi, pi] (vectorised)."""
-    a = np.asarray(a, dtype=float)
-    return math.pi - np.remainder(math.pi - a, 2 * math.pi)
+#: Angles (rad) wrapped to (-pi, pi], vectorised: the one wrap (``sim.angles``).
+wrap_rad = wrap_angles
 
 
 def match_times(
