@@ -37,8 +37,8 @@ Modules (each name is importable from ``replay.metrics`` itself):
 
 from __future__ import annotations
 
-# ``name as name``: not public (not in __all__), but imported from replay.metrics by
-# replay.report, sim.campaign and the tests.
+# ``name as name``: not in __all__, but importable from replay.metrics as when it was one
+# module (replay.report, sim.campaign and the tests import some of them).
 from replay.metrics.actuation import link_metrics, mode_metrics, observer_metrics, rudder_metrics
 from replay.metrics.catalogue import DEG as DEG
 from replay.metrics.catalogue import (

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+#: Degrees per radian: metrics are reported in degrees, the channels carry radians.
 DEG = 180.0 / math.pi
 #: ``auvlog.Guidance.Mode`` numbers (auvlog/proto/auvlog.proto).
 MODE_HEADING, MODE_LOS, MODE_CTE, MODE_DONE = 1, 2, 3, 4

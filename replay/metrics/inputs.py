@@ -93,6 +93,7 @@ def load_run(run_dir: str | os.PathLike[str]) -> RunInputs:
             break
     return RunInputs(run, topics, manifest, notes, complete)
 
+
 def _actuator_limits(scenario: Mapping[str, Any]) -> tuple[float | None, float | None]:
     """(rudder limit rad, rate limit rad/s) of a resolved scenario; None = unlimited."""
     from sim.model import DEFAULT_RUDDER_LIMIT_RAD, DEFAULT_RUDDER_RATE_RADPS

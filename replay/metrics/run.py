@@ -76,11 +76,12 @@ class RunMetrics:
 
 
 def _num(v: Any) -> float:
-    """A table cell as a float (NaN for a text cell such as ``kind`` or ``via``)."""
+    """A table cell as a float (NaN when it is not a number)."""
     try:
         return float(v)
     except (TypeError, ValueError):
         return math.nan
+
 
 def _clip(df: pd.DataFrame | None, t_end: float) -> pd.DataFrame | None:
     """The rows of ``df`` up to ``t_end`` (s, 1e-9 s tolerance); None stays None."""
