@@ -1,8 +1,6 @@
-"""auvlog: shared core (channels, MCAP, MAVLink link, run folders, CLI).
-
-Imports neither :mod:`sim` nor :mod:`replay`; the CLI loads them lazily. The applications
-on top of everything (the ``*_cmd`` command modules, :mod:`auvlog.campaign`) live here
-too but are not imported by the core.
+"""auvlog: the run record, channels, MCAP, MAVLink link and run folders (layer 2), and
+the applications on top of everything: the command line (:mod:`auvlog.cli`) and
+campaigns (:mod:`auvlog.campaign`). The layers: docs/architecture.md.
 """
 
 __version__ = "0.1.0"

@@ -21,6 +21,7 @@ PACKAGES = ("auvlog", "sim", "replay")
 #: (module or package, layer), most specific first.
 LAYERS: tuple[tuple[str, int], ...] = (
     ("auvlog.cli", 5),
+    ("auvlog.__main__", 5),
     ("auvlog.campaign", 5),
     ("auvlog", 2),
     ("sim.plant", 3),

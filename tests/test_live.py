@@ -156,7 +156,7 @@ def test_follow_stops_on_sigterm_with_a_final_poll(sil_run, tmp_path: Path) -> N
     src = sil_run(SCENARIO)
     run = tmp_path / "copy"
     run.mkdir()
-    for f in ("plant.mcap", "controller.mcap", "scenario.json"):
+    for f in ("plant.mcap", "controller.mcap", "run.json"):
         shutil.copy(src / f, run / f)
     m = json.loads((src / "manifest.json").read_text())
     m.pop("exit_status", None)

@@ -20,6 +20,7 @@ import pytest
 import auvlog.cli as cli
 from auvlog.mcaplog import McapLog
 from auvlog.proto import auvlog_pb2 as pb
+from auvlog.record import read_record
 from replay import metrics as rm
 from replay.report import write_report
 from tests.conftest import cached_run
@@ -283,15 +284,16 @@ def test_checks_and_limits_file(tmp_path):
 
 
 def write_tiny_run(run: Path, saturation: bool = False) -> Path:
-    """The heading step of ``step_err`` as plant.mcap + controller.mcap + manifest.json."""
+    """The heading step of ``step_err`` as plant.mcap + controller.mcap + run.json."""
+    from auvlog.record import write_record
+    from auvlog.scenario import parse_scenario
+
     run.mkdir(parents=True)
     epoch = 1_700_000_000_000_000_000
-    manifest = {"mode": "lockstep", "scenario_name": "tiny",
-                "scenario": {"name": "tiny", "controller": {"type": "smc"},
-                             "actuator": {"saturation": saturation},
-                             "reference": {"heading": [[0.0, 10.0]]}, "dt_s": 1.0,
-                             "duration_s": 4.0}}
-    (run / "manifest.json").write_text(json.dumps(manifest))
+    write_record(run, parse_scenario(
+        f'name = "tiny"\nduration_s = 4.0\ndt_s = 1.0\n[controller]\ntype = "smc"\n'
+        f"[actuator]\nsaturation = {str(saturation).lower()}\n"
+        "[reference]\nheading = [[0.0, 10.0]]\n", run / "tiny.toml"))
     with McapLog(run / "plant.mcap", epoch, {"auvlog.run": {"process": "plant"}}) as lg:
         for k, (t, psi) in enumerate(zip(T5, PSI5_DEG, strict=True)):
             lg.write("/plant/state", pb.PlantState(
@@ -407,8 +409,8 @@ def test_waypoint_missions_reach_every_waypoint(sil, name):
     r = rm.compute(sil[name])
     v = r.values
     assert not r.warnings
-    wps = json.loads((sil[name] / "manifest.json").read_text())["scenario"]["mission"]
-    assert v["wp_targets"] == len(wps["waypoints"]) - 1
+    wps = read_record(sil[name]).task.waypoints
+    assert v["wp_targets"] == len(wps) - 1
     assert v["wp_reached"] == v["wp_targets"] and v["wp_all_reached"] == 1
     assert v["mission_complete"] == 1 and v["orbit_legs"] == 0
     assert (r.waypoints["miss_m"] < 2 * r.waypoints["watch_radius_m"]).all()

@@ -61,7 +61,7 @@ def rect(sil_run, tmp_path_factory) -> Path:
     dst = tmp_path_factory.mktemp("replay") / "rect"
     src = sil_run(RECT)
     dst.mkdir()
-    for f in ("plant.mcap", "controller.mcap", "manifest.json", "scenario.json"):
+    for f in ("plant.mcap", "controller.mcap", "manifest.json", "run.json"):
         shutil.copy(src / f, dst / f)
     return dst
 

@@ -19,6 +19,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mav
 
 from auvlog.mcaplog import read_file, read_run
+from auvlog.record import read_record
 from sim.launcher import default_spin_us
 from tests.conftest import auvlog_cmd, cached_run, manifest_entry, start_sil
 
@@ -62,7 +63,7 @@ def test_waypoint_missions_complete_over_sil(sil_run):
         run_dir = sil_run(name)
         run = read_run(run_dir)
         manifest = json.loads((run_dir / "manifest.json").read_text())
-        n_wp = len(manifest["scenario"]["mission"]["waypoints"])
+        n_wp = len(read_record(run_dir).task.waypoints)
         gd = run.topics["/controller/guidance"]
         assert sorted(set(gd.wp_index)) == list(range(1, n_wp))
         events = " | ".join(run.topics["/controller/events"].message)
@@ -128,9 +129,10 @@ def test_heartbeats_both_ways(sil_run, name):
 def test_realtime_rectangle_reaches_every_waypoint_and_measures_latency(sil_run):
     run_dir = sil_run("fig4-17-waypoints-rectangle-realtime")  # [run] realtime, 20x
     run = read_run(run_dir)
-    assert json.loads((run_dir / "manifest.json").read_text())["mode"] == "realtime"
+    rec = read_record(run_dir)
+    assert rec.mode == "realtime"
     gd = run.topics["/controller/guidance"]
-    wps = json.loads((run_dir / "manifest.json").read_text())["scenario"]["mission"]["waypoints"]
+    wps = rec.task.waypoints
     assert sorted(set(gd.wp_index)) == list(range(1, len(wps)))
     lat = run.topics["/plant/latency"].latency_s
     assert len(lat) > 0.9 * len(run.topics["/plant/state"])

@@ -9,6 +9,7 @@ import sys
 
 from auvlog import exitcodes
 from auvlog.errors import CliError
+from auvlog.record import RecordError
 
 __all__ = ["CliError", "build_parser", "main"]
 
@@ -41,7 +42,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except CliError as exc:
+    except (CliError, RecordError) as exc:
         print(f"auvlog {args.command}: error: {exc}", file=sys.stderr)
         return exitcodes.USAGE
     except KeyboardInterrupt:

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 from auvlog.channels import MODE_VALUES
 
+#: Degrees per radian: metrics are reported in degrees, the channels carry radians.
 DEG = 180.0 / math.pi
 #: ``auvlog.Guidance.Mode`` numbers (auvlog/proto/auvlog.proto, via auvlog.channels).
 MODE_HEADING, MODE_LOS, MODE_CTE, MODE_DONE = (MODE_VALUES[n] for n in
