@@ -290,9 +290,11 @@ def run(run_dir: Path, rec: RunRecord, *, port: int, key: bytes | None, peer_tim
                 system_id=VEHICLE_SYSID,
                 component_id=CONTROLLER_COMPID, mav_type=mavlink2.MAV_TYPE_SUBMARINE,
                 log_enabled=log, faults=rec.faults.get("to_plant"), spin_s=spin_s)
-    print(f"READY {node.link.address[0]}:{node.link.address[1]}", flush=True)
     ground = GroundStation(gcs, rec.origin or DEFAULT_ORIGIN) if gcs else None
+    # READY only once designed: the plant starts on READY, and its peer timeout must not
+    # run while this side imports scipy (seconds on a loaded machine)
     c = ControllerProcess(rec, node, peer_timeout_s, ground)
+    print(f"READY {node.link.address[0]}:{node.link.address[1]}", flush=True)
     node.event(f"controller start: {rec.name}, {rec.controller.type}")
     try:
         code, _ = node.run(c.run, lambda: f"plant lost: nothing for {peer_timeout_s:.1f} s "

@@ -18,6 +18,13 @@ from auvlog.scenario import load_scenario
 from sim.closedloop import Result, run_in_process
 
 
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """A test that uses a real SIL run folder is an end-to-end test (marker ``e2e``)."""
+    for item in items:
+        if "sil_run" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.e2e)
+
+
 @functools.cache
 def cached_run(name: str) -> Result:
     return run_in_process(load_scenario(name))

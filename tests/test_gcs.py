@@ -22,6 +22,8 @@ from auvlog.mission import upload_mission
 from sim.launcher import end_process
 from sim.waypoints import Waypoint
 
+pytestmark = pytest.mark.e2e  # real SIL processes over UDP
+
 SCENARIOS = Path(__file__).resolve().parent.parent / "sim" / "scenarios"
 
 

@@ -25,6 +25,8 @@ from test_replay import _MAIN, rerun_cli, rrd_rows
 
 from sim.launcher import end_process
 
+pytestmark = pytest.mark.e2e  # real SIL processes over UDP
+
 SCENARIO = "fig4-01-constant-heading"
 
 

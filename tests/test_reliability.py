@@ -27,6 +27,8 @@ from auvlog.link import Link
 from auvlog.mcaplog import read_file, read_run
 from tests.conftest import cached_run, manifest_entry, start_sil
 
+pytestmark = pytest.mark.e2e  # real SIL processes over UDP
+
 
 def test_fault_injector_rates_are_what_was_asked_and_seeded():
     sent: list[bytes] = []

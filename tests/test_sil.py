@@ -23,6 +23,8 @@ from auvlog.record import read_record
 from sim.launcher import default_spin_us
 from tests.conftest import auvlog_cmd, cached_run, manifest_entry, start_sil
 
+pytestmark = pytest.mark.e2e  # real SIL processes over UDP
+
 EQUAL_SCENARIOS = [
     "fig4-01-constant-heading",
     "fig4-12-observer-estimation-error",
@@ -246,11 +248,17 @@ def test_every_datagram_sent_or_received_is_logged(sil_run):
         assert pkts.index.is_monotonic_increasing  # stamped when seen, not when written
 
 
-def test_a_loss_free_run_needs_no_resend(sil_run):
-    """The controller is ready to fly a mission when it says READY (its design, and scipy,
-    come before), so the plant never waits out a resend interval on a clean link."""
+def test_a_loss_free_run_loses_nothing_and_answers_each_step_once(sil_run):
+    """On a clean link no packet is lost and the controller computes each step exactly once
+    (a re-sent step gets the stored answer). How often the plant re-sent depends on the
+    scheduler of the machine, so it is not asserted; the controller says READY only once
+    it has designed, so the plant never waits for scipy."""
     run_dir = sil_run("fig4-17-waypoints-rectangle")
+    steps = {}
     for side in ("plant", "controller"):
         f = read_file(run_dir / f"{side}.mcap")
         stats = json.loads(f.metadata[f"auvlog.{side}.end"]["link_stats"])
-        assert stats["resent"] == 0 and stats["lost_by_sequence"] == 0, (side, stats)
+        assert stats["lost_by_sequence"] == 0 and stats["bad_crc"] == 0, (side, stats)
+        steps[side] = f.topics["/plant/state" if side == "plant" else "/controller/command"]
+    cmd = steps["controller"]
+    assert cmd.step.is_unique and len(cmd) == len(steps["plant"]) - 1
