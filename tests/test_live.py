@@ -21,7 +21,7 @@ from collections import Counter
 from pathlib import Path
 
 import pytest
-from test_replay import _MAIN, rerun_cli, rrd_rows
+from test_replay import rerun_cli, rrd_rows
 
 from sim.launcher import end_process
 
@@ -124,7 +124,7 @@ def test_follow_streams_a_realtime_run_while_it_runs(tmp_path: Path) -> None:
     assert sink.returncode is not None
     # The sink saved everything it got; compare with the offline replay of the same run.
     off = tmp_path / "offline.rrd"
-    p = subprocess.run([sys.executable, "-c", _MAIN, "replay", str(run), "--rrd", str(off)],
+    p = subprocess.run([sys.executable, "-m", "auvlog.cli", "replay", str(run), "--rrd", str(off)],
                        capture_output=True, text=True, timeout=180)
     assert p.returncode == 0, p.stderr
     live_rows = _run_rows(rrd_rows(sink_file), "/runs/run")
@@ -144,7 +144,7 @@ def test_follow_refuses_bad_use(tmp_path: Path) -> None:
     for args, text in ((["--follow"], "needs --connect"),
                        (["--follow", "--serve-web"], "not --serve-web"),
                        (["--follow", "--rrd", "x.rrd", "--poll", "0"], "--poll")):
-        p = subprocess.run([sys.executable, "-c", _MAIN, "replay", str(run), *args],
+        p = subprocess.run([sys.executable, "-m", "auvlog.cli", "replay", str(run), *args],
                            capture_output=True, text=True, timeout=60)
         assert p.returncode == 2, p.stderr
         assert text in p.stderr
@@ -165,7 +165,7 @@ def test_follow_stops_on_sigterm_with_a_final_poll(sil_run, tmp_path: Path) -> N
     m.pop("launcher_pid", None)
     (run / "manifest.json").write_text(json.dumps(m))
     out = tmp_path / "live.rrd"
-    fol = subprocess.Popen([sys.executable, "-c", _MAIN, "replay", str(run), "--follow",
+    fol = subprocess.Popen([sys.executable, "-m", "auvlog.cli", "replay", str(run), "--follow",
                             "--rrd", str(out), "--poll", "0.2"], stdout=subprocess.PIPE,
                            stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
@@ -178,7 +178,7 @@ def test_follow_stops_on_sigterm_with_a_final_poll(sil_run, tmp_path: Path) -> N
     assert fol.returncode == 0, ferr
     assert "stopped: stop requested" in fout
     off = tmp_path / "off.rrd"
-    p = subprocess.run([sys.executable, "-c", _MAIN, "replay", str(run), "--rrd", str(off)],
+    p = subprocess.run([sys.executable, "-m", "auvlog.cli", "replay", str(run), "--rrd", str(off)],
                        capture_output=True, text=True, timeout=180)
     assert p.returncode == 0, p.stderr
     assert _run_rows(rrd_rows(out), "/runs/copy") == _run_rows(rrd_rows(off), "/runs/copy")
