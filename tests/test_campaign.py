@@ -20,8 +20,8 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from auvlog import campaign_cmd
 from auvlog.campaign import SpecError, load_spec, parse_spec, run_campaign
+from auvlog.cli import main as auvlog_main
 from replay.campaign_report import failure_correlation, write_campaign_report
 from sim.params import PERTURBABLE
 
@@ -60,7 +60,7 @@ def write_spec(tmp: Path, name: str = "t", runs: int = 4, limits: str = '"headin
 
 
 def cli(*args: str) -> int:
-    return campaign_cmd.main(list(args))
+    return auvlog_main(list(args))
 
 
 # ------------------------------------------------------------------ spec validation
