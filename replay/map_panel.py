@@ -12,16 +12,16 @@ import numpy as np
 import pandas as pd
 import rerun as rr
 
+from auvlog.channels import MODE_VALUES
 from replay.batches import RGB, BatchWriter, _cat, _t, _wall
 from replay.blueprint import MAP, MapBounds
 
 __all__ = ["HEADING_TRAJ_COLOR", "MODE_COLORS", "MapPanel"]
 
-# Guidance modes (auvlog.Guidance.Mode): colours of the trajectory on the map.
-MODE_COLORS: dict[int, RGB] = {
-    0: (150, 150, 150), 1: (44, 200, 90), 2: (255, 140, 20), 3: (40, 170, 255),
-    4: (170, 170, 170),
-}
+# Guidance modes (auvlog.Guidance.Mode values, by name): colours of the trajectory.
+MODE_COLORS: dict[int, RGB] = {0: (150, 150, 150), **{MODE_VALUES[n]: rgb for n, rgb in (
+    ("HEADING", (44, 200, 90)), ("LOS", (255, 140, 20)), ("CTE", (40, 170, 255)),
+    ("DONE", (170, 170, 170)))}}
 HEADING_TRAJ_COLOR: RGB = (40, 170, 255)
 
 

@@ -15,7 +15,7 @@ import numpy as np
 import pandas as pd
 import rerun as rr
 
-from auvlog.channels import wrap_angles
+from auvlog.channels import MODE_VALUES, wrap_angles
 from replay.batches import RGB, BatchWriter, Topics, _cat, _Pending, _rows, _shade, _t, _wall
 from replay.blueprint import MapBounds, RunPanels
 from replay.map_panel import MapPanel
@@ -142,6 +142,11 @@ class RudderPanel:
                                 np.full(len(te), sign * math.degrees(lim)), width=1.0)
 
 
+#: The mode series' name: its guidance values, e.g. "mode (2 LOS, 3 CTE, 4 DONE)".
+_MODE_LEGEND = "mode (" + ", ".join(f"{v} {n}" for n, v in MODE_VALUES.items()
+                                    if n != "HEADING") + ")"
+
+
 class GuidancePanel:
     """Cross-track error, sigma, mode and waypoint index; the guidance sigma is
     held back until it is known whether it is shown, the step series send their last
@@ -171,8 +176,7 @@ class GuidancePanel:
             t, w = _t(gui), _wall(gui)
             self.out.series("xte", "xte_m", "cross-track error", (170, 110, 230), t,
                             gui["xte_m"].to_numpy(), w)
-        for panel, name, col, rgb in (("mode", "mode (2 LOS, 3 CTE, 4 DONE)", "mode",
-                                       (255, 140, 20)),
+        for panel, name, col, rgb in (("mode", _MODE_LEGEND, "mode", (255, 140, 20)),
                                       ("waypoint", "active waypoint", "wp_index",
                                        (174, 199, 232))):
             self._step_changes(gui, panel, name, col, rgb, final)
