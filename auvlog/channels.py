@@ -20,6 +20,8 @@ from foxglove_schemas_protobuf.Log_pb2 import Log
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 from google.protobuf.message import Message
 
+from auvlog.internals import TOPIC as INTERNALS_TOPIC
+from auvlog.internals import internals_class
 from auvlog.proto import auvlog_pb2 as pb
 from sim.angles import wrap_angles
 
@@ -213,6 +215,18 @@ _SPECS: tuple[ChannelSpec, ...] = (
             _f("r_hat_radps", "rad/s", "estimated yaw rate"),
             _f("psi_hat_rad", "rad", "estimated heading"),
             _f("psi_err_rad", "rad", "measured psi - psi_hat, wrapped to (-pi, pi]"),
+        ),
+    ),
+    ChannelSpec(
+        INTERNALS_TOPIC, internals_class(()), CONTROLLER,
+        "every controller step (when the controller reports internals)",
+        "A controller's own named internal values (Command.internals): the schema "
+        "auvlog.internals.Internals<digest> is made per run from the names of the first "
+        "step, one double field per name after these (auvlog/internals.py).",
+        (
+            _f("t_sim_s", "s", "sim time of the step"),
+            _f("wall_time_ns", "ns", "wall clock when logged (Unix epoch)"),
+            _f("step", "-", "step index"),
         ),
     ),
     ChannelSpec(

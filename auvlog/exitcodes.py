@@ -15,10 +15,13 @@ USAGE = 2
 """Bad input: argument, scenario, file (one line on stderr, nothing half-made left)."""
 PEER_LOST = 3
 """A SIL process lost its peer and failed safe."""
+CONTROLLER_FAILED = 4
+"""The controller (a plugin's ``step``, say) raised: the process stopped commanding."""
 INTERRUPTED = 130
 """Stopped by SIGINT/SIGTERM (128 + SIGINT, the shell's convention)."""
 
-_MEANING = {PEER_LOST: "lost its peer", INTERRUPTED: "was stopped",
+_MEANING = {PEER_LOST: "lost its peer", CONTROLLER_FAILED: "its controller raised",
+            INTERRUPTED: "was stopped",
             -signal.SIGKILL: "was killed"}
 
 

@@ -55,7 +55,16 @@ class Stop(Exception):  # noqa: N818 (a control-flow signal, not an error)
 
 
 class PeerLost(Exception):  # noqa: N818 (control flow)
-    """The peer fell silent for longer than this side allows."""
+    """The peer fell silent for longer than this side allows, or said it failed (the
+    message, when given, says so)."""
+
+
+class Failed(Exception):  # noqa: N818 (control flow)
+    """This side cannot go on (its message is the event; ``code`` the exit code)."""
+
+    def __init__(self, message: str, code: int) -> None:
+        super().__init__(message)
+        self.code = code
 
 
 #: Exit codes of the SIL processes (the launcher names them in its last line).
@@ -196,12 +205,22 @@ class Node:
         status, code = "completed", exitcodes.OK
         try:
             body()
-        except PeerLost:
+        except PeerLost as exc:
             status, code = "peer lost", exitcodes.PEER_LOST
-            self.event(lost(), "error")
+            self.event(str(exc) or lost(), "error")
         except Stop:
             status, code = "stopped", exitcodes.INTERRUPTED
             self.event(f"stopped by signal at t = {self.t_sim_s:.2f} s", "warning")
+        except Failed as exc:
+            status, code = "failed", exc.code
+            self.event(str(exc), "error")
+            print(f"{self.name}: {exc}", file=sys.stderr, flush=True)
+        except Exception as exc:
+            # a bug: say it in the log (which still gets its footer), then the traceback
+            status = "crashed"
+            self.event(f"crashed at t = {self.t_sim_s:.2f} s: {type(exc).__name__}: {exc}",
+                       "error")
+            raise
         finally:
             self.close(status)
         return code, status

@@ -24,7 +24,7 @@ from typing import Any
 
 from auvlog.faults import FaultSpec
 from auvlog.files import write_text_atomic
-from sim.control import DesignContext, Task, controller_class
+from sim.control import DesignContext, Task
 from sim.model import Actuator, PlantState
 from sim.params import AriesParams
 from sim.sensors import SensorNoise
@@ -228,7 +228,9 @@ def to_data(obj: Any) -> Any:
 
 
 def _params_class(record_type: str) -> type:
-    return controller_class(record_type).Params
+    from auvlog.plugins import resolve_controller
+
+    return resolve_controller(record_type).Params
 
 
 def from_data(tp: Any, data: Any, where: str) -> Any:

@@ -20,9 +20,10 @@ from typing import Any
 import numpy as np
 
 from auvlog.faults import FaultSpec
+from auvlog.plugins import PluginError, absolute_type, resolve_controller
 from auvlog.record import ControllerSpec, PlantSpec, RunRecord, Seeds
 from auvlog.tomltable import Table
-from sim.control import WAYPOINT_TASK, Controller, Task, controller_class, controller_types
+from sim.control import WAYPOINT_TASK, Controller, Task
 from sim.model import DEFAULT_RUDDER_LIMIT_RAD, DEFAULT_RUDDER_RATE_RADPS, Actuator, PlantState
 from sim.params import PERTURBABLE, AriesParams, random_factors
 from sim.reference import HeadingProfile
@@ -142,11 +143,21 @@ def _actuator(top: Table) -> Actuator:
     return actuator
 
 
-def _controller(top: Table) -> tuple[type[Controller], str, Any]:
+def _controller(top: Table, file: Path) -> tuple[type[Controller], str, Any]:
+    """The controller type (a built-in, a plugin, MODULE:CLASS or FILE.py:CLASS) and its
+    parameters, validated by the controller class itself."""
     ctl = top.table("controller")
-    kind = ctl.string("type", choices=tuple(controller_types()))
-    cls = controller_class(kind)
-    params = cls.parse_params(ctl)
+    kind = absolute_type(ctl.string("type"), file.parent)
+    try:
+        cls = resolve_controller(kind)
+    except PluginError as exc:
+        ctl.fail_key("type", str(exc))
+    try:
+        params = cls.parse_params(ctl)
+    except ScenarioError:
+        raise
+    except Exception as exc:  # a plugin's own parser: still one line naming the table
+        ctl.fail(ctl.where, f"{kind}: {type(exc).__name__}: {exc}")
     ctl.done()
     return cls, kind, params
 
@@ -184,7 +195,7 @@ def _design_summary(kind: str, params: Any, dt_s: float, actuator: Actuator,
     from sim.control import DesignContext
 
     ctx = DesignContext(AriesParams(), dt_s, actuator, rudder_norm_rad)
-    return controller_class(kind)(ctx, params).design_summary()
+    return resolve_controller(kind)(ctx, params).design_summary()
 
 
 
@@ -263,7 +274,7 @@ def record_from_data(raw: dict[str, Any], file: str | Path) -> RunRecord:
     faults = _faults(top, fname)
     plant, perturb_seed = _plant(top)
     actuator = _actuator(top)
-    cls, kind, params = _controller(top)
+    cls, kind, params = _controller(top, file)
     task, stop = _task(top, cls, kind, file)
     top.done()
     norm = actuator.limit_rad or DEFAULT_RUDDER_LIMIT_RAD

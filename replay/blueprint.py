@@ -25,6 +25,7 @@ panel key           shows                                               thesis f
 ``mode``            guidance mode (2 LOS, 3 CTE, 4 DONE)                4-15, 4-18
 ``waypoint``        index of the active target waypoint                 4-17
 ``observer``        estimation error psi - psi_hat (deg)                4-12
+``internals``       a controller's own values (Command.internals)       -
 ``latency``         loop / link latency (ms)                            -
 ``loss``            lost and dropped MAVLink packets (count)            -
 ``events``          text log of both processes' events                  -
@@ -65,6 +66,7 @@ TIME_SERIES: tuple[Series, ...] = (
     Series("mode", "Guidance mode 2=LOS 3=CTE 4=DONE (fig 4-15/4-18)", (0.5, 4.5)),
     Series("waypoint", "Active waypoint index (fig 4-17)"),
     Series("observer", "Observer error psi - psi_hat [deg] (fig 4-12)"),
+    Series("internals", "Controller internals [the controller's units]"),
     Series("latency", "Link latency [ms]"),
     Series("loss", "Link loss: lost / dropped packets [count]"),
 )

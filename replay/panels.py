@@ -16,6 +16,7 @@ import pandas as pd
 import rerun as rr
 
 from auvlog.channels import MODE_VALUES, wrap_angles
+from auvlog.internals import TOPIC as INTERNALS_TOPIC
 from replay.batches import RGB, BatchWriter, Topics, _cat, _Pending, _rows, _shade, _t, _wall
 from replay.blueprint import MapBounds, RunPanels
 from replay.map_panel import MapPanel
@@ -244,6 +245,24 @@ def observer(out: BatchWriter, est: pd.DataFrame | None) -> None:
                np.degrees(est["psi_err_rad"].to_numpy()), _wall(est), width=2.0)
 
 
+#: Colours of a controller's internal values, in the order it logs them.
+_INTERNAL_COLORS: tuple[RGB, ...] = ((31, 119, 180), (255, 127, 14), (44, 160, 44),
+                                     (214, 39, 40), (148, 103, 189), (140, 86, 75))
+
+
+def internals(out: BatchWriter, df: pd.DataFrame | None) -> None:
+    """A controller's own internal values (``/controller/internals``), one series each, in
+    the controller's units."""
+    if df is None:
+        return
+    names = [c for c in df.columns if c not in ("wall_time_ns", "step")
+             and pd.api.types.is_numeric_dtype(df[c])]
+    t, w = _t(df), _wall(df)
+    for k, name in enumerate(names):
+        out.series("internals", name, name, _INTERNAL_COLORS[k % len(_INTERNAL_COLORS)], t,
+                   df[name].to_numpy(float), w)
+
+
 class LinkPanel:
     """Link latency and loss counters; the link stats' latency is held back until it
     is known whether it is shown."""
@@ -369,5 +388,6 @@ class _RunBuilder(BatchWriter):
         self._rudder.feed(state, cmd, final)
         self._guidance.feed(gui, cmd, final)
         observer(self, _rows(topics, "/controller/estimate"))
+        internals(self, _rows(topics, INTERNALS_TOPIC))
         self._link.feed(topics, final)
         events(self, topics, final)

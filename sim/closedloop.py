@@ -13,9 +13,10 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+from auvlog.plugins import resolve_controller
 from auvlog.record import RunRecord
 from sim.angles import wrap_angle
-from sim.control import Autopilot, ControlStep, Task, design
+from sim.control import Autopilot, ControlStep, Task
 from sim.guidance import HEADING as HEADING_MODE
 from sim.model import Plant, PlantState
 from sim.sensors import Sensors
@@ -74,7 +75,7 @@ def step_row(t_s: float, s: PlantState, c: ControlStep) -> dict:
     cmd = c.command
     est = cmd.estimate or (math.nan, math.nan, math.nan)
     g = cmd.guidance
-    return {
+    row = {
         "t_s": t_s, "v_mps": s.v, "r_radps": s.r, "psi_rad": wrap_angle(s.psi), "x_m": s.x,
         "y_m": s.y, "rudder_prev_rad": s.rudder, "nominal_rad": cmd.nominal_rad,
         "switching_rad": cmd.switching_rad, "total_rad": cmd.rudder_rad,
@@ -85,6 +86,13 @@ def step_row(t_s: float, s: PlantState, c: ControlStep) -> dict:
         "wp_dist_m": g.wp_dist_m if g else math.nan, "v_hat_mps": est[0],
         "r_hat_radps": est[1], "psi_hat_rad": est[2], "psi_err_rad": cmd.psi_err_rad,
     }
+    for k, v in cmd.internals.items():  # the controller's own values, as /controller/internals
+        row[INTERNAL_COLUMN + k] = v
+    return row
+
+
+#: Prefix of the in-process columns of a controller's internal values.
+INTERNAL_COLUMN = "internal."
 
 
 def wire_task(task: Task) -> Task:
@@ -97,7 +105,8 @@ def wire_task(task: Task) -> Task:
 
 def autopilot_for(rec: RunRecord) -> Autopilot:
     """The run's controller, designed on the nominal model (not yet given its task)."""
-    return design(rec.controller.type, rec.controller.params, rec.design_context())
+    ctx = rec.design_context()
+    return Autopilot(resolve_controller(rec.controller.type)(ctx, rec.controller.params), ctx)
 
 
 def run_in_process(rec: RunRecord) -> Result:

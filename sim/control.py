@@ -20,7 +20,9 @@ Units: SI and radians throughout; a ``Measurement`` is the wire's ``SensorPacket
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import typing
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -126,13 +128,17 @@ class ParamTable(Protocol):
     """The typed getters a controller's ``parse_params`` may use (``auvlog.tomltable.Table``
     provides them; each names the file and field in its one-line error)."""
 
+    where: str
     def has(self, key: str) -> bool: ...
+    def get(self, key: str, default: Any = None) -> Any: ...
     def table(self, key: str) -> ParamTable: ...
     def number(self, key: str, default: float | None = None, **bounds: Any) -> float: ...
+    def integer(self, key: str, default: int | None = None, **bounds: Any) -> int: ...
     def numbers(self, key: str, length: int | None = None) -> list[float]: ...
     def string(self, key: str, default: str | None = None,
                choices: tuple[str, ...] | None = None) -> str: ...
     def boolean(self, key: str, default: bool) -> bool: ...
+    def fail(self, name: str, msg: str) -> Any: ...
     def fail_key(self, key: str, msg: str) -> Any: ...
     def done(self) -> None: ...
 
@@ -146,9 +152,17 @@ class Controller(ABC):
     Params: ClassVar[type]
 
     @classmethod
-    @abstractmethod
     def parse_params(cls, t: ParamTable) -> Any:
-        """The controller's parameters (a frozen dataclass) from its scenario table."""
+        """The controller's parameters from its scenario table ``[controller]``.
+
+        Default: each field of ``Params`` from the ``[controller.params]`` sub-table, by its
+        annotation (float, int, bool, str, tuple of floats), the dataclass default where a
+        key is absent; an unknown key is refused. Then ``Params.validate()``, if it exists,
+        may raise ``ValueError("key: what is wrong")``. Each error is one line naming the
+        file and the key. Override it to read other keys (the thesis controllers read
+        theirs from ``[controller]`` itself).
+        """
+        return params_from_table(cls.Params, t.table("params"))
 
     @classmethod
     @abstractmethod
@@ -174,6 +188,37 @@ class Controller(ABC):
     def design_summary(self) -> dict[str, Any]:
         """Gains as an engineer checks them, for manifests and reports."""
         return {}
+
+
+def params_from_table(params_cls: type, t: ParamTable) -> Any:
+    """A parameter dataclass from a table, field by field (see ``parse_params``)."""
+    hints = typing.get_type_hints(params_cls)
+    kw: dict[str, Any] = {}
+    for f in dataclasses.fields(params_cls):
+        if not t.has(f.name):
+            continue
+        tp = hints[f.name]
+        if tp is float:
+            kw[f.name] = t.number(f.name)
+        elif tp is int:
+            kw[f.name] = t.integer(f.name)
+        elif tp is bool:
+            kw[f.name] = t.boolean(f.name, False)
+        elif tp is str:
+            kw[f.name] = t.string(f.name)
+        elif typing.get_origin(tp) is tuple:
+            kw[f.name] = tuple(t.numbers(f.name))
+        else:
+            t.fail_key(f.name, f"a {tp} cannot be set from a scenario (override parse_params)")
+    t.done()
+    params = params_cls(**kw)
+    check = getattr(params, "validate", None)
+    if check is not None:
+        try:
+            check()
+        except ValueError as exc:
+            t.fail(t.where, str(exc))
+    return params
 
 
 # ---------------------------------------------------------------- registry
@@ -243,7 +288,20 @@ class Autopilot:
         return self
 
     def step(self, m: Measurement) -> ControlStep:
+        """One step. A command that is not a finite number is replaced by a centred
+        rudder (fail safe) and said in an event; the controller's exceptions propagate."""
         cmd = self.controller.step(m)
+        if not isinstance(cmd, Command):
+            raise TypeError(f"{type(self.controller).__name__}.step returned "
+                            f"{type(cmd).__name__}, not a sim.control.Command")
+        try:
+            finite = math.isfinite(cmd.rudder_rad)
+        except TypeError:
+            finite = False
+        if not finite:
+            cmd.events.append(f"controller returned rudder {cmd.rudder_rad!r} at t = "
+                              f"{m.t_s:.2f} s: rudder centred (fail safe)")
+            cmd.rudder_rad = 0.0
         applied = self.ctx.applied(cmd.rudder_rad, self._prev_applied)
         self._prev_applied = applied
         self.controller.applied(applied)

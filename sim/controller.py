@@ -13,16 +13,21 @@ from __future__ import annotations
 import math
 import time
 from pathlib import Path
+from typing import NoReturn
 
+from auvlog import exitcodes
 from auvlog.addresses import LOOPBACK
 from auvlog.channels import MODE_VALUES
+from auvlog.internals import TOPIC as INTERNALS_TOPIC
+from auvlog.internals import InternalsError, InternalsLog
 from auvlog.link import mavlink2
 from auvlog.mission import MissionServer
-from auvlog.node import Node, PeerLost
+from auvlog.node import Failed, Node, PeerLost
+from auvlog.plugins import resolve_controller
 from auvlog.proto import auvlog_pb2 as pb
 from auvlog.record import RunRecord
 from sim.closedloop import autopilot_for
-from sim.control import WAYPOINT_TASK, ControlStep, Task, controller_class
+from sim.control import WAYPOINT_TASK, ControlStep, Task
 from sim.messages import (
     CONTROLLER_COMPID,
     PLANT_COMPID,
@@ -100,7 +105,7 @@ class ControllerProcess:
         self.gcs = gcs
         self.dt_ms = rec.dt_ms
         self.field_names = packet_fields(SENSOR_SETS[rec.controller.sensors])
-        self.needs_mission = controller_class(rec.controller.type).task_kind == WAYPOINT_TASK
+        self.needs_mission = resolve_controller(rec.controller.type).task_kind == WAYPOINT_TASK
         self.mission = MissionServer(system_id=VEHICLE_SYSID, component_id=CONTROLLER_COMPID,
                                      stats=node.link.stats)
         # Designed now, before READY: a mission then starts at once (the design imports
@@ -119,6 +124,7 @@ class ControllerProcess:
             ("in", pb.ControllerInput), ("cmd", pb.RudderCommand), ("gd", pb.Guidance),
             ("est", pb.Estimate))}
         self._stats_every = max(1, round(1.0 / rec.dt_s))
+        self._internals = InternalsLog()
 
     # ---------------------------------------------------------------- mission
     def home(self) -> Waypoint:
@@ -172,12 +178,39 @@ class ControllerProcess:
             mg.xte_m, mg.along_track_m, mg.wp_dist_m = g.xte_m, g.along_track_m, g.wp_dist_m
             mg.psi_cmd_rad, mg.psi_track_rad, mg.sigma = cmd.psi_ref_rad, g.psi_track_rad, cmd.sigma
             node.write("/controller/guidance", mg)
+        if cmd.internals:
+            self.log_internals(t, wall, p.step, cmd.internals)
         for e in cmd.events:
             node.event(e)
         if p.step % self._stats_every == 0:
             node.log_stats()
 
+    def log_internals(self, t: float, wall: int, step: int, values: dict[str, float]) -> None:
+        try:
+            msg, dropped = self._internals.message(t, wall, step, values)
+        except InternalsError as exc:
+            raise Failed(f"controller {self.rec.controller.type}: {exc}",
+                         exitcodes.CONTROLLER_FAILED) from None
+        self.node.write(INTERNALS_TOPIC, msg)
+        if dropped:
+            self.node.event(f"internal values {', '.join(dropped)} first reported at t = "
+                            f"{t:.2f} s are not logged (the schema is fixed by the first "
+                            "step)", "warning")
+
     # ---------------------------------------------------------------- steps
+    def fail_safe(self, exc: Exception) -> NoReturn:
+        """The controller raised: stop commanding, tell the plant (HEARTBEAT with
+        MAV_STATE_EMERGENCY: it stops the run, or centres the rudder in real time), and
+        end this process with its own exit code."""
+        hb = self.node.hb.message()
+        hb.system_status = mavlink2.MAV_STATE_EMERGENCY
+        if self.plant_peer is not None:
+            for _ in range(3):
+                self.node.link.send([hb], peer=self.plant_peer)
+        raise Failed(f"controller {self.rec.controller.type} raised {type(exc).__name__}: "
+                     f"{exc} at t = {self.node.t_sim_s:.2f} s; stopped commanding "
+                     "(fail safe)", exitcodes.CONTROLLER_FAILED) from exc
+
     def valid(self, p: SensorPacket) -> bool:
         """Every subscribed field finite and plausible (NaN fails the <= test too)."""
         return all(abs(getattr(p, n)) <= MAX_ABS[n] for n in self.field_names)
@@ -194,7 +227,10 @@ class ControllerProcess:
         if p.step < self.last_step or self.ap is None:
             return  # stale (reordered or replayed bundle), or no mission yet
         node.t_sim_s = p.t_s
-        c = self.ap.step(p)
+        try:
+            c = self.ap.step(p)
+        except Exception as exc:
+            self.fail_safe(exc)
         cmd = c.command
         wp_index = cmd.guidance.wp_index if cmd.guidance is not None else -1
         reply = [actuator_message(p.t_ms, rudder_to_wire(cmd.rudder_rad, self.rec.rudder_norm_rad),

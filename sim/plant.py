@@ -102,7 +102,10 @@ class PlantProcess:
     def _actuator_for(self, msgs, t_ms: int) -> float | None:
         """controls[0] of the HIL_ACTUATOR_CONTROLS answering t_ms, if valid."""
         for msg in msgs:
-            if msg.get_type() != "HIL_ACTUATOR_CONTROLS":
+            kind = msg.get_type()
+            if kind == "HEARTBEAT":
+                self._peer_state(msg)
+            if kind != "HIL_ACTUATOR_CONTROLS":
                 continue
             if (msg.get_srcSystem(), msg.get_srcComponent()) != CONTROLLER_IDS:
                 continue
@@ -116,6 +119,14 @@ class PlantProcess:
                 self.complete = True
             return c
         return None
+
+    def _peer_state(self, hb) -> None:
+        """A controller that says it failed (MAV_STATE_EMERGENCY) ends the run now: no
+        waiting out the peer timeout on a rudder nobody commands."""
+        if (hb.system_status == mavlink2.MAV_STATE_EMERGENCY
+                and (hb.get_srcSystem(), hb.get_srcComponent()) == CONTROLLER_IDS):
+            raise PeerLost(f"controller failed (MAV_STATE_EMERGENCY) at t = "
+                           f"{self.veh.t_ms / 1000.0:.2f} s: stopping, rudder centred")
 
     def publish(self) -> tuple[list, float]:
         """Send this step's sensors, then log the step while the controller works on it.
@@ -173,6 +184,8 @@ class PlantProcess:
                 if dg is None or not dg.messages:
                     continue
                 for msg in dg.messages:
+                    if msg.get_type() == "HEARTBEAT":
+                        self._peer_state(msg)
                     if msg.get_type() != "HIL_ACTUATOR_CONTROLS":
                         continue
                     t_ms = msg.time_usec // 1000

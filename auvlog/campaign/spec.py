@@ -18,7 +18,6 @@ from typing import Any
 import numpy as np
 
 from auvlog.tomltable import Table, is_number
-from sim.control import controller_types
 from sim.params import PERTURBABLE
 
 __all__ = ["FAULT_KEYS", "NONNEG_INPUTS", "PROBABILITY_KEYS", "SCALAR_INPUTS", "CampaignSpec",
@@ -281,7 +280,7 @@ def _parse_case(ct: Table, i: int, names: set[str], defaults: dict[str, Any], ru
         ct.fail_key("overrides", "must be a table of scenario data")
     over = merge(defaults, over)
     if ct.data.get("controller") is not None:
-        kind = ct.string("controller", choices=tuple(controller_types()))
+        kind = ct.string("controller")  # validated with the case's scenario below
         over = merge(over, {"controller": {"type": kind}})
     cname = ct.string("name", f"case{i}")
     if cname in names or not cname or "/" in cname:

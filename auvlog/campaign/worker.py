@@ -37,8 +37,10 @@ def frame_inputs(result: Any) -> Any:
     import pandas as pd
 
     from auvlog.channels import MODE_VALUES
+    from auvlog.internals import TOPIC as INTERNALS_TOPIC
     from replay.metrics import RunInputs
     from sim.angles import wrap_angle
+    from sim.closedloop import INTERNAL_COLUMN
     from sim.wire import mission_roundtrip
 
     rec, f = result.record, result.frame
@@ -65,6 +67,10 @@ def frame_inputs(result: Any) -> Any:
         topics["/controller/mission"] = pd.DataFrame(
             {"waypoints": [[{"x_m": w.x_m, "y_m": w.y_m, "watch_radius_m": w.watch_radius_m}
                             for w in wps]]}, index=pd.Index([0.0], name="t_sim_s"))
+    internal = [c for c in f.columns if c.startswith(INTERNAL_COLUMN)]
+    if internal:
+        topics[INTERNALS_TOPIC] = f[internal].rename(
+            columns=lambda c: c.removeprefix(INTERNAL_COLUMN)).rename_axis("t_sim_s")
     if f["v_hat_mps"].notna().any():
         est = f[["v_hat_mps", "r_hat_radps", "psi_hat_rad", "psi_err_rad"]].copy()
         est.index.name = "t_sim_s"

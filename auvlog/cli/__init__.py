@@ -17,6 +17,7 @@ __all__ = ["CliError", "build_parser", "main"]
 # imported only when that subcommand runs, so ``auvlog --help`` stays fast.
 COMMAND_MODULES: tuple[str, ...] = (
     "auvlog.cli.scenarios",
+    "auvlog.cli.controllers",
     "auvlog.cli.sil",
     "auvlog.cli.inspect",
     "auvlog.cli.metrics",

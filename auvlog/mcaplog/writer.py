@@ -253,12 +253,14 @@ class McapLog:
 
     def _register(self, topic: str, message: Message) -> _Chan:
         spec = _channels.get(topic)
-        cls = spec.message_class
+        # the message's own class: the registered one, or a schema made for the run
+        # (/controller/internals, auvlog.internals)
+        cls = type(message)
         with self._lock:
             ch = self._chans.get(topic)
             if ch is not None:
                 return ch
-            name = spec.schema_name
+            name = str(cls.DESCRIPTOR.full_name)
             sid = self._schema_ids.get(name)
             rec = b""
             if sid is None:

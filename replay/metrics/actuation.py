@@ -61,6 +61,27 @@ def rudder_metrics(
     return vals
 
 
+#: Metrics of a controller's own internal values: ``internal_<name>_<stat>``.
+INTERNAL_PREFIX = "internal_"
+_INTERNAL_STATS = {"rms": ("RMS over the run", _rms), "absmax": ("max abs", _absmax),
+                   "final": ("last value", lambda x: float(x[-1]) if len(x) else math.nan)}
+
+
+def internals_metrics(internals: pd.DataFrame) -> dict[str, float]:
+    """RMS, max abs and final value of each internal value a controller logged on
+    ``/controller/internals`` (units: the controller's)."""
+    out: dict[str, float] = {}
+    for name in internals.columns:
+        if name in ("wall_time_ns", "step") or not pd.api.types.is_numeric_dtype(
+                internals[name]):
+            continue
+        x = internals[name].to_numpy(float)
+        x = x[np.isfinite(x)]
+        for stat, (_, fn) in _INTERNAL_STATS.items():
+            out[f"{INTERNAL_PREFIX}{name}_{stat}"] = fn(x) if len(x) else math.nan
+    return out
+
+
 def mode_metrics(guidance: pd.DataFrame) -> dict[str, float]:
     """LOS/CTE activity from ``/controller/guidance mode`` (LOS = 2, CTE = 3, DONE = 4).
 

@@ -22,6 +22,7 @@ TOPICS: tuple[str, ...] = (
     "/plant/state", "/plant/latency", "/plant/link", "/plant/events",
     "/controller/command", "/controller/guidance", "/controller/estimate",
     "/controller/mission", "/controller/link", "/controller/events",
+    "/controller/internals",
 )
 
 

@@ -44,7 +44,7 @@ class Limit:
 
 def known_metric(name: str) -> bool:
     """A name of :data:`METRICS`, or ``seg<i>.``/``leg<i>.``/``wp<i>.`` + a table column."""
-    if name in METRICS:
+    if name in METRICS or name.startswith("internal_"):
         return True
     m = re.fullmatch(r"(seg|leg|wp)(\d+)\.(\w+)", name)
     if not m:

@@ -17,7 +17,14 @@ import numpy as np
 import pandas as pd
 
 from auvlog.record import RunRecord
-from replay.metrics.actuation import link_metrics, mode_metrics, observer_metrics, rudder_metrics
+from replay.metrics.actuation import (
+    INTERNAL_PREFIX,
+    internals_metrics,
+    link_metrics,
+    mode_metrics,
+    observer_metrics,
+    rudder_metrics,
+)
 from replay.metrics.catalogue import (
     DEG,
     LEG_METRICS,
@@ -121,7 +128,12 @@ def compute_inputs(inp: RunInputs, opts: MetricOptions = MetricOptions()) -> Run
     m_vals, legs, wps = _mission_group(inp, state, gd, opts, notes)
     vals.update(m_vals)
     vals.update(_actuation_group(inp, state, cmd, est, opts))
+    internals = inp.get("/controller/internals")
+    if internals is not None:
+        vals.update(internals_metrics(internals))
     ordered = {k: float(vals[k]) for k in METRICS if k in vals}
+    # a controller's own values after the catalogue, in the order it logged them
+    ordered.update({k: float(v) for k, v in vals.items() if k.startswith(INTERNAL_PREFIX)})
     return RunMetrics(inp.path, inp.path.name, ordered, segs, legs, wps, info, notes, inp)
 
 
