@@ -57,7 +57,7 @@ def test_degrees_at_the_edge_radians_inside():
          "mission.waypoints[1]", "not smaller than its leg"),
         (("[[0.0, 0.0, 2.0], [50.0, 0.0, 2.0]]", "[[0.0, 0.0, 2.0], [50.0, nan, 2.0]]"),
          "mission.waypoints[1]", "finite"),
-        (('type = "waypoint"', 'type = "pid"'), "controller.type", "must be one of"),
+        (('type = "waypoint"', 'type = "pid"'), "controller.type", "unknown controller type"),
         (("[controller]", "[vehicle.perturb.factors]\nZw = 1.1\n[controller]"),
          "vehicle.perturb.factors.Zw", "unknown coefficient"),
         (("name = \"t\"", "name = \"t\"\ndt_s = 0.0105"), "dt_s", "whole number of milliseconds"),
