@@ -39,10 +39,10 @@ from replay.metrics import (
     RunMetrics,
     _fmt,
     compute,
+    folder_labels,
     markdown_table,
     metrics_rows,
     mission_waypoints,
-    run_labels,
 )
 
 __all__ = ["FIGURES", "write_report", "write_report_for"]
@@ -267,7 +267,7 @@ def _table(df: pd.DataFrame, units: dict[str, tuple[str, str]], key: str
 def _blocks(results: Sequence[RunMetrics], out: Path) -> list[tuple[Any, ...]]:
     figdir = out / "figures"
     figdir.mkdir(parents=True, exist_ok=True)
-    labels = run_labels(results)
+    labels = folder_labels(results)
     b: list[tuple[Any, ...]] = [("h1", "auvlog run report")]
     b.append(("ul", [f"{lab}: {r.path} (scenario {r.info.get('scenario') or '-'}, mode "
                      f"{r.info.get('mode') or '-'}, controller {r.info.get('controller') or '-'})"

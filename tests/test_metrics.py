@@ -457,8 +457,9 @@ def test_side_by_side_and_report_of_sil_runs(sil, tmp_path, cli_main, capsys):
                     ) == 0
     out = capsys.readouterr().out
     head = out.splitlines()[0].split()
-    # both folders are called "run": the columns are their paths, then "d <second>"
-    assert head == ["metric", "unit", str(a), str(b), "d", str(b)]
+    # the same controller flies both: the columns are controller/scenario
+    la, lb = "waypoint/fig4-13-waypoints-offset", "waypoint/fig4-17-waypoints-rectangle"
+    assert head == ["metric", "unit", la, lb, "d", lb]
     assert "leg1.xte_rms_m" in out and "wp3.t_arrival_s" in out
     md = write_report([b], tmp_path / "rep")
     names = {p.name for p in (tmp_path / "rep" / "figures").glob("*.png")}

@@ -282,6 +282,13 @@ def _parse_case(ct: Table, i: int, names: set[str], defaults: dict[str, Any], ru
     if ct.data.get("controller") is not None:
         kind = ct.string("controller")  # validated with the case's scenario below
         over = merge(over, {"controller": {"type": kind}})
+    ctl = over.get("controller")
+    if isinstance(ctl, dict) and isinstance(ctl.get("type"), str):
+        # a FILE.py:CLASS controller is relative to the spec file, like the scenario
+        from auvlog.plugins import absolute_type
+
+        ctl = {**ctl, "type": absolute_type(ctl["type"], Path(ct.file).parent)}
+        over = {**over, "controller": ctl}
     cname = ct.string("name", f"case{i}")
     if cname in names or not cname or "/" in cname:
         ct.fail_key("name", f"must be unique, non-empty and without '/' (got {cname!r})")

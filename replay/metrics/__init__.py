@@ -53,6 +53,7 @@ from replay.metrics.catalogue import MODE_DONE as MODE_DONE
 from replay.metrics.catalogue import MODE_HEADING as MODE_HEADING
 from replay.metrics.catalogue import MODE_LOS as MODE_LOS
 from replay.metrics.formats import _fmt as _fmt
+from replay.metrics.formats import folder_labels as folder_labels
 from replay.metrics.formats import format_metrics
 from replay.metrics.formats import markdown_table as markdown_table
 from replay.metrics.formats import metrics_rows as metrics_rows

@@ -38,12 +38,25 @@ def _unit(name: str) -> str:
     return ""
 
 
-def run_labels(results: Sequence[RunMetrics]) -> list[str]:
-    """Column labels: the folder names, the full paths when two share a name."""
+def folder_labels(results: Sequence[RunMetrics]) -> list[str]:
+    """The folder names, the full paths when two share a name (report sections, files)."""
     names = [r.name for r in results]
     if len(set(names)) < len(names):
         return [str(r.path) for r in results]
     return names
+
+
+def run_labels(results: Sequence[RunMetrics]) -> list[str]:
+    """Column labels, the first of these that tells the runs apart: the controller
+    (its class name for a MODULE:CLASS or FILE.py:CLASS type), controller/scenario,
+    controller/folder, the full paths. Controllers are compared by name."""
+    ctrl = [(str(r.info.get("controller") or "")).rpartition(":")[2] or "?" for r in results]
+    for labels in (ctrl, [f"{c}/{r.info.get('scenario') or '?'}" for c, r in
+                          zip(ctrl, results, strict=True)],
+                   [f"{c}/{r.name}" for c, r in zip(ctrl, results, strict=True)]):
+        if len(set(labels)) == len(labels):
+            return labels
+    return [str(r.path) for r in results]
 
 
 def metrics_rows(results: Sequence[RunMetrics], per_leg: bool = False
