@@ -118,13 +118,20 @@ def record_lines(rec: Any) -> list[str]:
 def _record_of(path: Path) -> list[str]:
     """The record summary of a run folder or of one file's metadata copy (none: [])."""
     from auvlog.cli import CliError
-    from auvlog.record import RecordError, read_record, record_from_mcap
+    from auvlog.record import RECORD_FILE, RecordError, read_record, record_from_mcap
 
     try:
-        rec = read_record(path) if path.is_dir() else record_from_mcap(path)
+        if not path.is_dir():
+            rec = record_from_mcap(path)
+        elif (path / RECORD_FILE).is_file():
+            rec = read_record(path)
+        else:  # a folder of MCAP files without run.json: its files' copy, if any
+            rec = next((r for r in map(record_from_mcap, sorted(path.glob("*.mcap")))
+                        if r is not None), None)
     except RecordError as exc:
         raise CliError(str(exc)) from None
-    return record_lines(rec) if rec is not None else []
+    return record_lines(rec) if rec is not None else ["no run record (no run.json, none "
+                                                      "in the MCAP metadata)"]
 
 
 def inspect_paths(path: str | Path) -> list[Path]:
