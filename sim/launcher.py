@@ -5,6 +5,10 @@ its manifest, resolved scenario and signing key, start the controller, upload th
 mission to it over the MAVLink mission protocol, start the plant, show progress, forward
 Ctrl-C to both, and record exit statuses in the manifest. Exit code 0 when both sides
 finished; otherwise non-zero with a line naming the side that failed.
+
+With an external controller (``run_external``) only the plant starts; the launcher
+prints :func:`connect_line` and waits for the plant, which waits for the controller's
+first packet (docs/mavlink.md, "Writing a controller in another process").
 """
 
 from __future__ import annotations
@@ -21,8 +25,9 @@ from pathlib import Path
 
 from auvlog import exitcodes
 from auvlog.progress import Progress
-from auvlog.record import RunRecord, write_record
+from auvlog.record import RECORD_FILE, RunRecord, write_record
 from auvlog.runfolder import (
+    KEY,
     MANIFEST,
     base_manifest,
     new_run_dir,
@@ -209,18 +214,114 @@ def upload(rec: RunRecord, address: tuple[str, int], key: bytes | None) -> None:
             raise LaunchError(f"mission upload to the controller failed: {exc}") from None
 
 
+def _plant_stats(show: PlantProgress) -> dict:
+    """The plant's last line (``done STATUS T STEPS RATE``) as manifest fields."""
+    if len(show.done) < 4:
+        return {}
+    return {"plant_t_sim_s": float(show.done[-3]), "plant_steps": int(show.done[-2]),
+            "plant_steps_per_s": float(show.done[-1])}
+
+
+def _now_utc() -> str:
+    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+
+
+class _Interrupts:
+    """While active, Ctrl-C is forwarded to the children as SIGINT (and remembered)."""
+
+    def __init__(self, sides: list[Side]) -> None:
+        self.sides, self.interrupted, self._old = sides, False, None
+
+    def _forward(self, signum: int, frame: object) -> None:
+        self.interrupted = True
+        for s in self.sides:
+            s.signal(signal.SIGINT)
+
+    def __enter__(self) -> _Interrupts:
+        self._old = signal.signal(signal.SIGINT, self._forward)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        signal.signal(signal.SIGINT, self._old)
+
+
+def _launch_failed(run_dir: Path, sides: list[Side], exc: LaunchError,
+                   follower: subprocess.Popen | None) -> int:
+    """Stop what started, record why, say it."""
+    for s in sides:
+        s.signal(signal.SIGTERM)
+    codes = {s.name: s.wait(10) for s in sides}
+    update_manifest(run_dir, exit_status=codes, error=str(exc), end_wall_time=_now_utc())
+    if follower is not None:
+        stop_follower(follower)
+    print(f"auvlog sil: {exc}", file=sys.stderr)
+    return exitcodes.FAILED
+
+
+def connect_line(plant: tuple[str, int], run_dir: Path, signing: bool) -> str:
+    """The one stdout line of ``auvlog sil --controller external`` (docs/mavlink.md)."""
+    key = str(run_dir / KEY) if signing else "none"
+    return (f"{EXTERNAL_PREFIX} plant at udp:{plant[0]}:{plant[1]}, signing key {key}, "
+            f"run record {run_dir / RECORD_FILE}")
+
+
+#: How the connect line starts; its fields: see :func:`connect_line`.
+EXTERNAL_PREFIX = "external controller:"
+
+
+def run_external(rec: RunRecord, run_dir: Path, common: list[str], show: PlantProgress, *,
+                 signing: bool, wait_controller_s: float, spin_us: float,
+                 extra_plant: list[str] | None = None) -> int:
+    """The plant alone; another program is the controller (it connects to the plant)."""
+    plant = Side("plant", _cmd("plant", *common, "--wait-controller", str(wait_controller_s),
+                               "--progress", *(extra_plant or [])), on_line=show)
+    with _Interrupts([plant]) as intr:
+        try:
+            paddr = plant.wait_ready()
+        except LaunchError as exc:
+            return _launch_failed(run_dir, [plant], exc, None)
+        update_manifest(run_dir, ports={"plant": paddr[1]}, pids={"plant": plant.proc.pid},
+                        controller="external", launcher_pid=os.getpid(), spin_us=spin_us,
+                        wait_controller_s=wait_controller_s)
+        print(connect_line(paddr, run_dir, signing), flush=True)
+        try:
+            code = plant.proc.wait()
+        finally:
+            show.end()
+    fields = {}
+    if code != 0:
+        steps = int(show.done[-2]) if len(show.done) >= 4 else 0
+        why = (f"no controller connected within {wait_controller_s:g} s"
+               if code == exitcodes.PEER_LOST and steps == 0 else "")
+        text = f"plant {exitcodes.describe(code)}" + (f": {why}" if why else "")
+        fields = {"failed": "controller" if why else "plant", "error": text}
+    update_manifest(run_dir, exit_status={"plant": code}, **_plant_stats(show), **fields,
+                    end_wall_time=_now_utc())
+    if intr.interrupted:
+        print("auvlog sil: interrupted; the plant's log closed", file=sys.stderr)
+        return exitcodes.INTERRUPTED
+    if code != 0:
+        print(f"auvlog sil: {fields['error']}", file=sys.stderr)
+        return exitcodes.FAILED
+    return exitcodes.OK
+
+
 def run_sil(rec: RunRecord, *, out: Path | None = None, runs_base: Path = Path("runs"),
             mode: str | None = None, speed: float | None = None, signing: bool = True,
             peer_timeout_s: float = 5.0, progress: bool = True, log: bool = True,
             rerun: str | None = None, spin_us: float | None = None,
             extra_plant: list[str] | None = None,
-            extra_controller: list[str] | None = None) -> tuple[int, Path]:
+            extra_controller: list[str] | None = None,
+            external: bool = False, wait_controller_s: float = 60.0) -> tuple[int, Path]:
     """Run the SIL pair; returns (exit code, run folder). ``mode`` and ``speed`` override
-    the record's (the scenario's ``[run]`` table)."""
+    the record's (the scenario's ``[run]`` table). ``external``: start only the plant,
+    print :func:`connect_line` and let another program be the controller (heading tasks
+    only: no mission upload)."""
     rec = rec.with_mode(mode or rec.mode, speed)
     mode = rec.mode
+    if external and rec.task.waypoints:
+        raise ValueError("an external controller gets no mission upload: heading tasks only")
     run_dir, key = prepare(rec, out, runs_base, signing=signing)
-    follower = start_follower(run_dir, rerun) if rerun else None
     if spin_us is None:
         spin_us = default_spin_us(mode)
     common = ["--run", str(run_dir), "--peer-timeout", str(peer_timeout_s),
@@ -228,56 +329,38 @@ def run_sil(rec: RunRecord, *, out: Path | None = None, runs_base: Path = Path("
     if not log:
         common.append("--no-log")
     show = PlantProgress(progress)
+    if external:
+        return run_external(rec, run_dir, common, show, signing=signing, spin_us=spin_us,
+                            wait_controller_s=wait_controller_s,
+                            extra_plant=extra_plant), run_dir
+    follower = start_follower(run_dir, rerun) if rerun else None
     ctl = Side("controller", _cmd("controller", *common, *(extra_controller or [])))
     sides = [ctl]
     codes: dict[str, int | None] = {}
-    interrupted = False
-
-    def forward(signum: int, frame: object) -> None:
-        nonlocal interrupted
-        interrupted = True
-        for s in sides:
-            s.signal(signal.SIGINT)
-
-    old = signal.signal(signal.SIGINT, forward)
-    try:
+    with _Interrupts(sides) as intr:
         try:
-            caddr = ctl.wait_ready()
-            if rec.task.waypoints:
-                upload(rec, caddr, key)
-            plant = Side("plant", _cmd("plant", *common, "--peer", f"{caddr[0]}:{caddr[1]}",
-                                       "--progress",
-                                       *(extra_plant or [])), on_line=show)
-            sides.append(plant)
-            paddr = plant.wait_ready()
-            update_manifest(run_dir, ports={"controller": caddr[1], "plant": paddr[1]},
-                            pids={"controller": ctl.proc.pid, "plant": plant.proc.pid},
-                            launcher_pid=os.getpid(), spin_us=spin_us)
-        except LaunchError as exc:
-            for s in sides:
-                s.signal(signal.SIGTERM)
-            for s in sides:
-                codes[s.name] = s.wait(10)
-            update_manifest(run_dir, exit_status=codes, error=str(exc),
-                            end_wall_time=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
-            if follower is not None:
-                stop_follower(follower)
-            print(f"auvlog sil: {exc}", file=sys.stderr)
-            return exitcodes.FAILED, run_dir
-        codes["plant"], codes["controller"] = supervise(plant, ctl, peer_timeout_s)
-    finally:
-        signal.signal(signal.SIGINT, old)
-        show.end()
-    stats = {}
-    if len(show.done) >= 4:
-        stats = {"plant_t_sim_s": float(show.done[-3]), "plant_steps": int(show.done[-2]),
-                 "plant_steps_per_s": float(show.done[-1])}
-    update_manifest(run_dir, exit_status=codes, **stats,
-                    end_wall_time=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
+            try:
+                caddr = ctl.wait_ready()
+                if rec.task.waypoints:
+                    upload(rec, caddr, key)
+                plant = Side("plant", _cmd("plant", *common, "--peer",
+                                           f"{caddr[0]}:{caddr[1]}", "--progress",
+                                           *(extra_plant or [])), on_line=show)
+                sides.append(plant)
+                paddr = plant.wait_ready()
+                update_manifest(run_dir, ports={"controller": caddr[1], "plant": paddr[1]},
+                                pids={"controller": ctl.proc.pid, "plant": plant.proc.pid},
+                                launcher_pid=os.getpid(), spin_us=spin_us)
+            except LaunchError as exc:
+                return _launch_failed(run_dir, sides, exc, follower), run_dir
+            codes["plant"], codes["controller"] = supervise(plant, ctl, peer_timeout_s)
+        finally:
+            show.end()
+    update_manifest(run_dir, exit_status=codes, **_plant_stats(show), end_wall_time=_now_utc())
     if follower is not None:
         stop_follower(follower)  # it sees exit_status, polls once more and exits
     failed = [n for n, c in codes.items() if c != 0]
-    if interrupted:
+    if intr.interrupted:
         print("auvlog sil: interrupted; both logs closed", file=sys.stderr)
         return exitcodes.INTERRUPTED, run_dir
     if failed:

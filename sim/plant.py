@@ -9,6 +9,11 @@ Real time: steps tick on the wall clock (scaled by ``speed``); the rudder is the
 command received (zero-order hold); the loop latency (sensors sent -> matching actuator
 received) is measured per step. If the controller falls silent for ``peer_timeout_s`` the
 rudder is centred (real time) or the run stops with an error (lockstep).
+
+Without a peer address (an external controller, docs/mavlink.md "Writing a controller in
+another process") the plant first waits up to ``wait_controller_s`` for a packet that
+passes the link's checks from the controller ids (sysid 1, compid 1) and answers to the
+address it came from.
 """
 
 from __future__ import annotations
@@ -99,6 +104,24 @@ class PlantProcess:
                   flush=True)
 
     # ---------------------------------------------------------------- stepping
+    def wait_for_controller(self, timeout_s: float) -> None:
+        """Learn the controller's address from its first accepted packet (any message from
+        the controller ids, signed with the run's key when signing is on)."""
+        node, link = self.node, self.node.link
+        end = time.monotonic() + timeout_s
+        while (left := end - time.monotonic()) > 0:
+            node.check_stop()
+            dg = link.recv(min(left, 0.1))
+            if dg is None or not dg.messages:
+                continue
+            if any((m.get_srcSystem(), m.get_srcComponent()) == CONTROLLER_IDS
+                   for m in dg.messages):
+                link.peer = dg.peer
+                node.event(f"controller connected from {dg.peer[0]}:{dg.peer[1]}")
+                return
+            link.peer = None  # accepted, but not from the controller: keep waiting
+        raise PeerLost(f"no controller connected within {timeout_s:g} s")
+
     def _actuator_for(self, msgs, t_ms: int) -> float | None:
         """controls[0] of the HIL_ACTUATOR_CONTROLS answering t_ms, if valid."""
         for msg in msgs:
@@ -227,11 +250,13 @@ class PlantProcess:
             self.node.link.send([hb])
 
 
-def run(run_dir: Path, rec: RunRecord, *, peer: tuple[str, int], port: int, key: bytes | None,
-        host: str = LOOPBACK,
+def run(run_dir: Path, rec: RunRecord, *, peer: tuple[str, int] | None, port: int,
+        key: bytes | None, host: str = LOOPBACK,
         mode: str, speed: float, peer_timeout_s: float, resend_s: float,
-        progress: bool, log: bool = True, spin_s: float = 0.0) -> int:
-    """The plant process body; returns its exit code."""
+        progress: bool, log: bool = True, spin_s: float = 0.0,
+        wait_controller_s: float = 60.0) -> int:
+    """The plant process body; returns its exit code. ``peer`` None: wait up to
+    ``wait_controller_s`` (wall s) for the controller's first packet (exit 3 without)."""
     node = Node("plant", run_dir, rec, host=host, port=port, peer=peer, key=key,
                 system_id=VEHICLE_SYSID,
                 component_id=PLANT_COMPID, mav_type=mavlink2.MAV_TYPE_SUBMARINE,
@@ -242,6 +267,8 @@ def run(run_dir: Path, rec: RunRecord, *, peer: tuple[str, int], port: int, key:
     node.event(f"plant start: {rec.name}, {mode}, dt = {rec.dt_s} s")
 
     def body() -> None:
+        if peer is None:
+            p.wait_for_controller(wait_controller_s)
         if mode == "lockstep":
             p.run_lockstep()
         else:

@@ -12,6 +12,9 @@ from pathlib import Path
 from auvlog.addresses import LOOPBACK
 from auvlog.errors import CliError
 
+#: How long (wall s) a plant without --peer waits for an external controller by default.
+WAIT_CONTROLLER_S = 60.0
+
 
 def _record_of_run(run_dir: Path, mode: str | None = None, speed: float | None = None):
     """The run record of ``run_dir`` (its ``--mode``/``--speed`` override the record's)."""
@@ -55,7 +58,7 @@ def cmd_plant(args: argparse.Namespace) -> int:
                      key=read_key(run_dir), mode=rec.mode, speed=rec.speed,
                      peer_timeout_s=args.peer_timeout, resend_s=args.resend,
                      progress=args.progress, log=not args.no_log,
-                     spin_s=args.spin_us * 1e-6)
+                     spin_s=args.spin_us * 1e-6, wait_controller_s=args.wait_controller)
 
 
 def cmd_controller(args: argparse.Namespace) -> int:
@@ -84,15 +87,32 @@ def cmd_sil(args: argparse.Namespace) -> int:
     rec = load(args.scenario, overrides)  # validated before anything is created
     if args.speed is not None and not args.speed > 0:
         raise CliError(f"--speed: must be > 0 (got {args.speed})")
+    external = args.controller == "external"
+    if external:
+        _check_external(args, rec)
     code, run_dir = run_sil(rec, out=Path(args.out) if args.out else None,
                             mode=args.mode, speed=args.speed,
                             signing=not args.no_signing,
                             peer_timeout_s=args.peer_timeout, progress=not args.quiet,
                             log=not args.no_log, extra_plant=["--resend", str(args.resend)],
                             rerun=args.rerun, spin_us=args.spin_us,
-                            extra_controller=["--gcs", args.gcs] if args.gcs else None)
+                            extra_controller=["--gcs", args.gcs] if args.gcs else None,
+                            external=external, wait_controller_s=args.wait_controller)
     print(f"run folder: {run_dir}")
     return code
+
+
+def _check_external(args: argparse.Namespace, rec) -> None:
+    """What ``--controller external`` cannot do (one line, exit 2, nothing created)."""
+    if rec.task.waypoints:
+        raise CliError(f"--controller external: {rec.name} is a waypoint scenario; the "
+                       "mission upload to an external controller is not implemented "
+                       "(use a heading scenario)")
+    for flag, value in (("--gcs", args.gcs), ("--rerun", args.rerun)):
+        if value:
+            raise CliError(f"--controller external: {flag} needs the auvlog controller")
+    if not args.wait_controller > 0:
+        raise CliError(f"--wait-controller: must be > 0 (got {args.wait_controller})")
 
 
 def _common(p: argparse.ArgumentParser) -> None:
@@ -139,12 +159,24 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "connect to URL, e.g. rerun+http://127.0.0.1:9876/proxy")
     p.add_argument("--gcs", metavar="udp:HOST:PORT", help="also act as the vehicle towards a "
                    "ground station at HOST:PORT (e.g. udp:127.0.0.1:14550)")
+    p.add_argument("--controller", choices=("auvlog", "external"), default="auvlog",
+                   help="external: start no controller process; print one line "
+                   "'external controller: plant at udp:HOST:PORT, signing key FILE|none, "
+                   "run record FILE' and let another program fly the plant (heading "
+                   "scenarios; docs/mavlink.md)")
+    p.add_argument("--wait-controller", type=float, default=WAIT_CONTROLLER_S, metavar="S",
+                   help="--controller external: the plant waits S s of wall time for the "
+                   f"controller's first packet, then exits 3 (default {WAIT_CONTROLLER_S:g})")
     p.set_defaults(func=cmd_sil)
 
     p = sub.add_parser("plant", help="the plant process (started by sil)",
                        description="ARIES dynamics answering a controller over MAVLink/UDP.")
     _common(p)
-    p.add_argument("--peer", required=True, help="controller HOST:PORT")
+    p.add_argument("--peer", help="controller HOST:PORT (default: learn it from the "
+                   "controller's first packet, waiting --wait-controller S)")
+    p.add_argument("--wait-controller", type=float, default=WAIT_CONTROLLER_S, metavar="S",
+                   help="without --peer: exit 3 if no controller packet arrives within S s "
+                   f"(default {WAIT_CONTROLLER_S:g})")
     p.add_argument("--mode", choices=("lockstep", "realtime"),
                    help="timing (default: the run record's)")
     p.add_argument("--speed", type=float, help="real-time scaling (default: the record's)")

@@ -7,6 +7,7 @@ Only :data:`TOPICS` are decoded; the raw ``/…/mavlink`` traffic is scanned but
 
 from __future__ import annotations
 
+import json
 import os
 import warnings
 from dataclasses import dataclass, field
@@ -62,14 +63,36 @@ def load_run(run_dir: str | os.PathLike[str]) -> RunInputs:
     that is not MCAP and :class:`auvlog.record.RecordError` for a missing or foreign run
     record.
     """
-    from auvlog.mcaplog import read_run
+    from auvlog.mcaplog import read_file, read_run
 
+    if external_controller(run_dir):
+        # no controller.mcap: another program was the controller (docs/mavlink.md)
+        path = Path(run_dir)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            plant = read_file(path / "plant.mcap", list(TOPICS))
+        rec = read_record(path)
+        return RunInputs(path, plant.topics, rec, rec.mode, list(plant.warnings),
+                         {"plant.mcap": plant.complete})
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # they are returned, and reported once by the caller
         data = read_run(run_dir, topics=TOPICS)
     rec = read_record(data.path)
     complete = {"plant.mcap": data.plant.complete, "controller.mcap": data.controller.complete}
     return RunInputs(data.path, data.topics, rec, rec.mode, list(data.warnings), complete)
+
+
+def external_controller(run_dir: str | os.PathLike[str]) -> bool:
+    """True for a run flown by an external controller (``auvlog sil --controller
+    external``: the manifest says so and there is no ``controller.mcap``)."""
+    run = Path(run_dir)
+    if (run / "controller.mcap").exists():
+        return False
+    try:
+        manifest = json.loads((run / "manifest.json").read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(manifest, dict) and manifest.get("controller") == "external"
 
 
 def mission_waypoints(record: RunRecord, mission: pd.DataFrame | None) -> np.ndarray | None:

@@ -113,7 +113,14 @@ def compute_inputs(inp: RunInputs, opts: MetricOptions = MetricOptions()) -> Run
     if state is None:
         notes.append("no /plant/state in plant.mcap: truth metrics (heading, cross-track, "
                      "waypoints, rudder, observer) not computed")
-    if cmd is None:
+    ref_cmd = None
+    if "controller.mcap" not in inp.complete:
+        info["controller"] = "external"
+    if cmd is None and "controller.mcap" not in inp.complete:
+        ref_cmd = _record_reference(rec, state)
+        notes.append("external controller (no controller.mcap): heading error against the "
+                     "run record's reference; rudder parts not computed")
+    elif cmd is None:
         notes.append("no /controller/command in controller.mcap: heading and rudder-part "
                      "metrics not computed")
     state, cmd, gd, est = _common_span(state, cmd, gd, est, notes)
@@ -123,7 +130,8 @@ def compute_inputs(inp: RunInputs, opts: MetricOptions = MetricOptions()) -> Run
                          "the break, not the end of the run")
 
     vals = _span_metrics(state)
-    h_vals, segs = _heading_group(state, cmd, gd, rec, opts, notes)
+    h_vals, segs = _heading_group(state, cmd if ref_cmd is None else ref_cmd, gd, rec, opts,
+                                  notes)
     vals.update(h_vals)
     m_vals, legs, wps = _mission_group(inp, state, gd, opts, notes)
     vals.update(m_vals)
@@ -135,6 +143,17 @@ def compute_inputs(inp: RunInputs, opts: MetricOptions = MetricOptions()) -> Run
     # a controller's own values after the catalogue, in the order it logged them
     ordered.update({k: float(v) for k, v in vals.items() if k.startswith(INTERNAL_PREFIX)})
     return RunMetrics(inp.path, inp.path.name, ordered, segs, legs, wps, info, notes, inp)
+
+
+def _record_reference(rec: RunRecord, state: Frame) -> Frame:
+    """A stand-in for /controller/command: psi_ref_rad = the record's reference at each
+    /plant/state time (None without either)."""
+    ref = rec.task.reference
+    if state is None or ref is None:
+        return None
+    t = state.index.to_numpy(float)
+    return pd.DataFrame({"psi_ref_rad": [ref(x)[0] for x in t]},
+                        index=pd.Index(t, name="t_sim_s"))
 
 
 def _common_span(state: Frame, cmd: Frame, gd: Frame, est: Frame, notes: list[str]

@@ -1,0 +1,170 @@
+"""End to end: ``auvlog sil --controller external`` flown by a separate program.
+
+The launcher starts only the plant and prints the connect line; the controller is
+``examples/external_controller.py`` (pymavlink only, no auvlog import) as a real process.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import queue
+import re
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from auvlog.mcaplog import read_file
+from sim.launcher import EXTERNAL_PREFIX
+from tests.conftest import auvlog_cmd
+
+pytestmark = pytest.mark.e2e  # real processes over UDP
+
+ROOT = Path(__file__).resolve().parent.parent
+EXAMPLE = ROOT / "examples" / "external_controller.py"
+SCENARIO = ROOT / "sim" / "scenarios" / "fig4-01-constant-heading-saturated.toml"
+#: The connect line (docs/mavlink.md): the key is a path or "none"; the record path is last.
+CONNECT = re.compile(rf"^{EXTERNAL_PREFIX} plant at udp:(?P<host>[^:]+):(?P<port>\d+), "
+                     r"signing key (?P<key>.+?), run record (?P<record>.+)$")
+
+
+def short_scenario(tmp_path: Path, duration_s: float = 40.0) -> Path:
+    """The 25 deg step with the physical rudder, shortened."""
+    text = SCENARIO.read_text().replace("duration_s = 60.0", f"duration_s = {duration_s}")
+    assert f"duration_s = {duration_s}" in text
+    path = tmp_path / "step.toml"
+    path.write_text(text)
+    return path
+
+
+class Launcher:
+    """``auvlog sil SCENARIO --controller external`` in the background, stdout read by a
+    thread (the connect line, then "run folder: ...")."""
+
+    def __init__(self, tmp_path: Path, scenario: Path, *extra: str) -> None:
+        self.run_dir = tmp_path / "run"
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "auvlog.cli", "sil", str(scenario), "--controller",
+             "external", "--out", str(self.run_dir), "--quiet", *extra],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+        self.lines: queue.Queue[str] = queue.Queue()
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.lines.put(line.rstrip("\n"))
+
+    def connect(self, timeout_s: float = 60.0) -> re.Match:
+        end = time.monotonic() + timeout_s
+        while (left := end - time.monotonic()) > 0:
+            try:
+                line = self.lines.get(timeout=left)
+            except queue.Empty:
+                break
+            if line.startswith(EXTERNAL_PREFIX):
+                m = CONNECT.match(line)
+                assert m, f"unparseable connect line: {line!r}"
+                return m
+        self.kill()
+        raise AssertionError("the launcher printed no connect line")
+
+    def wait(self, timeout_s: float) -> tuple[int, str]:
+        try:
+            _, err = self.proc.communicate(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            self.kill()
+            raise
+        return self.proc.returncode, err
+
+    def kill(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.communicate()
+
+
+def start_controller(m: re.Match, run_dir: Path, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, str(EXAMPLE), "--plant",
+                             f"udp:{m['host']}:{m['port']}", "--run", str(run_dir), *extra],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def finish(p: subprocess.Popen, timeout_s: float) -> tuple[int, str, str]:
+    try:
+        out, err = p.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        p.communicate()
+        raise
+    return p.returncode, out, err
+
+
+def test_an_external_controller_flies_the_step(tmp_path):
+    sil = Launcher(tmp_path, short_scenario(tmp_path))
+    try:
+        m = sil.connect()
+        assert m["key"] == str(sil.run_dir / "signing.key")
+        assert m["record"] == str(sil.run_dir / "run.json")
+        ctl = start_controller(m, sil.run_dir, "--key", m["key"])
+        code_ctl, out, err = finish(ctl, 120)
+        code, sil_err = sil.wait(60)
+    finally:
+        sil.kill()
+    assert code_ctl == 0, err
+    assert "plant powered off after 4000 steps" in out
+    assert code == 0, sil_err
+    manifest = json.loads((sil.run_dir / "manifest.json").read_text())
+    assert manifest["exit_status"] == {"plant": 0}
+    assert manifest["controller"] == "external"
+    assert not (sil.run_dir / "controller.mcap").exists()
+    plant = read_file(sil.run_dir / "plant.mcap")
+    assert plant.complete
+    st = plant.topics["/plant/state"]
+    assert list(st.step) == list(range(4001))  # one row per step, plus the final state
+    assert abs(math.degrees(st.psi_rad.iloc[-1]) - 25.0) < 1.0
+    stats = json.loads(plant.metadata["auvlog.plant.end"]["link_stats"])
+    assert stats["unsigned_rejected"] == 0 and stats["bad_signature"] == 0
+    p = auvlog_cmd("metrics", str(sil.run_dir), "--format", "json", cwd=ROOT)
+    assert p.returncode == 0, p.stderr
+    values = json.loads(p.stdout)["runs"][0]["metrics"]
+    assert math.isfinite(values["heading_settle_s"]) and values["heading_settle_s"] < 40
+
+
+def test_no_controller_connects(tmp_path):
+    t0 = time.monotonic()
+    sil = Launcher(tmp_path, short_scenario(tmp_path), "--wait-controller", "2")
+    sil.connect()
+    code, err = sil.wait(60)
+    assert code != 0
+    last = err.strip().splitlines()[-1]
+    assert last == ("auvlog sil: plant exited 3 (lost its peer): no controller connected "
+                    "within 2 s"), err
+    assert time.monotonic() - t0 < 45
+    manifest = json.loads((sil.run_dir / "manifest.json").read_text())
+    assert manifest["exit_status"] == {"plant": 3} and manifest["failed"] == "controller"
+    plant = read_file(sil.run_dir / "plant.mcap")
+    assert plant.complete and not plant.warnings
+    events = " | ".join(plant.topics["/plant/events"].message)
+    assert "no controller connected within 2 s" in events
+
+
+def test_a_controller_without_the_key_is_rejected(tmp_path):
+    sil = Launcher(tmp_path, short_scenario(tmp_path), "--wait-controller", "3")
+    try:
+        m = sil.connect()
+        ctl = start_controller(m, sil.run_dir, "--timeout", "5")  # no --key: unsigned
+        code, err = sil.wait(60)
+        code_ctl, _, ctl_err = finish(ctl, 30)
+    finally:
+        sil.kill()
+    assert code != 0 and "no controller connected" in err
+    assert code_ctl == 3, ctl_err  # it never heard the plant
+    plant = read_file(sil.run_dir / "plant.mcap")
+    assert plant.complete
+    stats = json.loads(plant.metadata["auvlog.plant.end"]["link_stats"])
+    assert stats["unsigned_rejected"] > 0
+    assert plant.metadata["auvlog.plant.end"]["status"] == "peer lost"
