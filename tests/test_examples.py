@@ -206,8 +206,6 @@ def test_pid_step_as_a_sil_pair(tmp_path):
     assert len(f) > 5000
     p = auvlog_cmd("metrics", str(out), "--format", "json", cwd=repo)
     assert p.returncode == 0, p.stderr
-    got = json.loads(p.stdout)
-    vals = got[0] if isinstance(got, list) else got
-    vals = vals.get("values", vals) if isinstance(vals, dict) else vals
+    vals = json.loads(p.stdout)["runs"][0]["metrics"]
     assert math.isfinite(vals["internal_integral_rms"])
-    assert vals["heading_settle_s"] < 15.0
+    assert vals["heading_settle_s"] < 15.0  # the in-process value: lockstep SIL equals it
