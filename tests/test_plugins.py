@@ -147,3 +147,52 @@ percent = 20
     t = pd.read_parquet(out / "results.parquet")
     assert len(t) == 2 and t.passed.all() and (t.controller == f"{PLUGIN}:PdPlugin").all()
     assert t["internal_d_term_rms"].notna().all()
+
+
+@pytest.mark.e2e
+def test_a_nan_rudder_in_sil_is_centred_and_logged(tmp_path):
+    out = tmp_path / "run"
+    p = auvlog_cmd("sil", str(scenario(tmp_path, "nan_at_s = 3.0", 8.0)), "--out", str(out),
+                   "--quiet")
+    assert p.returncode == 0, p.stderr
+    run = read_run(out)
+    events = " | ".join(run.topics["/controller/events"].message)
+    assert "controller returned rudder nan at t = 3.00 s: rudder centred" in events
+    cmd = run.topics["/controller/command"]
+    assert (cmd.total_rad[cmd.index >= 3.0] == 0.0).all()
+    st = run.topics["/plant/state"]
+    assert abs(st.rudder_cmd_rad.iloc[-1]) == 0.0  # what the plant received: centred
+
+
+def test_an_installed_plugin_registers_by_entry_point(tmp_path):
+    """A package installed with an ``auvlog.controllers`` entry point (its dist-info as pip
+    writes it) is a controller type by name, listed by ``auvlog controllers``."""
+    site = tmp_path / "site"
+    pkg = site / "mypd"
+    pkg.mkdir(parents=True)
+    (pkg / "__init__.py").write_text(PLUGIN.read_text())
+    dist = site / "mypd-1.0.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: mypd\nVersion: 1.0\n")
+    (dist / "entry_points.txt").write_text("[auvlog.controllers]\nmy-pd = mypd:PdPlugin\n")
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [str(site), *filter(None, [os.environ.get("PYTHONPATH")])])}
+
+    def run(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-m", "auvlog", *args], capture_output=True,
+                              text=True, timeout=120, env=env)
+
+    listed = run("controllers", "--json")
+    assert listed.returncode == 0, listed.stderr
+    info = json.loads(listed.stdout)["my-pd"]
+    assert info["class"] == "mypd:PdPlugin (entry point)" and info["task"] == "heading"
+    assert {p["name"]: p["default"] for p in info["params"]}["kd"] == 8.0
+    sc = tmp_path / "ep.toml"
+    sc.write_text(STEP.format(duration=30.0, plugin="x", params="kd = 7.0").replace(
+        'type = "x:PdPlugin"', 'type = "my-pd"'))
+    sim = run("simulate", str(sc))
+    assert sim.returncode == 0 and "heading error: final" in sim.stdout, sim.stderr
