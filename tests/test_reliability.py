@@ -104,7 +104,7 @@ def test_faults_on_a_real_link_loopback():
 
 def _same_trajectory(run_dir: Path, name: str) -> dict[str, float]:
     """Max heading (rad) and position (m) differences from the undisturbed run."""
-    st = read_run(run_dir).topics["/plant/state"]
+    st = read_run(run_dir, topics=["/plant/state"]).topics["/plant/state"]
     f = cached_run(name).frame
     assert len(st) == len(f) + 1
     dpsi = float(np.abs(st.psi_rad.to_numpy()[:-1] - f.psi_rad.to_numpy()).max())
@@ -122,7 +122,7 @@ def test_lockstep_with_10_percent_loss_and_duplication_gives_the_same_trajectory
     _, err = p.communicate(timeout=300)
     assert p.returncode == 0, err
     record("trajectory", _same_trajectory(out, name))
-    end = read_file(out / "plant.mcap").metadata["auvlog.plant.end"]
+    end = read_file(out / "plant.mcap", topics=()).metadata["auvlog.plant.end"]
     injected = json.loads(end["faults_injected"])
     assert injected["lost"] > 0.08 * injected["submitted"]
     assert injected["duplicated"] > 0.08 * injected["submitted"]
@@ -200,7 +200,8 @@ def test_fuzz_10000_datagrams_to_each_process_changes_nothing(tmp_path, record):
     record("trajectory", _same_trajectory(out, name))
     record("sent", sent)
     for side in ("plant", "controller"):
-        stats = json.loads(read_file(out / f"{side}.mcap").metadata[f"auvlog.{side}.end"]
+        stats = json.loads(read_file(out / f"{side}.mcap", topics=()).metadata[
+                           f"auvlog.{side}.end"]
                            ["link_stats"])
         rejected = (stats["bad_crc"] + stats["parse_errors"] + stats["unknown_msgid"]
                     + stats["oversize"] + stats["rejected_values"])
@@ -242,7 +243,8 @@ def test_attacker_with_forged_and_replayed_packets_changes_nothing(tmp_path, rec
 
                         with warnings.catch_warnings():
                             warnings.simplefilter("ignore")
-                            f = read_file(out / "controller.mcap")
+                            f = read_file(out / "controller.mcap",
+                                          topics=["/controller/mavlink"])
                         pk = f.topics.get("/controller/mavlink")
                         if pk is not None:
                             captured = [("plant", d) for d in pk[pk.direction == 1].data]
@@ -267,7 +269,8 @@ def test_attacker_with_forged_and_replayed_packets_changes_nothing(tmp_path, rec
     assert counts["forged"] > 1000 and counts["replayed"] > 100, counts
     record("trajectory", _same_trajectory(out, name))
     record("sent", counts)
-    stats = json.loads(read_file(out / "plant.mcap").metadata["auvlog.plant.end"]["link_stats"])
+    stats = json.loads(read_file(out / "plant.mcap", topics=()).metadata["auvlog.plant.end"][
+        "link_stats"])
     assert stats["unsigned_rejected"] > 500
     assert stats["bad_signature"] > 500
     assert stats["replayed"] > 100

@@ -63,7 +63,7 @@ def test_lockstep_sil_equals_the_in_process_loop(sil_run, name, extra):
 def test_waypoint_missions_complete_over_sil(sil_run):
     for name in ("fig4-13-waypoints-offset", "fig4-17-waypoints-rectangle"):
         run_dir = sil_run(name)
-        run = read_run(run_dir)
+        run = read_run(run_dir, topics=["/controller/guidance", "/controller/events"])
         manifest = json.loads((run_dir / "manifest.json").read_text())
         n_wp = len(read_record(run_dir).task.waypoints)
         gd = run.topics["/controller/guidance"]
@@ -256,7 +256,7 @@ def test_a_loss_free_run_loses_nothing_and_answers_each_step_once(sil_run):
     run_dir = sil_run("fig4-17-waypoints-rectangle")
     steps = {}
     for side in ("plant", "controller"):
-        f = read_file(run_dir / f"{side}.mcap")
+        f = read_file(run_dir / f"{side}.mcap", topics=["/plant/state", "/controller/command"])
         stats = json.loads(f.metadata[f"auvlog.{side}.end"]["link_stats"])
         assert stats["lost_by_sequence"] == 0 and stats["bad_crc"] == 0, (side, stats)
         steps[side] = f.topics["/plant/state" if side == "plant" else "/controller/command"]
