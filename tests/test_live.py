@@ -169,7 +169,13 @@ def test_follow_stops_on_sigterm_with_a_final_poll(sil_run, tmp_path: Path) -> N
                             "--rrd", str(out), "--poll", "0.2"], stdout=subprocess.PIPE,
                            stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
-        time.sleep(4)
+        # SIGTERM once it follows (its temporary .rrd exists: its handler is installed),
+        # however long its imports take on a loaded machine
+        deadline = time.monotonic() + 120
+        while not list(tmp_path.glob(".live.rrd.*.tmp")) and time.monotonic() < deadline:
+            assert fol.poll() is None, fol.communicate()[1]
+            time.sleep(0.1)
+        time.sleep(1.0)
         assert fol.poll() is None, fol.communicate()[1]
         os.kill(fol.pid, signal.SIGTERM)  # the follower itself, not its group
         fout, ferr = fol.communicate(timeout=60)
