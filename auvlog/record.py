@@ -205,9 +205,13 @@ def record_from_mcap(path: Path) -> RunRecord | None:
     """The record copied into an MCAP file's metadata, if the file has one."""
     if not path.is_file():
         return None
+    import warnings
+
     from auvlog.mcaplog import read_file
 
-    meta = read_file(path, topics=()).metadata.get(RECORD_METADATA)
+    with warnings.catch_warnings():  # a damaged file is reported by whoever reads its data
+        warnings.simplefilter("ignore")
+        meta = read_file(path, topics=()).metadata.get(RECORD_METADATA)
     if meta is None:
         return None
     return record_from_metadata(meta, f"{path}: metadata {RECORD_METADATA}")

@@ -172,7 +172,7 @@ def test_dask_local_cluster_same_code_path(tmp_path):
 
 
 def test_resume_after_killed_campaign(tmp_path):
-    spec = write_spec(tmp_path, "resume", runs=60, duration=30.0)
+    spec = write_spec(tmp_path, "resume", runs=60, duration=15.0)
     out = tmp_path / "c"
     argv = [sys.executable, "-m", "auvlog.cli", "campaign", str(spec), "--out",
             str(out), "--workers", "2", "--in-process", "--no-sil-rerun", "--quiet"]

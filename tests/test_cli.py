@@ -19,8 +19,12 @@ def auvlog(*args: str, check: bool = False) -> subprocess.CompletedProcess:
 def test_every_subcommand_has_help():
     sub = next(a for a in build_parser()._actions if a.dest == "command")
     assert {"scenarios", "design", "simulate"} <= set(sub.choices)
-    for name in sub.choices:
-        p = auvlog(name, "--help")
+    from concurrent.futures import ThreadPoolExecutor
+
+    names = sorted(sub.choices)
+    with ThreadPoolExecutor(4) as ex:  # real subprocesses, started side by side
+        done = list(ex.map(lambda n: auvlog(n, "--help"), names))
+    for name, p in zip(names, done, strict=True):
         assert p.returncode == 0 and "usage: auvlog" in p.stdout, name
 
 

@@ -104,7 +104,9 @@ def finish(p: subprocess.Popen, timeout_s: float) -> tuple[int, str, str]:
 
 
 def test_an_external_controller_flies_the_step(tmp_path):
-    sil = Launcher(tmp_path, short_scenario(tmp_path))
+    duration = 30.0  # the PD settles in about 14 s (and settling needs a quiet tail)
+    steps = round(duration / 0.01)
+    sil = Launcher(tmp_path, short_scenario(tmp_path, duration))
     try:
         m = sil.connect()
         assert m["key"] == str(sil.run_dir / "signing.key")
@@ -115,7 +117,7 @@ def test_an_external_controller_flies_the_step(tmp_path):
     finally:
         sil.kill()
     assert code_ctl == 0, err
-    assert "plant powered off after 4000 steps" in out
+    assert f"plant powered off after {steps} steps" in out
     assert code == 0, sil_err
     manifest = json.loads((sil.run_dir / "manifest.json").read_text())
     assert manifest["exit_status"] == {"plant": 0}
@@ -124,14 +126,14 @@ def test_an_external_controller_flies_the_step(tmp_path):
     plant = read_file(sil.run_dir / "plant.mcap")
     assert plant.complete
     st = plant.topics["/plant/state"]
-    assert list(st.step) == list(range(4001))  # one row per step, plus the final state
+    assert list(st.step) == list(range(steps + 1))  # one row per step, plus the final state
     assert abs(math.degrees(st.psi_rad.iloc[-1]) - 25.0) < 1.0
     stats = json.loads(plant.metadata["auvlog.plant.end"]["link_stats"])
     assert stats["unsigned_rejected"] == 0 and stats["bad_signature"] == 0
     p = auvlog_cmd("metrics", str(sil.run_dir), "--format", "json", cwd=ROOT)
     assert p.returncode == 0, p.stderr
     values = json.loads(p.stdout)["runs"][0]["metrics"]
-    assert math.isfinite(values["heading_settle_s"]) and values["heading_settle_s"] < 40
+    assert math.isfinite(values["heading_settle_s"]) and values["heading_settle_s"] < duration
 
 
 def test_no_controller_connects(tmp_path):

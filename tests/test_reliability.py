@@ -41,7 +41,8 @@ def test_fault_injector_rates_are_what_was_asked_and_seeded():
     assert 0.09 < c.lost / 20000 < 0.11
     assert 0.09 < c.duplicated / (20000 - c.lost) < 0.11
     assert len(sent) == 20000 - c.lost + c.duplicated
-    flipped = [s for s in sent if s not in set(data)]
+    originals = set(data)
+    flipped = [s for s in sent if s not in originals]
     assert len(flipped) >= c.corrupted  # duplicated corrupt copies count twice
     for s in flipped[:100]:
         words = [s[k:k + 4] for k in range(0, 32, 4)]
