@@ -9,7 +9,6 @@ STAMP := $(VENV)/.installed
 $(STAMP): pyproject.toml
 	@command -v $(PY) >/dev/null || { echo "error: $(PY) not found (need Python >= 3.11; set PY=...)"; exit 2; }
 	$(PY) -m venv $(VENV)
-	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q -e '.[test]'
 	# MAVProxy, the real ground station of tests/test_gcs.py; --no-deps because its
 	# declared GUI/map dependencies (opencv, vtk: ~220 MB) are not needed headless.

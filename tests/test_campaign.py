@@ -212,7 +212,7 @@ seed = 11
 [[case]]
 name = "smc"
 scenario = "fig4-01-constant-heading"
-overrides = { duration_s = 30.0 }
+overrides = { duration_s = 20.0 }   # the overshoot peaks at about 10 s
 limits = ["heading_overshoot_deg<6.5"]
 
 [vary.perturb]
