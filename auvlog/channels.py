@@ -127,6 +127,18 @@ _MAVLINK_FIELDS = (
     _f("accepted", "bool", "RX: passed CRC/signature/value checks; TX: sent without error"),
 )
 
+_REJECTED_FIELDS = (
+    _f("t_sim_s", "s", "sim time of the step being worked on when it arrived"),
+    _f("wall_time_ns", "ns since Unix epoch", "wall clock (time.time_ns()) when received"),
+    _f("peer", "text", 'the sender, "host:port"'),
+    _f("size_bytes", "bytes", "the datagram's length (it is not logged itself)"),
+    _f("reason", "text", "the link counter that rejected it: oversize, parse_errors, bad_crc, "
+       "unknown_msgid, unsigned_rejected, bad_signature, replayed (empty: a 0-byte datagram)"),
+    _f("head", "bytes", "its first 16 bytes at most"),
+    _f("suppressed", "count", "rejected datagrams not logged since the previous summary "
+       "(more than the per-second cap; all are in the link counters)"),
+)
+
 _SPECS: tuple[ChannelSpec, ...] = (
     ChannelSpec(
         "/plant/state", pb.PlantState, PLANT, "every plant step",
@@ -191,7 +203,14 @@ _SPECS: tuple[ChannelSpec, ...] = (
     ),
     ChannelSpec(
         "/plant/mavlink", pb.MavlinkPacket, PLANT, "every datagram sent or received",
-        "Raw MAVLink traffic of the plant.", _MAVLINK_FIELDS,
+        "Raw MAVLink traffic of the plant (received datagrams with no accepted packet "
+        "only as /plant/rejected summaries).", _MAVLINK_FIELDS,
+    ),
+    ChannelSpec(
+        "/plant/rejected", pb.RejectedDatagram, PLANT,
+        "per rejected datagram, at most 20 per wall second",
+        "A bounded summary of each received datagram none of whose packets was accepted.",
+        _REJECTED_FIELDS,
     ),
     ChannelSpec(
         "/controller/input", pb.ControllerInput, CONTROLLER, "every controller step",
@@ -282,7 +301,14 @@ _SPECS: tuple[ChannelSpec, ...] = (
     ),
     ChannelSpec(
         "/controller/mavlink", pb.MavlinkPacket, CONTROLLER, "every datagram sent or received",
-        "Raw MAVLink traffic of the controller.", _MAVLINK_FIELDS,
+        "Raw MAVLink traffic of the controller (received datagrams with no accepted "
+        "packet only as /controller/rejected summaries).", _MAVLINK_FIELDS,
+    ),
+    ChannelSpec(
+        "/controller/rejected", pb.RejectedDatagram, CONTROLLER,
+        "per rejected datagram, at most 20 per wall second",
+        "A bounded summary of each received datagram none of whose packets was accepted.",
+        _REJECTED_FIELDS,
     ),
 )
 

@@ -46,6 +46,7 @@ from auvlog.rxcheck import (
 
 __all__ = [
     "DEFAULT_MAX_DATAGRAM",
+    "REJECTED_HEAD_BYTES",
     "RX",
     "SIGNING_EPOCH_UNIX_S",
     "TX",
@@ -56,6 +57,8 @@ __all__ = [
     "LinkError",
     "LinkStats",
     "MAVLinkMessage",
+    "RejectHook",
+    "Rejected",
     "finite_fields",
     "mavlink2",
     "signing_timestamp_now",
@@ -78,6 +81,9 @@ DEFAULT_MAX_DATAGRAM = 4096
 #: a received one, whether at least one packet in it was accepted.
 DatagramHook = Callable[[int, bytes, int, str, bool], None]
 
+#: How many leading bytes of a rejected datagram its :class:`Rejected` summary keeps.
+REJECTED_HEAD_BYTES = 16
+
 
 class LinkError(RuntimeError):
     """A local misuse of a :class:`Link` (no peer, datagram too large, closed socket)."""
@@ -97,6 +103,32 @@ class Datagram:
     peer: tuple[str, int]
     wall_time_ns: int
     accepted: bool
+    #: Why nothing in it was accepted (a :class:`Rejected` reason), "" when accepted.
+    reason: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class Rejected:
+    """A bounded summary of one received datagram with no accepted packet.
+
+    ``size``: its length (bytes); ``peer``: the sender, ``"host:port"``; ``reason``: the
+    :class:`LinkStats` counter that rejected it (``oversize``, ``parse_errors``,
+    ``bad_crc``, ``unknown_msgid``, ``unsigned_rejected``, ``bad_signature``,
+    ``replayed``; ``empty`` for a 0-byte datagram); ``wall_time_ns``: ``time.time_ns()`` at
+    receipt; ``head``: its first :data:`REJECTED_HEAD_BYTES` bytes (enough to tell garbage
+    from MAVLink and read a header, never a whole packet to replay).
+    """
+
+    size: int
+    peer: str
+    reason: str
+    wall_time_ns: int
+    head: bytes
+
+
+#: ``on_rejected(summary)``: called instead of :data:`DatagramHook` for a received datagram
+#: with no accepted packet, when set (see :class:`Link`).
+RejectHook = Callable[[Rejected], None]
 
 
 def finite_fields(msg: MAVLinkMessage) -> bool:
@@ -124,8 +156,10 @@ class Link:
     2015-01-01), and only correctly signed, fresh packets are accepted.
     max_datagram: largest datagram accepted or sent (bytes); larger ones received are
     counted ``oversize`` and dropped. on_datagram: raw datagram hook (see
-    :data:`DatagramHook`), called for every datagram sent and received. spin_s: how long
-    (wall s) :meth:`recv` polls before it sleeps (see :attr:`spin_s`).
+    :data:`DatagramHook`), called for every datagram sent and received, except that a
+    received datagram with no accepted packet goes to on_rejected instead when that is set
+    (a :class:`Rejected` summary: a logger then never sees an outsider's bytes whole).
+    spin_s: how long (wall s) :meth:`recv` polls before it sleeps (see :attr:`spin_s`).
     """
 
     def __init__(
@@ -140,6 +174,7 @@ class Link:
         link_id: int = 0,
         max_datagram: int = DEFAULT_MAX_DATAGRAM,
         on_datagram: DatagramHook | None = None,
+        on_rejected: RejectHook | None = None,
         rcvbuf_bytes: int = 1 << 20,
         faults: FaultSpec | None = None,
         spin_s: float = 0.0,
@@ -157,6 +192,7 @@ class Link:
         #: before it sleeps; 0 = sleep at once. See docs/link.md ("Waiting").
         self.spin_s = float(spin_s)
         self.on_datagram: DatagramHook | None = on_datagram
+        self.on_rejected: RejectHook | None = on_rejected
         #: Outgoing fault injection (auvlog.faults.FaultInjector), or None.
         self.faults = None
         if faults is not None and faults.active:
@@ -354,17 +390,23 @@ class Link:
         if n > self.max_datagram:
             st.oversize += 1
             msgs: list[MAVLinkMessage] = []
+            reason = "oversize"
         else:
             msgs = self._parse(data)
+            reason = "" if msgs else self._check.reason
         accepted = bool(msgs)
         if accepted:
             self.last_accepted_monotonic = time.monotonic()
             if self.peer is None:
                 self.peer = peer
+        elif self.on_rejected is not None:
+            self.on_rejected(Rejected(n, f"{peer[0]}:{peer[1]}", reason, wall_ns,
+                                      data[:REJECTED_HEAD_BYTES]))
+            return Datagram(msgs, data, peer, wall_ns, False, reason)
         hook = self.on_datagram
         if hook is not None:
             hook(RX, data, wall_ns, f"{peer[0]}:{peer[1]}", accepted)
-        return Datagram(msgs, data, peer, wall_ns, accepted)
+        return Datagram(msgs, data, peer, wall_ns, accepted, reason)
 
     def _parse(self, data: bytes) -> list[MAVLinkMessage]:
         """Split a datagram into packets, check and decode them; count every rejection."""

@@ -22,10 +22,14 @@ from foxglove_schemas_protobuf.Log_pb2 import Log
 from auvlog import exitcodes
 from auvlog.addresses import LOOPBACK
 from auvlog.faults import FaultSpec
-from auvlog.link import Heartbeat, Link, LinkStats
+from auvlog.link import Heartbeat, Link, LinkStats, Rejected
 from auvlog.mcaplog import McapLog
 from auvlog.proto import auvlog_pb2 as pb
 from auvlog.record import RECORD_METADATA, RunRecord, record_metadata
+
+#: At most this many /<name>/rejected summaries are logged per wall second: a flood of
+#: hostile datagrams costs bounded disk (the rest are counted, see RejectedDatagram).
+REJECTED_PER_S = 20
 
 LEVELS = {"debug": Log.DEBUG, "info": Log.INFO, "warning": Log.WARNING, "error": Log.ERROR}
 
@@ -115,8 +119,14 @@ class Node:
         #: accepted). Logged by :meth:`flush_datagrams`, after the step's answer is out.
         self._datagrams: list[tuple[float, int, bytes, int, str, bool]] = []
         hook = self._on_datagram if (log_enabled and log_mavlink) else None
+        self._rej = pb.RejectedDatagram()
+        self._rej_second = -1  # the wall second (int) of the last logged summary
+        self._rej_in_second = 0
+        self.rejected_unlogged = 0
+        """Rejected datagrams over the per-second cap, not yet in a logged summary."""
         self.link = Link(host, port, peer=peer, system_id=system_id, component_id=component_id,
-                         signing_key=key, on_datagram=hook, faults=faults, spin_s=spin_s)
+                         signing_key=key, on_datagram=hook, faults=faults, spin_s=spin_s,
+                         on_rejected=self._on_rejected if log_enabled else None)
         self.hb = Heartbeat(self.link, mav_type=mav_type)
         if self.log is not None:
             # What the launcher adds to manifest.json later (ports, pids), from this side.
@@ -146,6 +156,23 @@ class Node:
         self._datagrams.append((self.t_sim_s, direction, data, wall_ns, peer, accepted))
         if len(self._datagrams) >= 64:  # a flood between steps (fuzzing): bound the queue
             self.flush_datagrams()
+
+    def _on_rejected(self, r: Rejected) -> None:
+        """A bounded summary on /<name>/rejected (never the datagram: it may be an
+        outsider's 60 kB), at most :data:`REJECTED_PER_S` a wall second."""
+        second = r.wall_time_ns // 1_000_000_000
+        if second != self._rej_second:
+            self._rej_second, self._rej_in_second = second, 0
+        if self._rej_in_second >= REJECTED_PER_S or self.log is None:
+            self.rejected_unlogged += 1
+            return
+        self._rej_in_second += 1
+        m = self._rej
+        m.t_sim_s, m.wall_time_ns, m.peer, m.size_bytes = self.t_sim_s, r.wall_time_ns, \
+            r.peer, r.size
+        m.reason, m.head, m.suppressed = r.reason, r.head, self.rejected_unlogged
+        self.rejected_unlogged = 0
+        self.log.write(f"/{self.name}/rejected", m)
 
     def flush_datagrams(self) -> None:
         """Log the queued datagrams on /<name>/mavlink (call it once a step's reply is out)."""

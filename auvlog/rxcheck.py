@@ -123,6 +123,10 @@ class RxChecker:
         self._last_seq: dict[tuple[int, int], int] = {}  # (sys, comp) -> seq
         self._missing: dict[tuple[int, int], set[int]] = {}  # seqs in gaps, < 128 old
         self._behind_run: dict[tuple[int, int], int] = {}  # consecutive "duplicates"
+        #: Why the last datagram :meth:`parse` accepted nothing from was rejected: the
+        #: :class:`LinkStats` counter of its last rejected packet ("parse_errors" for bytes
+        #: that frame as no packet, "empty" for a 0-byte datagram). Set on rejection only.
+        self.reason = ""
 
     def parse(self, data: bytes) -> list[mavlink2.MAVLink_message]:
         """Split a datagram into packets, check and decode them; count every rejection."""
@@ -130,27 +134,36 @@ class RxChecker:
         rx = self._rx
         pkts: list[bytes] = []
         msgs: list[mavlink2.MAVLink_message] = []
+        why = "parse_errors" if data else "empty"
         for pkt in self._frames(data):
             try:
                 m = decode(pkt, rx)
             except mavlink2.MAVError as e:
                 if "CRC" in e.message:
                     st.bad_crc += 1
+                    why = "bad_crc"
                 else:
                     st.parse_errors += 1
+                    why = "parse_errors"
                 continue
             except Exception:  # pymavlink internals on hostile input: never propagate
                 st.parse_errors += 1
+                why = "parse_errors"
                 continue
             if isinstance(m, mavlink2.MAVLink_unknown):
                 st.unknown_msgid += 1
+                why = "unknown_msgid"
                 continue
             pkts.append(pkt)
             msgs.append(m)
-        if self._key is not None:
+        if self._key is not None and msgs:
             msgs = self._check_signatures(pkts, msgs)
+            if not msgs:
+                return msgs  # self.reason set by the signature check
         if msgs:
             self._count_sequence(msgs)
+        else:
+            self.reason = why
         return msgs
 
     def _frames(self, data: bytes) -> list[bytes]:
@@ -203,10 +216,12 @@ class RxChecker:
             # MAVLink 1 has no signature: only a MAVLink 2 packet with the flag may pass
             if pkt[0] != _MARKER_V2 or not (pkt[2] & _IFLAG_SIGNED):
                 st.unsigned_rejected += 1
+                self.reason = "unsigned_rejected"
                 continue
             digest = hashlib.sha256(key + pkt[:-6]).digest()[:6]
             if not hmac.compare_digest(digest, pkt[-6:]):
                 st.bad_signature += 1
+                self.reason = "bad_signature"
                 continue
             hdr = m._header
             link_id = pkt[-13]
@@ -217,9 +232,11 @@ class RxChecker:
                 local = max(signing.timestamp, signing_timestamp_now())
                 if ts + NEW_STREAM_MAX_AGE < local:
                     st.replayed += 1
+                    self.reason = "replayed"
                     continue
             elif ts <= last:
                 st.replayed += 1
+                self.reason = "replayed"
                 continue
             # only now, after the signature matched: a forged packet cannot move it
             streams[skey] = ts

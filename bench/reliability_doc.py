@@ -25,7 +25,10 @@ TESTS = [
      "off, so valid packets with NaN / inf / out-of-range values reach the value checks)",
      "Random bytes, truncated and bit-flipped packets, bad CRC, unknown or wrong message "
      "ids, oversize datagrams (5-65 kB), ATTITUDE / HIL_ACTUATOR_CONTROLS with NaN, inf, "
-     "1e9."),
+     "1e9. Every rejected datagram is counted; it is logged only as a bounded summary on "
+     "/<side>/rejected (size, sender, reason, first 16 bytes; at most 20 a second, the "
+     "rest counted), never whole, so an outsider cannot fill the disk (before: 60 kB "
+     "datagrams grew plant.mcap by ~9 MB/s)."),
     ("test_attacker_with_forged_and_replayed_packets_changes_nothing",
      "Attack: unsigned and wrongly signed HIL_ACTUATOR_CONTROLS (hard-over rudder) and "
      "replays of captured signed packets, during a signed lockstep run", ""),

@@ -423,3 +423,60 @@ def test_polling_link_receives_and_keeps_its_timeouts(links: list[Link]) -> None
     d = a.recv(None)
     assert [m.get_type() for m in d.messages] == ["ATTITUDE", "LOCAL_POSITION_NED"]
     assert a.stats.rx_datagrams == 3 and a.stats.bad_signature == 0
+
+
+def test_rejected_datagrams_are_logged_as_bounded_summaries(tmp_path) -> None:
+    """Issue 17: an outsider's 60 kB datagram adds a ~60-byte summary to the MCAP, not
+    60 kB; a flood is capped at REJECTED_PER_S summaries a second, the rest counted."""
+    import json
+    import time
+
+    from auvlog.mcaplog import read_file
+    from auvlog.node import REJECTED_PER_S, Node
+    from auvlog.scenario import load_scenario
+
+    (tmp_path / "manifest.json").write_text(json.dumps({"run_epoch_ns": time.time_ns()}))
+    rec = load_scenario("fig4-01-constant-heading")
+    node = Node("plant", tmp_path, rec, peer=None, key=KEY, system_id=1, component_id=25,
+                mav_type=M.MAV_TYPE_GENERIC)
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    good = Link(system_id=1, signing_key=KEY, peer=node.link.address)
+    s.bind(("127.0.0.1", 0))
+    sender = f"127.0.0.1:{s.getsockname()[1]}"
+    try:
+        blob = random.Random(1).randbytes(60000)
+        s.sendto(blob, node.link.address)
+        d = node.link.recv(2.0)
+        assert d is not None and not d.accepted and d.reason == "oversize"
+        unsigned = att(5).pack(M.MAVLink(None, srcSystem=1, srcComponent=1))
+        n_flood = 3 * REJECTED_PER_S
+        for k in range(n_flood):  # small ones, faster than the cap allows
+            s.sendto(unsigned if k % 2 else b"\x00garbage", node.link.address)
+        reasons = []
+        for _ in range(n_flood):
+            d = node.link.recv(2.0)
+            assert d is not None and not d.accepted
+            reasons.append(d.reason)
+        assert set(reasons) == {"unsigned_rejected", "parse_errors"}
+        good.send([att(6)])
+        d = node.link.recv(2.0)
+        assert d is not None and d.accepted and d.reason == ""
+        node.flush_datagrams()
+    finally:
+        s.close()
+        good.close()
+        node.close("completed")
+    f = read_file(node.log_path, topics=["/plant/rejected", "/plant/mavlink"])
+    rej = f.topics["/plant/rejected"]
+    first = rej.iloc[0]
+    assert (first.size_bytes, first.reason, first["head"]) == (60000, "oversize", blob[:16])
+    assert first.peer == sender and first.suppressed == 0
+    # every rejected datagram is a summary or counted in a later one's suppressed, or
+    # still unlogged (over the cap with no summary after it)
+    assert len(rej) + rej.suppressed.sum() + node.rejected_unlogged == 1 + n_flood
+    assert len(rej) <= 2 * REJECTED_PER_S  # the flood spans at most two wall seconds
+    # the accepted datagram is logged whole; no rejected one is
+    pk = f.topics["/plant/mavlink"]
+    rx = pk[pk.direction == RX]
+    assert len(rx) == 1 and bool(rx.accepted.iloc[0])
+    assert node.log_path.stat().st_size < 20_000  # (60 kB of random bytes do not compress)

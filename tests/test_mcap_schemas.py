@@ -31,6 +31,7 @@ CONTRACT = {
                 "psi_cmd_rad psi_track_rad sigma",
     "Mission": "t_sim_s wall_time_ns waypoints source",
     "Waypoint": "x_m y_m watch_radius_m",
+    "RejectedDatagram": "t_sim_s wall_time_ns peer size_bytes reason head suppressed",
 }
 
 
