@@ -7,10 +7,10 @@ folder written with McapLog (the file path), and end to end on real SIL runs (th
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import shutil
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -36,10 +36,16 @@ def frame(t, **cols) -> pd.DataFrame:
 
 @pytest.fixture(scope="module")
 def sil(sil_run):
-    """The SIL runs of this module, started together (shared with the session cache)."""
-    with ThreadPoolExecutor(max_workers=len(SIL_SCENARIOS)) as ex:
-        dirs = list(ex.map(sil_run, SIL_SCENARIOS))
-    return dict(zip(SIL_SCENARIOS, dirs, strict=True))
+    """The SIL runs of this module (shared with the session cache), one after another: a
+    lockstep pair polls its socket on both CPUs, so on a 2-CPU machine pairs run side by
+    side spend their time spinning (4 together took ~90 s, one after another ~30 s)."""
+    return {name: sil_run(name) for name in SIL_SCENARIOS}
+
+
+@functools.cache
+def computed(run_dir: Path) -> rm.RunMetrics:
+    """``rm.compute(run_dir)`` once per SIL run folder (read only by the tests below)."""
+    return rm.compute(run_dir)
 
 
 @pytest.fixture
@@ -386,7 +392,7 @@ def test_report_of_a_tiny_run(tmp_path, cli_main, capsys):
 
 
 def test_step_settling_and_overshoot_agree_with_in_process(sil):
-    r = rm.compute(sil["fig4-01-constant-heading"])
+    r = computed(sil["fig4-01-constant-heading"])
     assert not r.warnings
     f = cached_run("fig4-01-constant-heading").frame
     err = pd.DataFrame({"psi_ref_rad": f["psi_ref_rad"], "psi_rad": f["psi_rad"],
@@ -406,7 +412,7 @@ def test_step_settling_and_overshoot_agree_with_in_process(sil):
 
 @pytest.mark.parametrize("name", ["fig4-13-waypoints-offset", "fig4-17-waypoints-rectangle"])
 def test_waypoint_missions_reach_every_waypoint(sil, name):
-    r = rm.compute(sil[name])
+    r = computed(sil[name])
     v = r.values
     assert not r.warnings
     wps = read_record(sil[name]).task.waypoints
@@ -424,7 +430,7 @@ def test_waypoint_missions_reach_every_waypoint(sil, name):
 
 
 def test_observer_convergence_agrees_with_in_process(sil):
-    r = rm.compute(sil["fig4-12-observer-estimation-error"])
+    r = computed(sil["fig4-12-observer-estimation-error"])
     f = cached_run("fig4-12-observer-estimation-error").frame
     ref = rm.settling_time(f.index.to_numpy(), np.abs(f["psi_err_rad"].to_numpy()) / D, 0.01)
     assert r.values["obs_psi_err_max_deg"] == pytest.approx(5.0, abs=1e-3)
@@ -442,7 +448,7 @@ def test_truncated_plant_file_still_gives_metrics(sil, tmp_path, cli_main, capsy
     text = " | ".join(r.warnings)
     assert "plant.mcap" in text and "recovered" in text
     assert "metrics cover only" in text and "not reached within the data read" in text
-    full = rm.compute(src).values
+    full = computed(src).values
     assert 0 < r.values["wp_reached"] < full["wp_reached"]
     assert r.values["duration_s"] < 0.75 * full["duration_s"]
     assert math.isfinite(r.values["xte_rms_m"]) and math.isfinite(r.values["rudder_rms_deg"])

@@ -178,6 +178,7 @@ def test_fuzz_10000_datagrams_to_each_process_changes_nothing(tmp_path, record):
     p, out = start_sil(tmp_path, name, "--no-signing")
     ports = manifest_entry(out, "ports")
     sent = {"plant": 0, "controller": 0}
+    oversize_bytes = {"plant": 0, "controller": 0}
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         deadline = time.monotonic() + 120
@@ -185,8 +186,10 @@ def test_fuzz_10000_datagrams_to_each_process_changes_nothing(tmp_path, record):
             for side in ("plant", "controller"):
                 for _ in range(200):
                     try:
-                        s.sendto(_garbage(rng, valid), ("127.0.0.1", ports[side]))
+                        g = _garbage(rng, valid)
+                        s.sendto(g, ("127.0.0.1", ports[side]))
                         sent[side] += 1
+                        oversize_bytes[side] += len(g) if len(g) > 4096 else 0
                     except OSError:
                         pass
             # ~20,000 datagrams/s in all: 10k to each side take about 1 s, well within a run
@@ -211,6 +214,15 @@ def test_fuzz_10000_datagrams_to_each_process_changes_nothing(tmp_path, record):
         assert rejected > 0.5 * sent[side], (side, stats)
         record(f"{side}_rejected", {k: stats[k] for k in (
             "bad_crc", "parse_errors", "unknown_msgid", "oversize", "rejected_values")})
+        # rejected datagrams are logged as bounded summaries, never whole (issue 17): the
+        # file holds a small part of the ~50 MB of oversize garbage sent to it
+        rej = read_file(out / f"{side}.mcap", topics=[f"/{side}/rejected"]).topics[
+            f"/{side}/rejected"]
+        assert len(rej) > 0 and rej.size_bytes.max() > 4096 and rej["head"].map(len).max() <= 16
+        size = (out / f"{side}.mcap").stat().st_size
+        assert size < 0.5 * oversize_bytes[side], (side, size, oversize_bytes[side])
+        record(f"{side}_mcap_bytes", {"file": size, "oversize_sent": oversize_bytes[side],
+                                      "rejected_summaries": len(rej)})
 
 
 def test_attacker_with_forged_and_replayed_packets_changes_nothing(tmp_path, record):
@@ -229,16 +241,21 @@ def test_attacker_with_forged_and_replayed_packets_changes_nothing(tmp_path, rec
         wrong.signing.sign_outgoing = True
         wrong.signing.timestamp = 2**40
         captured: list[tuple[str, bytes]] = []
+        loops = 0
         try:
+            # ~2,000 forged and ~2,000 replayed datagrams a second: thousands in a run, and
+            # the SIL pair (not the attacker) keeps the CPUs of a 2-CPU machine
             while not stop.is_set():
-                for _ in range(20):  # hard-left rudder, stamped for steps it may hit
+                loops += 1
+                for _ in range(10):  # hard-left rudder, stamped for steps it may hit
                     t = rng.randrange(0, 600000, 10)
                     for m in (unsigned, wrong):
                         msg = mav.MAVLink_hil_actuator_controls_message(
                             t * 1000, [-1.0] + [0.0] * 15, 0, 0)
                         s.sendto(msg.pack(m), ("127.0.0.1", ports["plant"]))
                         counts["forged"] += 1
-                if not captured and (out / "controller.mcap").exists():
+                # (re-read the growing file every 0.2 s at most, not every loop)
+                if not captured and loops % 20 == 1 and (out / "controller.mcap").exists():
                     try:
                         import warnings
 
@@ -251,7 +268,7 @@ def test_attacker_with_forged_and_replayed_packets_changes_nothing(tmp_path, rec
                             captured = [("plant", d) for d in pk[pk.direction == 1].data]
                     except Exception:  # the file is still being written
                         captured = []
-                for target, d in captured[:200]:
+                for target, d in captured[:20]:
                     s.sendto(d, ("127.0.0.1", ports[target]))
                     counts["replayed"] += 1
                 time.sleep(0.01)
@@ -319,12 +336,12 @@ def test_restarted_controller_picks_the_link_up_again(tmp_path, record):
         again.kill()
         p.kill()
     assert again.returncode == 0
-    plant = read_file(out / "plant.mcap")
+    plant = read_file(out / "plant.mcap", topics=["/plant/events", "/plant/state"])
     events = list(plant.topics["/plant/events"].message)
     assert any("controller lost" in e for e in events)
     assert any("controller back" in e for e in events)
     # the restarted controller wrote its own file and steered the run home
-    second = read_file(out / "controller-2.mcap")
+    second = read_file(out / "controller-2.mcap", topics=["/controller/command"])
     assert second.complete and len(second.topics["/controller/command"]) > 1000
     st = plant.topics["/plant/state"]
     assert abs(math.degrees(st.psi_rad.iloc[-1])) < 0.5  # the reference ends at 0 deg

@@ -83,7 +83,8 @@ def test_replay_writes_a_valid_rrd_and_prints_how_to_open_it(rect_replayed):
 
 def test_rrd_has_one_sample_per_step_and_every_event(rect_replayed, rect):
     rrd, _ = rect_replayed
-    data = read_run(rect)
+    data = read_run(rect, topics=["/plant/state", "/controller/command", "/controller/guidance",
+                                  "/controller/events", "/plant/events"])
     rows = rrd_rows(rrd)
     root = "/runs/rect"
     n_plant = len(data["/plant/state"])
@@ -119,7 +120,7 @@ def test_two_runs_side_by_side(rect, sil_run, tmp_path):
     labels = [r.label for r in res.runs]
     assert labels == ["rect", "run"]
     rows = rrd_rows(out)
-    n_obs = len(read_run(obs)["/plant/state"])
+    n_obs = len(read_run(obs, topics=["/plant/state"])["/plant/state"])
     assert rows[("/runs/run/heading/psi_deg", "Scalars:scalars")] == n_obs
     assert rows[("/runs/rect/heading/psi_deg", "Scalars:scalars")] > n_obs
     assert rows[("/runs/run/observer/psi_err_deg", "Scalars:scalars")] > 0
@@ -171,7 +172,7 @@ def test_truncated_plant_file_replays_with_a_warning(rect, tmp_path):
     assert len(warn) == 1 and "plant.mcap" in warn[0] and "recovered" in warn[0]
     verify(tmp_path / "cut.rrd")
     rows = rrd_rows(tmp_path / "cut.rrd")
-    n_full = len(read_run(rect)["/plant/state"])
+    n_full = len(read_run(rect, topics=["/plant/state"])["/plant/state"])
     n_cut = rows[("/runs/cut/heading/psi_deg", "Scalars:scalars")]
     assert 0.4 * n_full < n_cut < 0.7 * n_full
     assert rows[("/runs/cut/events/replay", "TextLog:level")] == 1

@@ -6,6 +6,7 @@ checks what they wrote, against the in-process closed loop where the issue asks 
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -33,6 +34,13 @@ EQUAL_SCENARIOS = [
 ]
 
 
+@functools.cache
+def _traffic(run_dir: Path):
+    """The raw /…/mavlink traffic of a run folder, decoded once (two tests read the
+    rectangle's: decoding it is most of their time)."""
+    return read_run(run_dir, topics=["/plant/mavlink", "/controller/mavlink"])
+
+
 @pytest.mark.parametrize(("name", "extra"), [
     *((n, ()) for n in EQUAL_SCENARIOS),
     ("fig4-01-constant-heading", ("--spin-us", "0")),  # sleeping, not polling, waits
@@ -40,7 +48,7 @@ EQUAL_SCENARIOS = [
 def test_lockstep_sil_equals_the_in_process_loop(sil_run, name, extra):
     run_dir = sil_run(name, *extra)
     assert manifest_entry(run_dir, "spin_us") == (0 if extra else default_spin_us("lockstep"))
-    run = read_run(run_dir)
+    run = read_run(run_dir, topics=["/plant/state", "/controller/command"])
     assert not run.warnings
     st = run.topics["/plant/state"]
     ref = cached_run(name)
@@ -74,7 +82,8 @@ def test_waypoint_missions_complete_over_sil(sil_run):
 
 
 def test_observer_smc_gets_heading_only(sil_run):
-    run = read_run(sil_run("fig4-12-observer-estimation-error"))
+    run = read_run(sil_run("fig4-12-observer-estimation-error"),
+                   topics=["/controller/input", "/plant/mavlink"])
     inp = run.topics["/controller/input"]
     assert inp.psi_rad.notna().all()
     assert inp.r_radps.isna().all() and inp.v_mps.isna().all() and inp.x_m.isna().all()
@@ -95,7 +104,7 @@ def test_signing_key_is_private_and_packets_are_signed(sil_run):
     key = run_dir / "signing.key"
     assert key.stat().st_size == 32
     assert stat.S_IMODE(key.stat().st_mode) == 0o600
-    pkts = read_run(run_dir).topics["/controller/mavlink"]
+    pkts = read_run(run_dir, topics=["/controller/mavlink"]).topics["/controller/mavlink"]
     first = pkts.data.iloc[0]
     assert first[0] == 0xFD and first[2] & mav.MAVLINK_IFLAG_SIGNED
 
@@ -103,14 +112,14 @@ def test_signing_key_is_private_and_packets_are_signed(sil_run):
 def test_no_signing_runs_unsigned(sil_run):
     run_dir = sil_run("fig4-01-constant-heading", "--no-signing")
     assert not (run_dir / "signing.key").exists()
-    pkts = read_run(run_dir).topics["/plant/mavlink"]
+    pkts = read_run(run_dir, topics=["/plant/mavlink"]).topics["/plant/mavlink"]
     assert all(d[2] & mav.MAVLINK_IFLAG_SIGNED == 0 for d in pkts.data.iloc[:50])
 
 
 @pytest.mark.parametrize("name", ["fig4-17-waypoints-rectangle",
                                   "fig4-17-waypoints-rectangle-realtime"])
 def test_heartbeats_both_ways(sil_run, name):
-    run = read_run(sil_run(name))
+    run = _traffic(sil_run(name))
     for topic in ("/plant/mavlink", "/controller/mavlink"):
         pkts = run.topics[topic]
         tx = pkts[pkts.direction == 1]
@@ -131,7 +140,7 @@ def test_heartbeats_both_ways(sil_run, name):
 
 def test_realtime_rectangle_reaches_every_waypoint_and_measures_latency(sil_run):
     run_dir = sil_run("fig4-17-waypoints-rectangle-realtime")  # [run] realtime, 20x
-    run = read_run(run_dir)
+    run = read_run(run_dir, topics=["/controller/guidance", "/plant/latency", "/plant/state"])
     rec = read_record(run_dir)
     assert rec.mode == "realtime"
     gd = run.topics["/controller/guidance"]
@@ -165,7 +174,7 @@ def test_ctrl_c_is_forwarded_and_both_logs_close_cleanly(tmp_path: Path):
         p.kill()
     assert p.returncode == 130, err
     for side in ("plant", "controller"):
-        f = read_file(out / f"{side}.mcap")
+        f = read_file(out / f"{side}.mcap", topics=())
         assert f.complete and not f.warnings  # footer written: closed cleanly
     m = json.loads((out / "manifest.json").read_text())
     assert m["exit_status"] == {"plant": 130, "controller": 130}
@@ -188,7 +197,7 @@ def test_kill_9_in_realtime_loses_under_a_second_and_the_other_log_is_complete(
         p.kill()
     assert p.returncode != 0
     assert f"{victim} exited -9 (was killed)" in err
-    killed = read_file(out / f"{victim}.mcap")
+    killed = read_file(out / f"{victim}.mcap", topics=[f"/{victim}/mavlink"])
     assert not killed.complete and killed.warnings  # recovered up to the break
     main = killed.topics[f"/{victim}/mavlink"]
     last_wall = main.wall_time_ns.max()
@@ -196,7 +205,7 @@ def test_kill_9_in_realtime_loses_under_a_second_and_the_other_log_is_complete(
     assert (t_kill - last_wall) / 1e9 * 2.0 < 1.0
     record("lost_sim_s", (t_kill - last_wall) / 1e9 * 2.0)
     record("sil_stderr", err.strip())
-    survivor = read_file(out / f"{other}.mcap")
+    survivor = read_file(out / f"{other}.mcap", topics=[f"/{other}/events"])
     assert survivor.complete and not survivor.warnings
     events = " | ".join(survivor.topics[f"/{other}/events"].message)
     assert "lost" in events
@@ -217,7 +226,7 @@ def test_kill_9_of_the_controller_stops_a_lockstep_plant(tmp_path: Path, record)
     assert took < 2.0 + 3.0  # heartbeat timeout (2 s) plus shutdown
     record("noticed_and_stopped_s", took)
     record("sil_stderr", err.strip())
-    plant = read_file(out / "plant.mcap")
+    plant = read_file(out / "plant.mcap", topics=["/plant/events"])
     assert plant.complete
     assert any("controller lost" in m for m in plant.topics["/plant/events"].message)
 
@@ -226,7 +235,7 @@ def test_location_fix_with_a_geodetic_origin(sil_run):
     """With [origin] in the scenario the plant also writes foxglove.LocationFix."""
     from auvlog.mission import GeoOrigin, global_to_local
 
-    run = read_run(sil_run("waypoints-offset-qgc-file"))
+    run = read_run(sil_run("waypoints-offset-qgc-file"), topics=["/plant/location", "/plant/state"])
     loc, st = run.topics["/plant/location"], run.topics["/plant/state"]
     assert len(loc) == pytest.approx(len(st) / 10, abs=2)  # 10 Hz of sim time
     last = loc.iloc[-1]
@@ -240,8 +249,9 @@ def test_every_datagram_sent_or_received_is_logged(sil_run):
     run_dir = sil_run("fig4-17-waypoints-rectangle")
     manifest = json.loads((run_dir / "manifest.json").read_text())
     assert manifest["spin_us"] == default_spin_us("lockstep")  # polls where it has 2 CPUs
+    run = _traffic(run_dir)
     for side in ("plant", "controller"):
-        f = read_file(run_dir / f"{side}.mcap")
+        f = getattr(run, side)
         stats = json.loads(f.metadata[f"auvlog.{side}.end"]["link_stats"])
         pkts = f.topics[f"/{side}/mavlink"]
         assert (pkts.direction == 1).sum() == stats["tx_datagrams"] > 1000
