@@ -172,7 +172,8 @@ def test_dask_local_cluster_same_code_path(tmp_path):
 
 
 def test_resume_after_killed_campaign(tmp_path):
-    spec = write_spec(tmp_path, "resume", runs=60, duration=15.0)
+    runs = 30  # killed after 6 rows: the campaign must still be going then
+    spec = write_spec(tmp_path, "resume", runs=runs, duration=15.0)
     out = tmp_path / "c"
     argv = [sys.executable, "-m", "auvlog.cli", "campaign", str(spec), "--out",
             str(out), "--workers", "2", "--in-process", "--no-sil-rerun", "--quiet"]
@@ -188,13 +189,13 @@ def test_resume_after_killed_campaign(tmp_path):
     os.killpg(p.pid, signal.SIGKILL)  # the campaign and its pool workers, no clean-up
     p.wait(10)
     before = {f.name: f.read_text() for f in rows.glob("*.json")}
-    assert 6 <= len(before) < 60
+    assert 6 <= len(before) < runs
     assert not (out / "results.parquet").exists()
     done = subprocess.run([*argv, "--resume"], capture_output=True, text=True, timeout=120)
     assert done.returncode in (0, 1), done.stderr
-    assert f"({60 - len(before)} now, {len(before)} skipped as done)" in done.stdout
+    assert f"({runs - len(before)} now, {len(before)} skipped as done)" in done.stdout
     t = pd.read_parquet(out / "results.parquet")
-    assert len(t) == 60 and t["run_id"].is_unique
+    assert len(t) == runs and t["run_id"].is_unique
     after = {f.name: f.read_text() for f in rows.glob("*.json")}
     assert all(after[k] == v for k, v in before.items())  # finished runs were not redone
     meta = json.loads((out / "campaign.json").read_text())

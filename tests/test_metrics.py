@@ -38,7 +38,7 @@ def frame(t, **cols) -> pd.DataFrame:
 def sil(sil_run):
     """The SIL runs of this module (shared with the session cache), one after another: a
     lockstep pair polls its socket on both CPUs, so on a 2-CPU machine pairs run side by
-    side spend their time spinning (4 together took ~90 s, one after another ~30 s)."""
+    side spend much of their time spinning while their peers wait for a CPU."""
     return {name: sil_run(name) for name in SIL_SCENARIOS}
 
 
