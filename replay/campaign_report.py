@@ -333,6 +333,7 @@ def _case_section(case: Any, g: pd.DataFrame, meta: dict[str, Any], figdir: Path
             figures.append(p)
             md += [f"![{case} {m}](figures/{p.name})", ""]
     corr = failure_correlation(g)
+    md += _margin_md(g)
     md += _correlation_md(g, corr)
     worst_is = meta.get("keep", {}).get("worst_is", "max")
     top_inputs = list(corr["input"].head(3)) if len(corr) else []
@@ -358,6 +359,23 @@ def _quantile_rows(g: pd.DataFrame, mets: list[str]) -> list[list[Any]]:
                      _fmt(float(fin.mean()) if len(fin) else math.nan),
                      int((~np.isfinite(x)).sum())])
     return rows
+
+
+def _margin_md(g: pd.DataFrame) -> list[str]:
+    """Failed runs told apart by ``in.lin_margin``, the spectral abscissa of the run's
+    linearised loop (1/s): unstable (>= 0) or stable but slow / nonlinear (< 0)."""
+    if "in.lin_margin" not in g:
+        return []
+    z = pd.to_numeric(g["in.lin_margin"], errors="coerce").to_numpy(float)
+    if not np.isfinite(z).any():
+        return []
+    failed = ~g["passed"].astype(bool).to_numpy()
+    fin = np.isfinite(z)
+    uns, stab = int((failed & fin & (z >= 0)).sum()), int((failed & fin & (z < 0)).sum())
+    return [f"Linearised loop margin `in.lin_margin` (1/s): worst {np.nanmax(z):+.4f}, "
+            f"{int((fin & (z >= 0)).sum())} of {int(fin.sum())} runs linearly unstable. "
+            f"Failed runs: {uns} unstable (margin >= 0), {stab} stable but missing a limit "
+            "(slow or nonlinear).", ""]
 
 
 def _correlation_md(g: pd.DataFrame, corr: pd.DataFrame) -> list[str]:

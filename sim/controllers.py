@@ -31,7 +31,8 @@ from sim.control import (
     register,
 )
 from sim.guidance import DONE, CteGains, LosGains, SwitchGains, WaypointGuidance
-from sim.observer import LuenbergerObserver, ObserverGains, observer_gain
+from sim.design import design_observer, design_poles, equivalent_gain, worst_case_margin
+from sim.observer import OBSERVER_DESIGNS, KalmanNoise, LuenbergerObserver, ObserverGains
 from sim.params import FT_TO_M
 from sim.reference import HeadingProfile
 from sim.smc import HeadingSmc, SmcGains, design_smc
@@ -41,7 +42,7 @@ from sim.smc import HeadingSmc, SmcGains, design_smc
 
 @dataclass(frozen=True)
 class ObserverParams:
-    """Luenberger observer of eq. 3.24: poles of A - L C (rad/s) and the initial estimate."""
+    """Luenberger observer of eq. 3.24: how L is designed and the initial estimate."""
 
     gains: ObserverGains = ObserverGains()
     initial: tuple[float, float, float] | None = None
@@ -85,16 +86,36 @@ def _smc_gains(t: ParamTable) -> SmcGains:
 
 
 def _observer(t: ParamTable) -> ObserverParams:
+    """``observer_design`` (robust / poles / kalman; ``observer_poles`` alone means
+    "poles"), its own keys, and ``observer_initial``: docs/scenarios.md."""
     poles = tuple(t.numbers("observer_poles", 3)) if t.has("observer_poles") else None
+    design = t.string("observer_design", "poles" if poles else "robust", OBSERVER_DESIGNS)
+    d = ObserverGains()
+    if poles and design != "poles":
+        t.fail_key("observer_poles", f'applies only to observer_design = "poles" (got "{design}")')
     if poles and any(p >= 0 for p in poles):
         t.fail_key("observer_poles", f"must all be < 0 (got {list(poles)})")
+    if t.has("observer_box_percent") and design != "robust":
+        t.fail_key("observer_box_percent", f'applies only to observer_design = "robust" (got "{design}")')
+    box = t.number("observer_box_percent", d.box_percent, positive=True)
+    if box >= 100:
+        t.fail_key("observer_box_percent", f"must be < 100 (got {box})")
+    if t.has("observer_noise") and design != "kalman":
+        t.fail_key("observer_noise", f'applies only to observer_design = "kalman" (got "{design}")')
+    nt, dk = t.table("observer_noise"), d.kalman
+    kalman = KalmanNoise(
+        nt.number("sway_accel_mps2", dk.sway_accel_mps2, positive=True),
+        math.radians(nt.number("yaw_accel_deg_s2", math.degrees(dk.yaw_accel_radps2),
+                               positive=True)),
+        math.radians(nt.number("heading_deg", math.degrees(dk.heading_rad), positive=True)))
+    nt.done()
     initial = None
     if t.has("observer_initial"):
         oi = t.table("observer_initial")
         initial = (oi.number("v_mps", 0.0), math.radians(oi.number("r_deg_s", 0.0)),
                    math.radians(oi.number("psi_deg", 0.0)))
         oi.done()
-    return ObserverParams(ObserverGains(poles) if poles else ObserverGains(), initial)
+    return ObserverParams(ObserverGains(design, poles or d.poles, box, kalman), initial)
 
 
 def _guidance_gains(t: ParamTable) -> tuple[LosGains, CteGains, SwitchGains]:
@@ -127,11 +148,13 @@ def _smc_summary(law: HeadingSmc, thesis_design: Any) -> dict[str, Any]:
 
 class _ObserverFeed:
     """The Luenberger observer of a controller: started on the first heading it sees,
-    updated with the rudder the plant applies and the heading measured (eq. 3.24)."""
+    updated with the rudder the plant applies and the heading measured (eq. 3.24).
+    L from ``sim.design.design_observer`` (robust / poles / Kalman) for the SMC ``smc``."""
 
-    def __init__(self, ctx: DesignContext, p: ObserverParams) -> None:
-        self.ctx, self.p = ctx, p
-        self.L = observer_gain(ctx.model, p.gains.poles)
+    def __init__(self, ctx: DesignContext, p: ObserverParams, smc: SmcGains = SmcGains()
+                 ) -> None:
+        self.ctx, self.p, self.smc = ctx, p, smc
+        self.L = design_observer(ctx.params, p.gains, smc, ctx.dt_s)
         self.obs: LuenbergerObserver | None = None
         self._psi = math.nan
 
@@ -154,9 +177,16 @@ class _ObserverFeed:
             self.obs.update(applied_rad, self._psi)
 
     def summary(self) -> dict[str, Any]:
+        g = self.p.gains
+        placed = design_poles(g, self.smc, self.ctx.params)
+        eig = np.linalg.eigvals(self.ctx.model.A - np.outer(self.L, [0.0, 0.0, 1.0]))
         return {"L_si": self.L.tolist(),
                 "L_thesis": (self.L / np.array([FT_TO_M, 1.0, 1.0])).tolist(),
-                "observer_poles": list(self.p.gains.poles)}
+                "observer_design": g.design,
+                "observer_poles": list(placed) if placed is not None
+                else sorted(float(z.real) for z in eig),
+                "observer_worst_margin": worst_case_margin(
+                    self.L, g.box_percent if g.design == "robust" else 20.0, self.smc)}
 
 
 class _HeadingSmcBase(Controller):
@@ -181,7 +211,8 @@ class _HeadingSmcBase(Controller):
                        psi_ref_rad=wrap_angle(psi_d), psi_ref_rate_radps=psi_d_dot)
 
     def design_summary(self) -> dict[str, Any]:
-        return _smc_summary(self.law, self._design)
+        return {**_smc_summary(self.law, self._design),
+                "K_eq_si": equivalent_gain(self.ctx.params, self.params.smc).tolist()}
 
 
 # ---------------------------------------------------------------- the controllers
@@ -221,7 +252,7 @@ class ObserverSmc(_HeadingSmcBase):
 
     def __init__(self, ctx: DesignContext, params: ObserverSmcParams) -> None:
         super().__init__(ctx, params)
-        self.feed = _ObserverFeed(ctx, params.observer)
+        self.feed = _ObserverFeed(ctx, params.observer, params.smc)
 
     def reset(self, task: Task) -> None:
         super().reset(task)

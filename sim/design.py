@@ -9,13 +9,16 @@ those of the nominal controller on the perturbed plant: what robustness means he
 from __future__ import annotations
 
 import dataclasses
+import functools
+import itertools
+import math
 from collections.abc import Mapping
 
 import numpy as np
 
 from sim.guidance import CteGains, LosGains, SwitchGains
-from sim.observer import ObserverGains, observer_gain, observer_poles
-from sim.params import APPENDIX_L, AriesParams
+from sim.observer import C, ObserverGains, kalman_gain, observer_gain, observer_gains, observer_poles
+from sim.params import APPENDIX_L, PERTURBABLE, AriesParams, random_factors
 from sim.smc import SmcGains, design_smc
 
 
@@ -115,3 +118,229 @@ def format_report(rep: dict) -> str:
         f"LOS/CTE switch (deg): {rep['switch_deg']}",
     ]
     return "\n".join(lines)
+
+
+# ---------------------------------------------------------------- robustness over the box
+#
+# The linearised loop of plant, observer and SMC (docs/model.md, "Robust observer"): near
+# the sliding surface tanh(sigma/eps) ~= sigma/eps, so the law of eq. 3.28 is the linear
+# feedback u = -K_eq xhat (regulation, x_d = 0) with
+#     K_eq = K + eta^2 / (eps S^T B) S^T,
+# where K, S, S^T B are the nominal design. With the true plant (A_p, B_p) and the observer
+# on the nominal model (A_0, B_0) the 6-state loop is
+#     d/dt [x; xhat] = [[A_p, -B_p K_eq], [L C, A_0 - B_0 K_eq - L C]] [x; xhat].
+# Its spectral abscissa (largest real part of an eigenvalue, 1/s) is the *margin*: < 0 is
+# stable. On the nominal plant the eigenvalues are the SMC's (the sliding pole -eta^2/eps
+# in place of the null pole) and the observer's (separation); off nominal they are not.
+
+ROBUST_GRID = (0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5, 0.7, 1.0, 1.4, 2.0)
+"""Observer pole magnitudes (rad/s) the robust search combines, three distinct at a time."""
+RANDOM_DRAWS, BOX_SEED = 256, 15
+#: ``search_robust_poles()`` for the default SMC gains, nominal model and +/-20 % box
+#: (``test_stored_robust_poles_are_the_search_result`` re-runs the search): a SIL
+#: controller process starts without a search of several seconds.
+ROBUST_POLES_20 = (-0.25, -0.5, -2.0)
+
+
+def box_plants(percent: float = 20.0, n_random: int = RANDOM_DRAWS,
+               seed: int = BOX_SEED) -> list[AriesParams]:
+    """The 2^8 corners of the +/-percent box of ``PERTURBABLE`` and ``n_random`` seeded
+    uniform draws inside it (the corners alone can miss an interior worst case)."""
+    nominal, p = AriesParams(), percent / 100.0
+    corners = [dict(zip(PERTURBABLE, c, strict=True))
+               for c in itertools.product((1.0 - p, 1.0 + p), repeat=len(PERTURBABLE))]
+    rng = np.random.default_rng(seed)
+    draws = [random_factors(rng, percent) for _ in range(n_random)]
+    return [nominal.scaled(f) for f in corners + draws]
+
+
+def equivalent_gain(nominal: AriesParams = AriesParams(), smc: SmcGains = SmcGains()
+                    ) -> np.ndarray:
+    """K_eq (SI) of the SMC law linearised on its boundary layer (see above)."""
+    d = design_smc(nominal.linear_model(), smc).to_si()
+    return d.K + (smc.eta**2 / smc.eps) / d.StB * d.S
+
+
+def _loop(plant: AriesParams, nominal: AriesParams, Keq: np.ndarray,
+          L_si: np.ndarray | None) -> np.ndarray:
+    mp, m0 = plant.linear_model().to_si(), nominal.linear_model().to_si()
+    if L_si is None:
+        return mp.A - np.outer(mp.B, Keq)
+    LC = np.outer(np.asarray(L_si, float), C)
+    return np.block([[mp.A, -np.outer(mp.B, Keq)], [LC, m0.A - np.outer(m0.B, Keq) - LC]])
+
+
+def loop_matrix(plant: AriesParams, L_si: np.ndarray | None,
+                nominal: AriesParams = AriesParams(), smc: SmcGains = SmcGains()) -> np.ndarray:
+    """The linearised closed loop (SI): 6 x 6 with the observer, 3 x 3 for the
+    state-feedback SMC (``L_si`` None)."""
+    return _loop(plant, nominal, equivalent_gain(nominal, smc), L_si)
+
+
+def loop_margin(plant: AriesParams, L_si: np.ndarray | None,
+                nominal: AriesParams = AriesParams(), smc: SmcGains = SmcGains()) -> float:
+    """Spectral abscissa (1/s) of ``loop_matrix``: < 0 stable. A campaign input
+    (``in.lin_margin``) that tells an unstable run from a slow one."""
+    return float(np.linalg.eigvals(loop_matrix(plant, L_si, nominal, smc)).real.max())
+
+
+@functools.lru_cache(maxsize=8)
+def _box_arrays(percent: float, n_random: int) -> tuple[np.ndarray, np.ndarray]:
+    """A_p, B_p (SI) of every ``box_plants`` member, stacked."""
+    mods = [p.linear_model().to_si() for p in box_plants(percent, n_random)]
+    return np.array([m.A for m in mods]), np.array([m.B for m in mods])
+
+
+def design_margin(plant: AriesParams, design: Mapping, nominal: AriesParams = AriesParams()
+                  ) -> float:
+    """``loop_margin`` of a controller's recorded design (``K_eq_si``, and ``L_si`` when
+    it observes) on ``plant``: the campaign input ``in.lin_margin``; NaN for a design
+    without the linearised heading SMC (the waypoint tracker, plugins)."""
+    if "K_eq_si" not in design:
+        return math.nan
+    M = _loop(plant, nominal, np.asarray(design["K_eq_si"], float), design.get("L_si"))
+    return float(np.linalg.eigvals(M).real.max())
+
+
+def worst_case_margin(L_si: np.ndarray | None, percent: float = 20.0,
+                      smc: SmcGains = SmcGains(), n_random: int = RANDOM_DRAWS,
+                      nominal: AriesParams = AriesParams()) -> dict:
+    """Margins (1/s) over the box (``box_plants``) of the state-feedback loop (``L_si``
+    None) or the observer loop: the worst over the corners and over the random draws,
+    and how many of each are unstable (margin >= 0)."""
+    Ap, Bp = _box_arrays(percent, n_random)
+    if L_si is None:
+        Keq = equivalent_gain(nominal, smc)
+        z = np.linalg.eigvals(Ap - Bp[:, :, None] * Keq[None, None, :]).real.max(axis=1)
+    else:
+        z = _margins(Ap, Bp, np.asarray(L_si, float)[None], nominal, smc)[0]
+    nc = 2 ** len(PERTURBABLE)
+    zc, zr = z[:nc], z[nc:]
+    return {"percent": percent, "corners_worst": float(zc.max()),
+            "random_worst": float(zr.max()) if len(zr) else math.nan,
+            "worst": float(z.max()), "unstable_corners": int((zc >= 0).sum()),
+            "unstable_random": int((zr >= 0).sum()), "random_draws": len(zr)}
+
+
+def _charpoly3(M: np.ndarray) -> np.ndarray:
+    """det(sI - M) of 3 x 3 matrices (..., 3, 3), descending coefficients (..., 4)."""
+    tr = np.trace(M, axis1=-2, axis2=-1)
+    tr2 = np.trace(M @ M, axis1=-2, axis2=-1)
+    one = np.ones_like(tr)
+    return np.stack([one, -tr, (tr**2 - tr2) / 2.0, -np.linalg.det(M)], axis=-1)
+
+
+def _hurwitz(c: list[np.ndarray]) -> np.ndarray:
+    """Routh test of polynomials with descending coefficients c[0..n] (arrays, c[0] > 0):
+    all roots in the open left half plane. Each row is scaled by its positive pivot
+    instead of divided (signs unchanged) and normalised against overflow."""
+    n = len(c) - 1
+    zero = np.zeros_like(c[0])
+    prev, cur = list(c[0::2]), list(c[1::2])
+    cur += [zero] * (len(prev) - len(cur))
+    ok = np.ones(c[0].shape, dtype=bool)
+    for _ in range(n):
+        ok &= cur[0] > 0
+        nxt = [cur[0] * prev[i + 1] - prev[0] * cur[i + 1] for i in range(len(prev) - 1)]
+        scale = np.maximum(np.abs(nxt[0]), 1e-300) if nxt else 1.0
+        prev, cur = cur, [x / scale for x in nxt] + [zero]
+    return ok
+
+
+def _abscissa(c: list[np.ndarray], lo: float = -1.0, hi: float = 4.0, iters: int = 18
+              ) -> np.ndarray:
+    """Largest real part of the roots of polynomials c[0..n] (descending coefficient
+    arrays) by bisection on the shift a: p(s + a) is Hurwitz iff every root has Re < a.
+    Resolution (hi - lo) / 2^iters; clipped to [lo, hi]."""
+    n = len(c) - 1
+    asc = c[::-1]  # asc[j]: coefficient of s^j
+    lo_a, hi_a = np.full(c[0].shape, lo), np.full(c[0].shape, hi)
+    for _ in range(iters):
+        a = (lo_a + hi_a) / 2.0
+        # Taylor shift p(s + a) by Horner steps: q_k = sum_j a_j C(j, k) a^(j - k)
+        q = list(asc)
+        for i in range(n):
+            for k in range(n - 1, i - 1, -1):
+                q[k] = q[k] + a * q[k + 1]
+        stable = _hurwitz(q[::-1])
+        hi_a = np.where(stable, a, hi_a)
+        lo_a = np.where(stable, lo_a, a)
+    return hi_a
+
+
+def _poly_mul(a: np.ndarray, b: np.ndarray) -> list[np.ndarray]:
+    """Products of polynomials (..., m) x (..., n), descending: n + m - 1 coefficient arrays."""
+    out = [0.0] * (a.shape[-1] + b.shape[-1] - 1)
+    for i in range(a.shape[-1]):
+        for j in range(b.shape[-1]):
+            out[i + j] = out[i + j] + a[..., i] * b[..., j]
+    return out
+
+
+def _margins(Ap: np.ndarray, Bp: np.ndarray, gains: np.ndarray, nominal: AriesParams,
+             smc: SmcGains) -> np.ndarray:
+    """loop_margin (clipped to [-1, 4]) for every (L, plant) pair, shape (len(gains),
+    len(Ap)), to 2e-5 1/s, through the
+    loop's characteristic polynomial d_P d_C + n_P n_C (plant y/u = n_P/d_P, observer-based
+    controller u/y = -n_C/d_C; determinant lemma for the numerators)."""
+    m0, Keq = nominal.linear_model().to_si(), equivalent_gain(nominal, smc)
+    dP = _charpoly3(Ap)
+    nP = _charpoly3(Ap - Bp[:, :, None] * C[None, None, :]) - dP
+    LC = gains[:, :, None] * C[None, None, :]
+    F = (m0.A - np.outer(m0.B, Keq))[None] - LC
+    dC = _charpoly3(F)
+    nC = _charpoly3(F - gains[:, :, None] * Keq[None, None, :]) - dC
+    dd, nn = _poly_mul(dC[:, None, :], dP[None]), _poly_mul(nC[:, None, :], nP[None])
+    return _abscissa([np.ascontiguousarray(x + y) for x, y in zip(dd, nn, strict=True)])
+
+
+def search_robust_poles(percent: float = 20.0, smc: SmcGains = SmcGains(),
+                        nominal: AriesParams = AriesParams()) -> tuple[float, float, float]:
+    """The ``"robust"`` observer poles: of every triple of distinct ``ROBUST_GRID``
+    magnitudes, the one whose linearised loop has the best (most negative) worst-case
+    margin over the 2^8 corners of the +/-percent box. Deterministic: a fixed grid, the
+    corners only (the report checks the result on random draws too)."""
+    m0 = nominal.linear_model().to_si()
+    triples = [tuple(-p for p in t) for t in itertools.combinations(ROBUST_GRID, 3)]
+    gains = observer_gains(m0, np.array(triples))
+    worst = _margins(*_box_arrays(percent, 0), gains, nominal, smc).max(axis=1)
+    best = int(np.argmin(worst))
+    if worst[best] >= 0:
+        raise ValueError(f"no observer pole triple of the grid is stable over +/-{percent} %")
+    return triples[best]
+
+
+@functools.lru_cache(maxsize=16)
+def robust_observer_poles(percent: float = 20.0, smc: SmcGains = SmcGains(),
+                          nominal: AriesParams = AriesParams()) -> tuple[float, float, float]:
+    """``search_robust_poles``, stored for the defaults (``ROBUST_POLES_20``)."""
+    if (percent, smc, nominal) == (20.0, SmcGains(), AriesParams()):
+        return ROBUST_POLES_20
+    return search_robust_poles(percent, smc, nominal)
+
+
+@functools.lru_cache(maxsize=64)
+def design_poles(gains: ObserverGains, smc: SmcGains = SmcGains(),
+                 nominal: AriesParams = AriesParams()) -> tuple[float, float, float] | None:
+    """The observer poles a ``"robust"`` or ``"poles"`` design places (None: Kalman)."""
+    if gains.design == "robust":
+        return robust_observer_poles(gains.box_percent, smc, nominal)
+    if gains.design == "poles":
+        return gains.poles
+    return None
+
+
+def design_observer(nominal: AriesParams, gains: ObserverGains, smc: SmcGains = SmcGains(),
+                    dt_s: float = 0.01) -> np.ndarray:
+    """The observer gain L (SI: v m/s, r rad/s, psi rad per rad of heading error) of a
+    design choice, on the nominal coefficients. A pure function: every consumer (the
+    controllers, ``auvlog design``, campaign engines) gets the same L from the same
+    inputs. ``smc`` matters to ``"robust"`` (its loop), ``dt_s`` to ``"kalman"`` (the
+    per-sample heading noise)."""
+    m0 = nominal.linear_model().to_si()
+    poles = design_poles(gains, smc, nominal)
+    if poles is not None:
+        return observer_gain(m0, poles)
+    if gains.design == "kalman":
+        return kalman_gain(m0, gains.kalman, dt_s)
+    raise ValueError(f"unknown observer design {gains.design!r}")

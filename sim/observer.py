@@ -4,9 +4,18 @@
 
 The appendix gain L = [-10.3271, -98.5824, 0] is exactly 10 K and makes A - L C unstable
 (eigenvalues about -0.148, -9.98, +9.87): the Lyapunov argument of eq. 3.35 does not hold
-for it (``test_appendix_observer_gain_is_unstable``). The gain used here places the
-observer poles faster than the controller's: by default [-0.9, -1.0, -1.1] rad/s, about
-3x the slowest closed-loop pole, which in thesis units is L ~= [-44.2, 2.26, 2.74].
+for it (``test_appendix_observer_gain_is_unstable``). Three designs of L (``ObserverGains``,
+scenario key ``controller.observer_design``; ``sim.design.design_observer`` picks one):
+
+* ``"robust"`` (default): poles searched so that the linearised loop of plant, observer
+  and SMC stays stable over the whole +/-20 % box (``sim.design``): the step the thesis
+  describes after eq. 3.35 (observer gains *chosen* so its beta terms stay positive over
+  the 20 % region) and that a bare pole placement skips;
+* ``"poles"``: pole placement at given poles, e.g. [-0.9, -1.0, -1.1] rad/s (about 3x the
+  slowest closed-loop pole; thesis units L ~= [-44.3, 2.26, 2.74]); fast, but unstable on
+  about 20 % of the box (docs/model.md);
+* ``"kalman"``: the steady-state Kalman gain for white process noise on v_dot, r_dot and
+  white heading noise (``kalman_gain``), for noisy headings.
 
 Discretisation: the observer runs at the control step with y and u held over the step
 (zero-order hold), x_{k+1} = Phi x_k + Gamma_u u_k + Gamma_y y_k, computed once with the
@@ -24,14 +33,27 @@ from sim.params import LinearModel
 
 C = np.array([0.0, 0.0, 1.0])
 DEFAULT_OBSERVER_POLES = (-0.9, -1.0, -1.1)
+OBSERVER_DESIGNS = ("robust", "poles", "kalman")
 
 
 def observer_gain(model: LinearModel, poles: tuple[float, ...]) -> np.ndarray:
-    """L with eig(A - L C) = poles, by duality: place(A^T, C^T)^T."""
-    from scipy.signal import place_poles  # here: the plant process never designs (start-up)
+    """L with eig(A - L C) = poles (a real triple or a conjugate pair and a real pole).
 
-    res = place_poles(model.A.T, C.reshape(3, 1), np.asarray(poles, dtype=float))
-    return np.asarray(res.gain_matrix).ravel()
+    Ackermann's formula for one output: L = phi(A) O^-1 e3, phi(s) = prod(s - p_i),
+    O = [C; C A; C A^2] (observable: rank 3, ``test_open_loop_poles_and_observability``).
+    The same gain as ``place(A^T, C^T, poles)^T`` without scipy.signal's import time.
+    """
+    return observer_gains(model, np.asarray([poles], dtype=complex))[0]
+
+
+def observer_gains(model: LinearModel, poles: np.ndarray) -> np.ndarray:
+    """``observer_gain`` for many pole sets at once: poles (n, 3) -> L (n, 3)."""
+    A = model.A
+    O = np.vstack([C, C @ A, C @ A @ A])
+    q = np.linalg.solve(O, np.array([0.0, 0.0, 1.0]))
+    basis = np.column_stack([A @ A @ A @ q, A @ A @ q, A @ q, q])  # phi(A) q, term by term
+    coeffs = np.array([np.real(np.poly(p)) for p in np.atleast_2d(poles)])
+    return coeffs @ basis.T
 
 
 def observer_poles(model: LinearModel, L: np.ndarray) -> np.ndarray:
@@ -39,11 +61,48 @@ def observer_poles(model: LinearModel, L: np.ndarray) -> np.ndarray:
     return np.linalg.eigvals(model.A - np.outer(L, C))
 
 
+def kalman_gain(model: LinearModel, noise: KalmanNoise, dt_s: float) -> np.ndarray:
+    """Steady-state Kalman gain L = P C^T R^-1 of the continuous filter (SI model).
+
+    x_dot = A x + B u + w, E[w w^T] = Q delta(t), Q = diag(q_v^2, q_r^2, 0); y = psi + n.
+    The heading noise is white per sample (sd ``heading_rad`` every ``dt_s``), i.e. a
+    continuous spectral density R = sd^2 dt. P solves the filter Riccati equation
+    A P + P A^T - P C^T R^-1 C P + Q = 0.
+    """
+    from scipy.linalg import solve_continuous_are
+
+    if model.units != "si":
+        raise ValueError("the Kalman gain is designed in SI: pass model.to_si()")
+    Q = np.diag([noise.sway_accel_mps2**2, noise.yaw_accel_radps2**2, 0.0])
+    R = np.array([[noise.heading_rad**2 * dt_s]])
+    P = solve_continuous_are(model.A.T, C.reshape(3, 1), Q, R)
+    return (P @ C) / R[0, 0]
+
+
+@dataclass(frozen=True)
+class KalmanNoise:
+    """Noise model of the ``"kalman"`` design (SI; 1 sigma)."""
+
+    sway_accel_mps2: float = 0.002
+    """Process noise intensity on v_dot (m/s^2 per sqrt(Hz)): unmodelled sway forces."""
+    yaw_accel_radps2: float = 0.005
+    """Process noise intensity on r_dot (rad/s^2 per sqrt(Hz)); 0.005 is about 20 % of
+    b2 times 0.4 rad of rudder, the model error of the +/-20 % box."""
+    heading_rad: float = 0.5 * np.pi / 180.0
+    """Heading measurement noise per sample (rad), as ``sensors.heading_noise_deg``."""
+
+
 @dataclass(frozen=True)
 class ObserverGains:
-    """Observer design: poles (rad/s) of A - L C."""
+    """How L is designed: ``design`` one of ``OBSERVER_DESIGNS`` (see the module doc)."""
 
+    design: str = "robust"
     poles: tuple[float, float, float] = DEFAULT_OBSERVER_POLES
+    """Poles of A - L C (rad/s) for ``design = "poles"``."""
+    box_percent: float = 20.0
+    """Half-width of the coefficient box the ``"robust"`` design must be stable over (%)."""
+    kalman: KalmanNoise = KalmanNoise()
+    """Noise model of the ``"kalman"`` design."""
 
 
 class LuenbergerObserver:

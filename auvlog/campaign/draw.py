@@ -16,6 +16,7 @@ import numpy as np
 from auvlog.campaign.spec import CampaignSpec, SpecError, merge
 from auvlog.record import RunRecord
 from replay.campaign_table import RUNS
+from sim.design import design_margin
 from sim.params import PERTURBABLE
 
 __all__ = ["RunTask", "generate"]
@@ -97,6 +98,9 @@ def _record_inputs(rec: RunRecord) -> dict[str, float]:
     out["in.current_north_mps"], out["in.current_east_mps"] = n, e
     out["in.psi0_deg"] = math.degrees(p.initial.psi)
     out["in.x0_m"], out["in.y0_m"] = p.initial.x, p.initial.y
+    # the linearised loop's spectral abscissa (1/s) on this plant: >= 0 is unstable, so
+    # a failed run with a negative margin is slow (or nonlinear), not unstable
+    out["in.lin_margin"] = design_margin(p.params, rec.controller.design)
     return out
 
 
