@@ -30,8 +30,8 @@ from sim.control import (
     Task,
     register,
 )
-from sim.guidance import DONE, CteGains, LosGains, SwitchGains, WaypointGuidance
 from sim.design import design_observer, design_poles, equivalent_gain, worst_case_margin
+from sim.guidance import DONE, CteGains, LosGains, SwitchGains, WaypointGuidance
 from sim.observer import OBSERVER_DESIGNS, KalmanNoise, LuenbergerObserver, ObserverGains
 from sim.params import FT_TO_M
 from sim.reference import HeadingProfile
@@ -91,17 +91,15 @@ def _observer(t: ParamTable) -> ObserverParams:
     poles = tuple(t.numbers("observer_poles", 3)) if t.has("observer_poles") else None
     design = t.string("observer_design", "poles" if poles else "robust", OBSERVER_DESIGNS)
     d = ObserverGains()
-    if poles and design != "poles":
-        t.fail_key("observer_poles", f'applies only to observer_design = "poles" (got "{design}")')
+    for key, owner in (("observer_poles", "poles"), ("observer_box_percent", "robust"),
+                       ("observer_noise", "kalman")):
+        if t.has(key) and design != owner:
+            t.fail_key(key, f'applies only to observer_design = "{owner}" (got "{design}")')
     if poles and any(p >= 0 for p in poles):
         t.fail_key("observer_poles", f"must all be < 0 (got {list(poles)})")
-    if t.has("observer_box_percent") and design != "robust":
-        t.fail_key("observer_box_percent", f'applies only to observer_design = "robust" (got "{design}")')
     box = t.number("observer_box_percent", d.box_percent, positive=True)
     if box >= 100:
         t.fail_key("observer_box_percent", f"must be < 100 (got {box})")
-    if t.has("observer_noise") and design != "kalman":
-        t.fail_key("observer_noise", f'applies only to observer_design = "kalman" (got "{design}")')
     nt, dk = t.table("observer_noise"), d.kalman
     kalman = KalmanNoise(
         nt.number("sway_accel_mps2", dk.sway_accel_mps2, positive=True),

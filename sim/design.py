@@ -17,7 +17,14 @@ from collections.abc import Mapping
 import numpy as np
 
 from sim.guidance import CteGains, LosGains, SwitchGains
-from sim.observer import C, ObserverGains, kalman_gain, observer_gain, observer_gains, observer_poles
+from sim.observer import (
+    C,
+    ObserverGains,
+    kalman_gain,
+    observer_gain,
+    observer_gains,
+    observer_poles,
+)
 from sim.params import APPENDIX_L, PERTURBABLE, AriesParams, random_factors
 from sim.smc import SmcGains, design_smc
 
@@ -41,8 +48,11 @@ def design_report(
     m_nom, m_plant = nominal.linear_model(), plant.linear_model()
     d = design_smc(m_nom, smc)
     d_si = d.to_si()
-    L_si = observer_gain(m_nom.to_si(), obs.poles)
+    L_si = design_observer(nominal, obs, smc)
     L_th = L_si / np.array([0.3048, 1.0, 1.0])
+    placed = design_poles(obs, smc, nominal)
+    others = {k: design_observer(nominal, dataclasses.replace(obs, design=k), smc)
+              for k in ("robust", "poles", "kalman")}
     acl = m_plant.A - np.outer(m_plant.B, d.K)
     return {
         "units": {"thesis": "v ft/s, r rad/s, psi rad, u0 ft/s", "si": "v m/s, r rad/s, psi rad"},
@@ -66,12 +76,19 @@ def design_report(
             "eps": smc.eps,
             "switching_gain_rad": -smc.eta**2 / d.StB,
             "closed_loop_poles": _c(np.linalg.eigvals(acl)),
+            "K_eq_si": equivalent_gain(nominal, smc).tolist(),
+            "worst_case_margin": worst_case_margin(None, obs.box_percent, smc),
         },
         "observer": {
-            "desired_poles": list(obs.poles),
+            "design": obs.design,
+            "desired_poles": list(placed) if placed is not None else None,
             "L_si": L_si.tolist(),
             "L_thesis": L_th.tolist(),
             "poles": _c(observer_poles(m_plant.to_si(), L_si)),
+            "worst_case_margin": worst_case_margin(L_si, obs.box_percent, smc),
+            "designs": {k: {"L_si": v.tolist(),
+                            "worst_case_margin": worst_case_margin(v, obs.box_percent, smc)}
+                        for k, v in others.items()},
             "appendix_L_thesis": APPENDIX_L.tolist(),
             "appendix_L_poles": _c(observer_poles(m_plant, APPENDIX_L)),
         },
@@ -92,6 +109,11 @@ def format_report(rep: dict) -> str:
     def poles(ps) -> str:
         return ", ".join(f"{re:.4f}{im:+.4f}j" if abs(im) > 1e-12 else f"{re:.4f}" for re, im in ps)
 
+    def margin(w: dict) -> str:
+        return (f"{w['worst']:+.4f} 1/s (max Re eig of the linearised loop, < 0 stable; "
+                f"+/-{w['percent']:g} %: {w['unstable_corners']}/256 corners and "
+                f"{w['unstable_random']}/{w['random_draws']} draws unstable)")
+
     s, o = rep["smc"], rep["observer"]
     lines = [
         "ARIES steering plane, x = [v, r, psi], u = rudder (rad)",
@@ -108,9 +130,14 @@ def format_report(rep: dict) -> str:
         f"S^T B (thesis) = {s['StB_thesis']:.5f}; eta = {s['eta']}, eps = {s['eps']}; "
         f"switching gain -(S^T B)^-1 eta^2 = {s['switching_gain_rad']:.2f} rad",
         f"closed-loop poles (nominal K on this plant): {poles(s['closed_loop_poles'])}",
-        f"observer desired poles: {o['desired_poles']}",
+        f"K_eq (SI, SMC linearised on its boundary layer) = {m(s['K_eq_si'])}",
+        f"worst-case margin of K over the box: {margin(s['worst_case_margin'])}",
+        f"observer design: {o['design']}; placed poles: {o['desired_poles']}",
         f"L (SI) = {m(o['L_si'])}   L (thesis) = {m(o['L_thesis'])}",
         f"observer poles on this plant: {poles(o['poles'])}",
+        f"worst-case margin of L over the box: {margin(o['worst_case_margin'])}",
+        *[f"  {k:7s} L (SI) = {m(v['L_si'])}: {margin(v['worst_case_margin'])}"
+          for k, v in o["designs"].items()],
         f"appendix L = {m(o['appendix_L_thesis'])} -> poles {poles(o['appendix_L_poles'])}"
         " (unstable: not used)",
         f"LOS gains: {rep['los']}",

@@ -66,7 +66,9 @@ def cmd_design(args: argparse.Namespace) -> int:
 
         factors = {**random_factors(np.random.default_rng(args.seed), args.perturb_percent),
                    **factors}
-    rep = design_report(factors)
+    from sim.observer import ObserverGains
+
+    rep = design_report(factors, obs=ObserverGains(args.observer))
     print(json.dumps(rep, indent=2) if args.json else format_report(rep))
     return 0
 
@@ -117,12 +119,15 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("design", help="print the model and controller design",
                        description="A, B (thesis units and SI), poles, K, S, S^T B, observer L "
-                       "and poles, LOS/CTE gains.")
+                       "and poles, worst-case margins over the +/-20 %% box for K and L, "
+                       "LOS/CTE gains.")
     p.add_argument("--perturb", metavar="NAME=F,...",
                    help="scale coefficients of the plant, e.g. Yv=1.2,Nr=0.8 or all=0.8")
     p.add_argument("--perturb-percent", type=float, metavar="P",
                    help="draw every coefficient uniformly within +/-P %%")
     p.add_argument("--seed", type=int, default=0, help="seed for --perturb-percent")
+    p.add_argument("--observer", choices=("robust", "poles", "kalman"), default="robust",
+                   help="observer design to print (default robust; all three are compared)")
     p.add_argument("--json", action="store_true", help="print JSON (keys: docs/model.md)")
     p.set_defaults(func=cmd_design)
 
