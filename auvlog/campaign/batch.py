@@ -1,0 +1,140 @@
+"""The batch engine of a campaign (``auvlog campaign SPEC --batch``): the runs of a case
+stepped together by ``sim.batch``, judged by the metrics of ``replay.metrics.batch``.
+
+A worker gets a chunk of one case's tasks (``execute_batch``), loads each run's record
+(the same ``load_scenario`` of the draw as every other mode), groups the runs that share
+controller, task, step and servo, runs each group as one batch and returns one result
+row per run, shaped like the in-process row (``auvlog.campaign.worker``) but with the
+metrics of :data:`replay.metrics.batch.BATCH_METRICS` only (the scalar row has them all).
+
+What the batch engine does not do falls back to the scalar in-process loop, said once:
+a case whose limits or keep metric are not batch metrics, or whose controller is not one
+of the thesis' three, runs in-process (``case_fallback``); a run with sensor noise runs
+on the scalar loop inside its chunk. Link faults are ignored, as in every in-process run.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from typing import Any
+
+import numpy as np
+
+from auvlog.campaign.draw import RunTask, _record_inputs
+from auvlog.campaign.spec import CaseSpec
+from auvlog.campaign.worker import _judge, execute_here
+from auvlog.plugins import resolve_controller
+from auvlog.record import RunRecord
+from replay.metrics.batch import BATCH_METRICS, BatchMetrics
+from replay.metrics.catalogue import DEG
+from replay.metrics.limits import parse_check
+from sim.batch import BatchController, BatchPlant, StepView, run_batch, unsupported, wrap
+from sim.closedloop import wire_task
+from sim.wire import mission_roundtrip
+
+__all__ = ["case_fallback", "execute_batch"]
+
+
+def case_fallback(case: CaseSpec, rec: RunRecord) -> str | None:
+    """Why case ``case`` (its base record ``rec``) cannot run on the batch engine, in a
+    few words (None: it can)."""
+    names = [parse_check(e).name for e in case.limits] + ([case.keep_by] if case.keep_by
+                                                          else [])
+    missing = sorted({n for n in names if n not in BATCH_METRICS})
+    if missing:
+        return f"metric {', '.join(missing)} is not a batch metric (docs/campaigns.md)"
+    return unsupported(resolve_controller(rec.controller.type))
+
+
+def _scalar_only(rec: RunRecord) -> bool:
+    """A run the batch cannot step: sensor noise (a seeded draw per run and step)."""
+    nz = rec.plant.noise
+    return nz.heading_rad > 0 or nz.yaw_rate_radps > 0 or nz.position_m > 0
+
+
+def _shared(rec: RunRecord) -> tuple[Any, ...]:
+    """What every run of one batch shares (the per-run plant aside)."""
+    return (rec.dt_ms, rec.steps, rec.actuator, rec.rudder_norm_rad, rec.controller.type,
+            rec.controller.params, rec.task, rec.stop_on_complete)
+
+
+def _metrics(recs: list[RunRecord], ctl: BatchController, times: np.ndarray) -> BatchMetrics:
+    """The accumulators the scalar metrics would fill for these runs."""
+    rec = recs[0]
+    ref = rec.task.reference
+    bps = ([[t, h * DEG] for t, h in zip(ref.times_s, ref.headings_rad, strict=True)]
+           if ref is not None else None)
+    wps = None
+    if ctl.guidance is not None:
+        wps = np.array([[w.x_m, w.y_m, w.watch_radius_m]
+                        for w in mission_roundtrip(rec.task.waypoints)], float)
+    u0 = np.array([float(r.plant.params.linear_model().to_si().u0) for r in recs])
+    return BatchMetrics(len(recs), BATCH_METRICS, times, breakpoints_deg=bps, waypoints=wps,
+                        u0_mps=u0, observer=ctl.observer is not None)
+
+
+def run_group(recs: list[RunRecord]) -> dict[str, np.ndarray]:
+    """Metric name -> values (one per run) of runs that share ``_shared``."""
+    rec = recs[0]
+    scalar = resolve_controller(rec.controller.type)(rec.design_context(),
+                                                     rec.controller.params)
+    ctl = BatchController(scalar, wire_task(rec.task))
+    plant = BatchPlant.from_models([r.plant.params.linear_model().to_si() for r in recs],
+                                   [r.plant.current_ne_mps for r in recs],
+                                   [r.plant.initial for r in recs])
+    times = np.array([(k * rec.dt_ms) / 1000.0 for k in range(rec.steps)])
+    acc = _metrics(recs, ctl, times)
+
+    def on_step(v: StepView) -> None:
+        est = v.out.estimate
+        acc.add(v.k, v.active, wrap(v.state[2]), v.out.psi_ref, v.state[3], v.state[4],
+                est[2] if est is not None else None, v.out.wp_index, v.out.done)
+
+    run_batch(plant, ctl, rec.actuator, rec.dt_ms, rec.steps, rec.rudder_norm_rad,
+              rec.stop_on_complete, on_step, kinematics=ctl.guidance is not None)
+    return acc.result()
+
+
+def _row(task: RunTask, rec: RunRecord, values: dict[str, float]) -> dict[str, Any]:
+    """The result row of one batch run (the in-process row's keys, batch metrics only)."""
+    row: dict[str, Any] = {"run_id": task.run_id, "case": task.case, "index": task.index,
+                           "scenario": task.scenario, "mode": task.mode,
+                           "host": os.uname().nodename, "pid": os.getpid(),
+                           "started_at": time.time()}
+    row.update({**_record_inputs(rec), **task.inputs})
+    row["controller"] = rec.controller.type
+    row.update(values)
+    fails = _judge(values, task.limits)
+    row.update(exit_code=0, status="ok", error="", warnings="", passed=not fails,
+               failed_limits="; ".join(fails))
+    return row
+
+
+def execute_batch(tasks: list[RunTask]) -> list[dict[str, Any]]:
+    """The rows of ``tasks`` (one case's), stepped as batches; never raises for a run
+    (a run whose scenario does not load is an error row, as in ``execute_here``)."""
+    from auvlog.scenario import load_scenario
+
+    t0 = time.perf_counter()
+    rows: dict[str, dict[str, Any]] = {}
+    groups: dict[tuple[Any, ...], list[tuple[RunTask, RunRecord]]] = {}
+    for task in tasks:
+        try:
+            rec = load_scenario(task.scenario, task.overrides)
+        except Exception:  # execute_here records why
+            rec = None
+        if rec is None or _scalar_only(rec):
+            rows[task.run_id] = execute_here(task.with_mode("in-process"))
+            continue
+        groups.setdefault(_shared(rec), []).append((task, rec))
+    for members in groups.values():
+        recs = [r for _, r in members]
+        vals = run_group(recs)
+        for j, (task, rec) in enumerate(members):
+            rows[task.run_id] = _row(task, rec, {k: float(v[j]) for k, v in vals.items()})
+    batch_ids = {t.run_id for g in groups.values() for t, _ in g}
+    share = (time.perf_counter() - t0) / max(1, len(tasks))
+    for rid in batch_ids:
+        rows[rid]["wall_s"] = share
+    return [rows[t.run_id] for t in tasks]
