@@ -22,6 +22,7 @@ ends when every run has finished or at ``steps``.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -257,7 +258,7 @@ class _Guidance:
     def __init__(self, g: WaypointGuidance) -> None:
         self.g = g
         wps = g.waypoints
-        legs = [(p, q) for p, q in zip(wps[:-1], wps[1:], strict=True)]
+        legs = list(itertools.pairwise(wps))
         # per leg (index i = target), the scalar track_geometry's constant parts
         self.px = np.array([0.0] + [p.x_m for p, _ in legs])
         self.py = np.array([0.0] + [p.y_m for p, _ in legs])

@@ -15,14 +15,17 @@ on the scalar loop inside its chunk. Link faults are ignored, as in every in-pro
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
+import tomllib
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from auvlog.campaign.draw import RunTask, _record_inputs
-from auvlog.campaign.spec import CaseSpec
+from auvlog.campaign.spec import CaseSpec, merge
 from auvlog.campaign.worker import _judge, execute_here
 from auvlog.plugins import resolve_controller
 from auvlog.record import RunRecord
@@ -111,11 +114,35 @@ def _row(task: RunTask, rec: RunRecord, values: dict[str, float]) -> dict[str, A
     return row
 
 
+def _scalar_row(task: RunTask, rec: RunRecord | None) -> dict[str, Any]:
+    """The run on the scalar in-process loop, with the record's inputs (``generate``)."""
+    inputs = {**_record_inputs(rec), **task.inputs} if rec is not None else task.inputs
+    return execute_here(dataclasses.replace(task, mode="in-process", inputs=inputs))
+
+
+class _Loader:
+    """``load_scenario`` of many draws of one base scenario: the file is read and parsed
+    once, each draw's overrides merged into the parsed tables (``record_from_data``, the
+    same validation and resolution; ``Table`` never changes the data it reads)."""
+
+    def __init__(self) -> None:
+        self.raw: dict[str, tuple[dict[str, Any], Path]] = {}
+
+    def __call__(self, scenario: str, overrides: dict[str, Any]) -> RunRecord:
+        from auvlog.scenario import load_scenario, record_from_data
+
+        if scenario not in self.raw:
+            rec = load_scenario(scenario)  # resolves the name, and the errors say it
+            p = Path(rec.source)
+            self.raw[scenario] = (tomllib.loads(p.read_text(encoding="utf-8")), p)
+        raw, p = self.raw[scenario]
+        return record_from_data(merge(raw, overrides) if overrides else raw, p)
+
+
 def execute_batch(tasks: list[RunTask]) -> list[dict[str, Any]]:
     """The rows of ``tasks`` (one case's), stepped as batches; never raises for a run
     (a run whose scenario does not load is an error row, as in ``execute_here``)."""
-    from auvlog.scenario import load_scenario
-
+    load_scenario = _Loader()
     t0 = time.perf_counter()
     rows: dict[str, dict[str, Any]] = {}
     groups: dict[tuple[Any, ...], list[tuple[RunTask, RunRecord]]] = {}
@@ -124,8 +151,8 @@ def execute_batch(tasks: list[RunTask]) -> list[dict[str, Any]]:
             rec = load_scenario(task.scenario, task.overrides)
         except Exception:  # execute_here records why
             rec = None
-        if rec is None or _scalar_only(rec):
-            rows[task.run_id] = execute_here(task.with_mode("in-process"))
+        if rec is None or _scalar_only(rec) or task.mode == "in-process":
+            rows[task.run_id] = _scalar_row(task, rec)
             continue
         groups.setdefault(_shared(rec), []).append((task, rec))
     for members in groups.values():

@@ -85,25 +85,43 @@ def _warm() -> None:
     import sim.launcher  # noqa: F401
 
 
-def _run_dask(tasks: list[RunTask], address: str, on_row: OnRow) -> tuple[int, bool]:
+#: One job of the pool: a task, or a chunk of one case's tasks for the batch engine.
+Job = RunTask | list[RunTask]
+
+
+def _execute_job(job: Job) -> list[dict[str, Any]]:
+    """The rows of one job (``execute`` of a task, ``execute_batch`` of a chunk)."""
+    if isinstance(job, list):
+        from auvlog.campaign.batch import execute_batch
+
+        return execute_batch(job)
+    return [execute(job)]
+
+
+def _job_key(job: Job) -> str:
+    t = job[0] if isinstance(job, list) else job
+    return f"auvlog-{t.run_id}-{t.mode}-{time.time_ns()}"
+
+
+def _run_dask(tasks: list[Job], address: str, on_row: OnRow) -> tuple[int, bool]:
     """``tasks`` on the Dask scheduler at ``address``: (its worker threads, interrupted)."""
     from distributed import Client, as_completed
 
     with Client(address, timeout="30s") as client:
         n = sum(w.get("nthreads", 1) for w in client.scheduler_info()["workers"].values()) or 1
         # unique keys: Dask would otherwise hand back a cached result of an earlier call
-        futs = client.map(execute, tasks, pure=False,
-                          key=[f"auvlog-{t.run_id}-{t.mode}-{time.time_ns()}" for t in tasks])
+        futs = client.map(_execute_job, tasks, pure=False, key=[_job_key(t) for t in tasks])
         try:
             for fut in as_completed(futs):
-                on_row(fut.result())
+                for row in fut.result():
+                    on_row(row)
         except KeyboardInterrupt:
             client.cancel(futs)
             return n, True
     return n, False
 
 
-def _run_pool(tasks: list[RunTask], workers: int, on_row: OnRow) -> tuple[int, bool]:
+def _run_pool(tasks: list[Job], workers: int, on_row: OnRow) -> tuple[int, bool]:
     """``tasks`` on a local process pool: (workers, interrupted)."""
     from concurrent.futures import FIRST_COMPLETED, wait
 
@@ -114,16 +132,17 @@ def _run_pool(tasks: list[RunTask], workers: int, on_row: OnRow) -> tuple[int, b
         it = iter(tasks)
         pending = set()
         for t in it:
-            pending.add(ex.submit(execute, t))
+            pending.add(ex.submit(_execute_job, t))
             if len(pending) >= 2 * workers:
                 break
         while pending:
             done, pending = wait(pending, return_when=FIRST_COMPLETED)
             for fut in done:
-                on_row(fut.result())
+                for row in fut.result():
+                    on_row(row)
                 nxt = next(it, None)
                 if nxt is not None:
-                    pending.add(ex.submit(execute, nxt))
+                    pending.add(ex.submit(_execute_job, nxt))
     except KeyboardInterrupt:
         ex.shutdown(wait=False, cancel_futures=True)
         return workers, True
@@ -131,7 +150,7 @@ def _run_pool(tasks: list[RunTask], workers: int, on_row: OnRow) -> tuple[int, b
     return workers, False
 
 
-def _run_tasks(tasks: list[RunTask], workers: int, dask_address: str | None,
+def _run_tasks(tasks: list[Job], workers: int, dask_address: str | None,
                on_row: OnRow) -> tuple[int, bool]:
     """Execute ``tasks`` (local pool or Dask), calling ``on_row`` as each finishes.
     Returns (workers used, interrupted)."""
@@ -195,9 +214,10 @@ def _check_folder(out: Path, spec: CampaignSpec, mode: str, resume: bool) -> Non
                         f"{str(meta.get('spec_sha256'))[:12]}); resume needs the "
                         "same spec file")
     if meta.get("mode") != mode:
-        how = "with" if meta.get("mode") == "in-process" else "without"
+        how = {"in-process": "with --in-process", "batch": "with --batch"}.get(
+            meta.get("mode"), "without --in-process or --batch")
         raise SpecError(f"{out}: was run in mode {meta.get('mode')!r}; resume it "
-                        f"the same way ({how} --in-process)")
+                        f"the same way ({how})")
 
 
 def _session_meta(spec: CampaignSpec, mode: str, total: int, skipped: int, workers: int,
@@ -239,10 +259,35 @@ def _rerun_kept(out: Path, spec: CampaignSpec, tasks: list[RunTask],
     return checks, interrupted
 
 
+def _batch_jobs(spec: CampaignSpec, todo: list[RunTask], workers: int,
+                display: Progress) -> list[Job]:
+    """The batch engine's jobs: each case's tasks in ``workers`` chunks (a worker steps
+    as many runs at once as it can). A case the engine cannot run goes to the scalar
+    in-process loop, in small chunks, said once (``case_fallback``)."""
+    from auvlog.campaign.batch import case_fallback
+    from auvlog.scenario import load_scenario
+
+    jobs: list[Job] = []
+    for case in spec.cases:
+        mine = [t for t in todo if t.case == case.name]
+        if not mine:
+            continue
+        why = case_fallback(case, load_scenario(case.scenario, case.overrides))
+        if why:
+            display.line(f"campaign: case {case.name} runs on the scalar in-process loop: "
+                         f"{why}")
+            mine = [t.with_mode("in-process") for t in mine]
+            size = 10
+        else:
+            size = math.ceil(len(mine) / workers)
+        jobs += [mine[i:i + size] for i in range(0, len(mine), size)]
+    return jobs
+
+
 def run_campaign(spec: CampaignSpec, out: Path, *, workers: int = 2,
                  dask_address: str | None = None, resume: bool = False,
                  in_process: bool = False, csv: bool = False, progress: bool = True,
-                 sil_rerun: bool | None = None) -> CampaignResult:
+                 sil_rerun: bool | None = None, batch: bool = False) -> CampaignResult:
     """Run every run of ``spec`` not yet done into the campaign folder ``out``.
 
     ``workers``: local process pool size (ignored with ``dask_address``, where the
@@ -250,15 +295,19 @@ def run_campaign(spec: CampaignSpec, out: Path, *, workers: int = 2,
     row exists (the spec must be the same). ``in_process``: the fast screening path
     (``sim.closedloop.run_in_process``, metrics through the same functions); its kept runs
     are then re-run as SIL pairs unless ``sil_rerun`` (default: the spec's keep policy)
-    is false. Raises ``SpecError`` for a campaign folder that does not fit.
+    is false. ``batch``: the batch screening engine (``auvlog.campaign.batch``: each
+    case's runs stepped together as arrays, the limits judged on the batch metrics), its
+    kept runs re-run as SIL pairs like the in-process ones. Raises ``SpecError`` for a
+    campaign folder that does not fit.
     """
-    mode = "in-process" if in_process else "sil"
+    mode = "batch" if batch else "in-process" if in_process else "sil"
     out = Path(out)
     meta_path = out / META
     _check_folder(out, spec, mode, resume)
     (out / ROWS).mkdir(parents=True, exist_ok=True)
     (out / SPEC_COPY).write_text(spec.text)
-    tasks = generate(spec, mode=mode, out=out)
+    # the batch workers load each run's record anyway: they validate the draws
+    tasks = generate(spec, mode=mode, out=out, validate=not batch)
     done_rows = read_rows(out)
     todo = [t for t in tasks if t.run_id not in done_rows]
     old = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
@@ -283,12 +332,13 @@ def run_campaign(spec: CampaignSpec, out: Path, *, workers: int = 2,
             prune([r for r in rows.values() if r["case"] == row["case"]], spec.keep)
 
     t0 = time.perf_counter()
-    used, interrupted = _run_tasks(todo, workers, dask_address, on_row)
+    jobs: list[Job] = _batch_jobs(spec, todo, workers, display) if batch else list(todo)
+    used, interrupted = _run_tasks(jobs, workers, dask_address, on_row)
     wall = time.perf_counter() - t0
     display.end()
     checks: list[dict[str, Any]] = []
     do_rerun = spec.keep.sil_rerun if sil_rerun is None else sil_rerun
-    if mode == "in-process" and do_rerun and not interrupted:
+    if mode in ("in-process", "batch") and do_rerun and not interrupted:
         checks, interrupted = _rerun_kept(out, spec, tasks, rows, workers, dask_address,
                                           display)
     table = assemble_table(out, [t.run_id for t in tasks], csv=csv)

@@ -38,8 +38,13 @@ def register(subparsers: Any) -> None:
     p.add_argument("--in-process", action="store_true",
                    help="fast screening: plant and controller in one process (same "
                    "scenarios and metric functions, no run folders)")
+    p.add_argument("--batch", action="store_true",
+                   help="batch screening engine: each case's runs stepped together as "
+                   "numpy arrays, judged on the batch metrics (docs/campaigns.md); a case "
+                   "it cannot run falls back to the in-process loop")
     p.add_argument("--no-sil-rerun", action="store_true",
-                   help="with --in-process: do not re-run the kept runs as SIL pairs")
+                   help="with --in-process or --batch: do not re-run the kept runs as SIL "
+                   "pairs")
     p.add_argument("--csv", action="store_true", help="also write results.csv")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.set_defaults(func=cmd_campaign)
@@ -78,7 +83,10 @@ def cmd_campaign(args: argparse.Namespace) -> int:
         raise CliError(str(exc)) from None
     out = Path(args.out) if args.out else Path("runs") / "campaigns" / spec.name
     where = f"Dask scheduler {args.dask}" if args.dask else f"{workers} local workers"
-    kind = "in-process runs" if args.in_process else "SIL pairs (lockstep)"
+    if args.batch and args.in_process:
+        raise CliError("--batch and --in-process: give one (--batch is in-process too)")
+    kind = ("batch runs" if args.batch else "in-process runs" if args.in_process
+            else "SIL pairs (lockstep)")
     if not args.quiet:
         print(f"campaign {spec.name}: {spec.total_runs} runs ({kind}) on {where} -> {out}",
               file=sys.stderr, flush=True)
@@ -86,7 +94,8 @@ def cmd_campaign(args: argparse.Namespace) -> int:
         res = run_campaign(spec, out, workers=workers, dask_address=args.dask,
                            resume=args.resume, in_process=args.in_process, csv=args.csv,
                            progress=not args.quiet,
-                           sil_rerun=False if args.no_sil_rerun else None)
+                           sil_rerun=False if args.no_sil_rerun else None,
+                           batch=args.batch)
     except SpecError as exc:
         raise CliError(str(exc)) from None
     except OSError as exc:
@@ -107,8 +116,9 @@ def cmd_campaign(args: argparse.Namespace) -> int:
               f"overhead {100.0 * res.overhead:.1f} % outside the runs")
     bad = [c for c in res.sil_checks if c["exit_code"] != 0 or c["max_rel_diff"] > 1e-6]
     if res.sil_checks:
+        how = "batch" if args.batch else "in-process"
         print(f"SIL re-runs of kept runs: {len(res.sil_checks)}, "
-              f"{len(res.sil_checks) - len(bad)} equal to the in-process metrics")
+              f"{len(res.sil_checks) - len(bad)} equal to the {how} metrics")
     print(f"report: auvlog campaign-report {out}")
     if res.interrupted:
         print(f"auvlog campaign: interrupted; resume with --resume --out {out}",
