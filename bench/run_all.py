@@ -23,6 +23,7 @@ BENCHES: dict[str, list[str]] = {
     "bench_logging.py": ["--steps", "3000", "--repeat", "1"],
     "bench_live.py": ["--steps", "3000", "--repeat", "1"],
     "bench_campaign.py": ["--runs", "4", "--duration", "5"],
+    "bench_batch.py": ["--runs", "8", "--sample", "2"],
     "bench_metrics.py": ["--repeat", "1"],
     "bench_replay.py": ["--repeat", "1"],
 }

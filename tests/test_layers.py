@@ -29,6 +29,7 @@ LAYERS: tuple[tuple[str, int], ...] = (
     ("sim.launcher", 3),
     ("sim.closedloop", 3),
     ("sim.messages", 3),
+    ("sim.batch", 1),
     ("sim", 1),
     ("replay", 4),
 )

@@ -1,0 +1,136 @@
+"""The batch screening engine against the scalar in-process loop it stands in for.
+
+Run by run (``sim.batch`` vs ``sim.closedloop.run_in_process``): the heading within
+1e-9 rad at every step, and the batch metrics (``replay.metrics.batch``) equal to the
+per-run metric functions with the same pass/fail; then a small campaign with ``--batch``
+gives the in-process campaign's table. Short runs: the draws of the thesis campaign
+(seed 20, +/-20 % on every coefficient) on shortened scenarios.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from auvlog.campaign import generate, parse_spec, run_campaign
+from auvlog.campaign.batch import case_fallback, execute_batch
+from auvlog.campaign.worker import _judge, frame_inputs
+from auvlog.plugins import resolve_controller
+from auvlog.scenario import load_scenario
+from replay.metrics import compute_inputs
+from replay.metrics.batch import BATCH_METRICS
+from sim.angles import wrap_angles
+from sim.batch import BatchController, BatchPlant, run_batch, wrap
+from sim.closedloop import run_in_process, wire_task
+
+SPEC = """
+name = "batch-check"
+runs = 3
+seed = 20
+[[case]]
+name = "smc"
+scenario = "fig4-01-constant-heading"
+overrides = { duration_s = 20.0 }
+limits = ["heading_settle_s<17", "heading_overshoot_deg<20", "heading_ss_err_deg<0.5",
+          "heading_ss_err_deg>-0.5"]
+[[case]]
+name = "observer_smc"
+scenario = "fig4-12-observer-estimation-error"
+overrides = { duration_s = 20.0 }
+limits = ["heading_settle_s<18", "obs_converge_s<15"]
+[[case]]
+name = "waypoint"
+scenario = "fig4-17-waypoints-rectangle"
+overrides = { dt_s = 0.05, duration_s = 120.0 }
+limits = ["wp_reached>1.5", "xte_rms_m<5", "orbit_legs<0.5"]
+keep_by = "xte_rms_m"
+[vary.perturb]
+percent = 20
+[keep]
+worst = 1
+by = "heading_settle_s"
+sil_rerun = false
+"""
+
+
+def _rel(a: float, b: float) -> float:
+    if math.isnan(a) and math.isnan(b):
+        return 0.0
+    return abs(a - b) / max(1.0, abs(b))
+
+
+@pytest.mark.parametrize("case", ["smc", "observer_smc", "waypoint"])
+def test_batch_equals_the_scalar_loop_run_by_run(case):
+    spec = parse_spec(SPEC, "batch-check.toml")
+    tasks = [t for t in generate(spec, mode="batch") if t.case == case]
+    recs = [load_scenario(t.scenario, t.overrides) for t in tasks]
+    r0 = recs[0]
+    # designed by the scalar controller class itself (gains never copied)
+    ctl = BatchController(resolve_controller(r0.controller.type)(
+        r0.design_context(), r0.controller.params), wire_task(r0.task))
+    plant = BatchPlant.from_models([r.plant.params.linear_model().to_si() for r in recs],
+                                   [r.plant.current_ne_mps for r in recs],
+                                   [r.plant.initial for r in recs])
+    psi: list[np.ndarray] = []
+    res = run_batch(plant, ctl, r0.actuator, r0.dt_ms, r0.steps, r0.rudder_norm_rad,
+                    r0.stop_on_complete, lambda v: psi.append(wrap(v.state[2])),
+                    kinematics=ctl.guidance is not None)
+    hist = np.array(psi)
+    rows = execute_batch(tasks)
+    for j, (task, rec, row) in enumerate(zip(tasks, recs, rows, strict=True)):
+        ref = run_in_process(rec)
+        f = ref.frame
+        assert res.steps[j] == len(f)
+        assert res.completed[j] == ref.completed
+        diff = np.abs(wrap_angles(hist[: len(f), j] - f["psi_rad"].to_numpy()))
+        assert diff.max() <= 1e-9, (task.run_id, diff.max())
+        m = compute_inputs(frame_inputs(ref))
+        got = {k: row[k] for k in BATCH_METRICS if k in row}
+        assert got, task.run_id
+        assert set(got) <= set(m.values)
+        worst = max(_rel(got[k], m.values[k]) for k in got)
+        assert worst <= 1e-9, (task.run_id, {k: (got[k], m.values[k]) for k in got})
+        fails = _judge(m.flat(per_leg=True), task.limits)
+        assert row["passed"] == (not fails) and row["failed_limits"] == "; ".join(fails)
+        assert row["mode"] == "batch"
+
+
+def test_a_small_batch_campaign_gives_the_in_process_table(tmp_path):
+    """``run_campaign(batch=True)`` against ``in_process=True``: the same rows, inputs,
+    pass/fail and metric values (the batch table has the batch metrics); a case limited
+    on a metric the batch does not compute falls back to the in-process loop."""
+    text = SPEC.replace("runs = 3", "runs = 2").replace("duration_s = 20.0",
+                                                        "duration_s = 18.0")
+    text += """
+[[case]]
+name = "fallback"
+scenario = "fig4-01-constant-heading"
+runs = 1
+overrides = { duration_s = 10.0 }
+limits = ["rudder_max_deg<40"]
+"""
+    spec = parse_spec(text, "t.toml")
+    fb = spec.cases[-1]
+    assert "rudder_max_deg" in case_fallback(fb, load_scenario(fb.scenario, fb.overrides))
+    a = run_campaign(spec, tmp_path / "batch", workers=1, batch=True, progress=False).table
+    b = run_campaign(spec, tmp_path / "scalar", workers=1, in_process=True,
+                     progress=False).table
+    assert list(a["run_id"]) == list(b["run_id"])
+    assert list(a["mode"]) == ["batch"] * 6 + ["in-process"]
+    assert list(a["passed"]) == list(b["passed"])
+    assert list(a["failed_limits"]) == list(b["failed_limits"])
+    assert 0 < int(a["passed"].sum()) < len(a)  # both outcomes are compared
+    skip = {"mode", "wall_s", "started_at", "pid"}
+    cols = [c for c in a.columns if c not in skip]
+    assert set(cols) <= set(b.columns)
+    assert {"heading_settle_s", "obs_converge_s", "xte_rms_m", "wp_reached"} <= set(cols)
+    for c in cols:
+        x, y = a[c].to_numpy(), b[c].to_numpy()
+        if x.dtype.kind == "f":
+            assert (np.isnan(x) == np.isnan(y)).all(), c
+            ok = ~np.isnan(x)
+            assert np.all(np.abs(x[ok] - y[ok]) <= 1e-9 * np.maximum(1.0, np.abs(y[ok]))), c
+        else:
+            assert list(x) == list(y), c
