@@ -15,15 +15,14 @@ import numpy as np
 import pytest
 
 from auvlog.campaign import generate, parse_spec, run_campaign
-from auvlog.campaign.batch import case_fallback, execute_batch
+from auvlog.campaign.batch import case_fallback, run_group
 from auvlog.campaign.worker import _judge, frame_inputs
-from auvlog.plugins import resolve_controller
 from auvlog.scenario import load_scenario
 from replay.metrics import compute_inputs
 from replay.metrics.batch import BATCH_METRICS
 from sim.angles import wrap_angles
-from sim.batch import BatchController, BatchPlant, run_batch, wrap
-from sim.closedloop import run_in_process, wire_task
+from sim.batch import wrap
+from sim.closedloop import run_in_process
 
 SPEC = """
 name = "batch-check"
@@ -63,38 +62,33 @@ def _rel(a: float, b: float) -> float:
 
 @pytest.mark.parametrize("case", ["smc", "observer_smc", "waypoint"])
 def test_batch_equals_the_scalar_loop_run_by_run(case):
+    """Heading at every step, batch metrics and pass/fail of each run against the scalar
+    loop and the per-run metric functions (the batch designs through the scalar
+    controller class: gains never copied)."""
     spec = parse_spec(SPEC, "batch-check.toml")
     tasks = [t for t in generate(spec, mode="batch") if t.case == case]
     recs = [load_scenario(t.scenario, t.overrides) for t in tasks]
-    r0 = recs[0]
-    # designed by the scalar controller class itself (gains never copied)
-    ctl = BatchController(resolve_controller(r0.controller.type)(
-        r0.design_context(), r0.controller.params), wire_task(r0.task))
-    plant = BatchPlant.from_models([r.plant.params.linear_model().to_si() for r in recs],
-                                   [r.plant.current_ne_mps for r in recs],
-                                   [r.plant.initial for r in recs])
     psi: list[np.ndarray] = []
-    res = run_batch(plant, ctl, r0.actuator, r0.dt_ms, r0.steps, r0.rudder_norm_rad,
-                    r0.stop_on_complete, lambda v: psi.append(wrap(v.state[2])),
-                    kinematics=ctl.guidance is not None)
+    steps = np.zeros(len(recs), int)
+
+    def watch(v):
+        psi.append(wrap(v.state[2]))
+        steps[v.active] = v.k + 1
+
+    vals = run_group(recs, watch)
     hist = np.array(psi)
-    rows = execute_batch(tasks)
-    for j, (task, rec, row) in enumerate(zip(tasks, recs, rows, strict=True)):
+    for j, (task, rec) in enumerate(zip(tasks, recs, strict=True)):
         ref = run_in_process(rec)
         f = ref.frame
-        assert res.steps[j] == len(f)
-        assert res.completed[j] == ref.completed
+        assert steps[j] == len(f)
         diff = np.abs(wrap_angles(hist[: len(f), j] - f["psi_rad"].to_numpy()))
         assert diff.max() <= 1e-9, (task.run_id, diff.max())
         m = compute_inputs(frame_inputs(ref))
-        got = {k: row[k] for k in BATCH_METRICS if k in row}
-        assert got, task.run_id
-        assert set(got) <= set(m.values)
+        got = {k: float(v[j]) for k, v in vals.items()}
+        assert got and set(got) <= set(m.values) and set(got) <= set(BATCH_METRICS)
         worst = max(_rel(got[k], m.values[k]) for k in got)
         assert worst <= 1e-9, (task.run_id, {k: (got[k], m.values[k]) for k in got})
-        fails = _judge(m.flat(per_leg=True), task.limits)
-        assert row["passed"] == (not fails) and row["failed_limits"] == "; ".join(fails)
-        assert row["mode"] == "batch"
+        assert _judge(got, task.limits) == _judge(m.flat(per_leg=True), task.limits)
 
 
 def test_a_small_batch_campaign_gives_the_in_process_table(tmp_path):

@@ -19,6 +19,7 @@ import dataclasses
 import os
 import time
 import tomllib
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -77,8 +78,10 @@ def _metrics(recs: list[RunRecord], ctl: BatchController, times: np.ndarray) -> 
                         u0_mps=u0, observer=ctl.observer is not None)
 
 
-def run_group(recs: list[RunRecord]) -> dict[str, np.ndarray]:
-    """Metric name -> values (one per run) of runs that share ``_shared``."""
+def run_group(recs: list[RunRecord], watch: Callable[[StepView], None] | None = None
+              ) -> dict[str, np.ndarray]:
+    """Metric name -> values (one per run) of runs that share ``_shared``; ``watch`` sees
+    every step too (the tests record the heading with it)."""
     rec = recs[0]
     scalar = resolve_controller(rec.controller.type)(rec.design_context(),
                                                      rec.controller.params)
@@ -93,6 +96,8 @@ def run_group(recs: list[RunRecord]) -> dict[str, np.ndarray]:
         est = v.out.estimate
         acc.add(v.k, v.active, wrap(v.state[2]), v.out.psi_ref, v.state[3], v.state[4],
                 est[2] if est is not None else None, v.out.wp_index, v.out.done)
+        if watch is not None:
+            watch(v)
 
     run_batch(plant, ctl, rec.actuator, rec.dt_ms, rec.steps, rec.rudder_norm_rad,
               rec.stop_on_complete, on_step, kinematics=ctl.guidance is not None)

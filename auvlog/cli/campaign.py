@@ -1,7 +1,8 @@
 """``auvlog campaign SPEC.toml`` and ``auvlog campaign-report DIR``: Monte Carlo campaigns.
 
 ``campaign`` runs every run of a campaign spec (docs/campaigns.md) as a real SIL pair
-(lockstep), or in-process with ``--in-process``, on a local process pool (``--workers``) or
+(lockstep), in-process with ``--in-process``, or on the batch engine with ``--batch`` (each
+case's runs stepped together as arrays), on a local process pool (``--workers``) or
 a Dask scheduler (``--dask tcp://host:8786``), writes one result row per run as it
 finishes, prunes run folders per the keep policy and assembles ``results.parquet``.
 ``--resume`` continues an interrupted campaign. ``campaign-report`` writes the Markdown

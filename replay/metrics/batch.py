@@ -53,8 +53,10 @@ class _Settle:
     def add(self, t: float, a: np.ndarray, on: np.ndarray) -> None:
         out = on & (a > self.band)
         nxt = on & self.pending & ~out
-        self.nx_t[nxt], self.nx_a[nxt] = t, a[nxt]
-        self.lo_t[out], self.lo_a[out] = t, a[out]
+        if nxt.any():
+            self.nx_t[nxt], self.nx_a[nxt] = t, a[nxt]
+        if out.any():
+            self.lo_t[out], self.lo_a[out] = t, a[out]
         self.pending = (self.pending & ~nxt) | out
         self.seen |= on
 
@@ -158,44 +160,57 @@ class _Mission:
 
     def add(self, t: float, on: np.ndarray, x: np.ndarray, y: np.ndarray, psi: np.ndarray,
             wp_index: np.ndarray, done: np.ndarray) -> None:
-        """One guidance sample of the runs ``on``: truth x, y, psi (wrapped)."""
-        self.wi = np.where(on, np.maximum(self.wi, wp_index), self.wi)
-        wi = self.wi
+        """One guidance sample of the runs ``on``: truth x, y, psi (wrapped). (A finished
+        run's index no longer moves, so its running max needs no mask.)"""
+        wi = np.maximum(self.wi, wp_index, out=self.wi)
         self.done |= on & done
         ok = on & ~done & (wi >= 1) & (wi < len(self.wp))
-        i = np.where(ok, wi, 1)
+        every = bool(ok.all())  # most steps: no masks needed below
+        i = wi if every else np.where(ok, wi, 1)
         with np.errstate(invalid="ignore", divide="ignore"):
             xte = ((y - self.py[i]) * self.dx[i] - (x - self.px[i]) * self.dy[i]) / self.L[i]
         fin = ok & np.isfinite(xte)
-        self.sum2 += np.where(fin, xte * xte, 0.0)
-        self.n_fin += fin
-        self.xmax = np.where(fin, np.maximum(self.xmax, np.abs(xte)), self.xmax)
-        self._legs(t, ok, psi, wi)
+        if every and fin.all():
+            self.sum2 += xte * xte
+            self.n_fin += 1
+            np.maximum(self.xmax, np.abs(xte), out=self.xmax)
+        else:
+            self.sum2 += np.where(fin, xte * xte, 0.0)
+            self.n_fin += fin
+            self.xmax = np.where(fin, np.maximum(self.xmax, np.abs(xte)), self.xmax)
+        self._legs(t, ok, every, psi, wi)
         self._targets(t, on, x, y, wi)
 
-    def _legs(self, t: float, ok: np.ndarray, p: np.ndarray, wi: np.ndarray) -> None:
-        """np.unwrap of the heading streamed (its cumulative correction) and each leg's
-        turn and duration: a leg closes when the next one starts."""
+    def _legs(self, t: float, ok: np.ndarray, every: bool, p: np.ndarray,
+              wi: np.ndarray) -> None:
+        """np.unwrap of the heading streamed (its cumulative correction, non-zero only
+        where a step jumps by pi or more) and each leg's turn and duration: a leg closes
+        when the next one starts."""
         dd = p - self.prev_p
-        ddmod = np.mod(dd - (-math.pi), 2 * math.pi) + (-math.pi)
-        ddmod = np.where((ddmod == -math.pi) & (dd > 0), math.pi, ddmod)
-        ph = np.where(np.abs(dd) < math.pi, 0.0, ddmod - dd)
-        cont = ok & (self.n_ok > 0)
-        self.corr = np.where(cont, self.corr + ph, self.corr)
+        jump = ok & (self.n_ok > 0) & (np.abs(dd) >= math.pi)
+        if jump.any():
+            ddmod = np.mod(dd - (-math.pi), 2 * math.pi) + (-math.pi)
+            ddmod = np.where((ddmod == -math.pi) & (dd > 0), math.pi, ddmod)
+            self.corr = np.where(jump, self.corr + (ddmod - dd), self.corr)
         psi_deg = (p + self.corr) * DEG
         new = ok & (wi != self.leg)
-        close = new & (self.leg >= 0)
-        if close.any():
-            self._close(close, t - self.leg_t0)
-        self.leg = np.where(new, wi, self.leg)
-        self.leg_t0 = np.where(new, t, self.leg_t0)
-        grow = ok & ~new
-        self.leg_max = np.where(new, psi_deg, np.where(grow, np.maximum(self.leg_max, psi_deg),
-                                                       self.leg_max))
-        self.leg_min = np.where(new, psi_deg, np.where(grow, np.minimum(self.leg_min, psi_deg),
-                                                       self.leg_min))
-        self.prev_p = np.where(ok, p, self.prev_p)
-        self.last_t = np.where(ok, t, self.last_t)
+        if new.any():
+            close = new & (self.leg >= 0)
+            if close.any():
+                self._close(close, t - self.leg_t0)
+            self.leg = np.where(new, wi, self.leg)
+            self.leg_t0 = np.where(new, t, self.leg_t0)
+            self.leg_max = np.where(new, psi_deg, self.leg_max)
+            self.leg_min = np.where(new, psi_deg, self.leg_min)
+        if every:
+            np.maximum(self.leg_max, psi_deg, out=self.leg_max)
+            np.minimum(self.leg_min, psi_deg, out=self.leg_min)
+            self.prev_p, self.last_t[:] = p, t
+        else:
+            self.leg_max = np.where(ok, np.maximum(self.leg_max, psi_deg), self.leg_max)
+            self.leg_min = np.where(ok, np.minimum(self.leg_min, psi_deg), self.leg_min)
+            self.prev_p = np.where(ok, p, self.prev_p)
+            self.last_t = np.where(ok, t, self.last_t)
         self.n_ok += ok
 
     def _close(self, which: np.ndarray, duration: np.ndarray) -> None:
