@@ -28,7 +28,7 @@ from sim.model import DEFAULT_RUDDER_LIMIT_RAD, DEFAULT_RUDDER_RATE_RADPS, Actua
 from sim.params import PERTURBABLE, AriesParams, random_factors
 from sim.reference import HeadingProfile
 from sim.sensors import SensorNoise
-from sim.waypoints import Waypoint, rounded_polyline
+from sim.waypoints import Waypoint, mission_problem, rounded_polyline
 
 
 class ScenarioError(ValueError):
@@ -227,22 +227,10 @@ def _mission(t: Table, file: Path) -> list[Waypoint]:
         wps = list(got)
         if wps:
             wps.insert(0, Waypoint(0.0, 0.0, wps[0].watch_radius_m))
-    if len(wps) < 2:
-        t.fail(t.where, f"needs at least two waypoints (got {len(wps)})")
-    for i, w in enumerate(wps):
-        if not w.watch_radius_m > 0:
-            t.fail(
-                f"{t.where}.waypoints[{i}]", f"watch radius must be > 0 (got {w.watch_radius_m})"
-            )
-    for i in range(1, len(wps)):
-        leg = math.hypot(wps[i].x_m - wps[i - 1].x_m, wps[i].y_m - wps[i - 1].y_m)
-        if leg < 1e-6:
-            t.fail(f"{t.where}.waypoints[{i}]", "zero-length leg (same point as the one before)")
-        if wps[i].watch_radius_m >= leg:
-            t.fail(
-                f"{t.where}.waypoints[{i}]",
-                f"watch radius {wps[i].watch_radius_m} m is not smaller than its leg {leg:.3f} m",
-            )
+    bad = mission_problem(wps)
+    if bad is not None:
+        i, why = bad
+        t.fail(t.where if i >= len(wps) else f"{t.where}.waypoints[{i}]", why)
     return wps
 
 

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 
 from sim.angles import wrap_angle
 from sim.smc import RudderParts
-from sim.waypoints import Waypoint
+from sim.waypoints import MIN_LEG_M, Waypoint
 
 
 @dataclass(frozen=True)
@@ -48,6 +48,12 @@ def track_geometry(prev: Waypoint, target: Waypoint, x: float, y: float) -> Trac
     dxl, dyl = target.x_m - prev.x_m, target.y_m - prev.y_m
     L = math.hypot(dxl, dyl)
     xt, yt = target.x_m - x, target.y_m - y  # eq. 3.38, 3.39
+    if L < MIN_LEG_M:
+        # A zero-length leg (eq. 3.41/3.44 divide by L) has no track line: it is passed
+        # at once (S_i = 0) and steers by line of sight. Validated missions have none;
+        # this keeps a bad one from crashing the controller.
+        psi = math.atan2(yt, xt)
+        return TrackGeometry(L, 0.0, psi, 0.0, math.hypot(xt, yt), psi)
     psi_t = math.atan2(dyl, dxl)
     return TrackGeometry(
         leg_length_m=L,

@@ -22,6 +22,34 @@ class Waypoint:
     watch_radius_m: float
 
 
+#: Shortest leg (m) with a track line: a shorter one is refused by ``mission_problem``.
+MIN_LEG_M = 1e-6
+#: Largest |x|, |y| (m) of a waypoint: what MISSION_ITEM_INT carries (int32 at 1e4 per m).
+MAX_ABS_M = (2**31 - 1) / 1e4
+
+
+def mission_problem(wps: list[Waypoint]) -> tuple[int, str] | None:
+    """(index, what is wrong) of the first bad waypoint of a mission, or None if it can be
+    flown: finite and within the wire's range, watch radius > 0, no zero-length leg, each
+    watch radius smaller than its leg (else the waypoint counts as reached at its start).
+    The one check of scenario files and of missions uploaded by a ground station."""
+    if len(wps) < 2:
+        return len(wps), f"needs at least two waypoints (got {len(wps)})"
+    for i, w in enumerate(wps):
+        if not (abs(w.x_m) <= MAX_ABS_M and abs(w.y_m) <= MAX_ABS_M):
+            return i, f"({w.x_m}, {w.y_m}) m is beyond the wire's +/-{MAX_ABS_M:.0f} m"
+        if not w.watch_radius_m > 0:
+            return i, f"watch radius must be > 0 (got {w.watch_radius_m})"
+    for i in range(1, len(wps)):
+        leg = math.hypot(wps[i].x_m - wps[i - 1].x_m, wps[i].y_m - wps[i - 1].y_m)
+        if leg < MIN_LEG_M:
+            return i, "zero-length leg (same point as the one before)"
+        if wps[i].watch_radius_m >= leg:
+            return i, (f"watch radius {wps[i].watch_radius_m} m is not smaller than its leg "
+                       f"{leg:.3f} m")
+    return None
+
+
 def rounded_polyline(
     corners: list[tuple[float, float]], fillet_radius_m: float, arc_step_deg: float
 ) -> list[tuple[float, float]]:
