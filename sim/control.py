@@ -9,6 +9,7 @@ command that carries its parts for the logs::
     ctl.reset(task)                                  # a fresh run
     cmd = ctl.step(measurement)                      # one step: Command (rad, SI)
     ctl.applied(rudder_rad)                          # what the plant will apply
+    ctl.set_params(new_params)                       # optional: tuning during a run
 
 The same object runs in the in-process loop and in the controller process; it does no
 I/O and keeps its state explicit. The three controllers of the thesis
@@ -181,6 +182,13 @@ class Controller(ABC):
     def step(self, m: Measurement) -> Command:
         """One control step from the measurements of step ``m.step`` (time ``m.t_s``)."""
 
+    def set_params(self, params: Any) -> None:
+        """Fly with ``params`` (a ``Params`` instance) from the next step on, keeping the
+        task and the state (a ground station's PARAM_SET, a scenario's scripted change).
+        Raise ``ValueError("what is wrong")`` to refuse them. Default: refused, the
+        parameters are fixed for the run."""
+        raise ValueError(f"{type(self).__name__} does not take new parameters during a run")
+
     def applied(self, rudder_rad: float) -> None:  # noqa: B027 (optional hook)
         """The rudder (rad) the plant will apply for the last command (after the wire
         and the servo model): observers feed on it. Default: nothing."""
@@ -286,6 +294,18 @@ class Autopilot:
         self.controller.reset(task)
         self._prev_applied = 0.0
         return self
+
+    def set_params(self, params: Any) -> None:
+        """New parameters from the next step on (``Controller.set_params``)."""
+        self.controller.set_params(params)
+
+    def centred(self, m: Measurement) -> ControlStep:
+        """A step with the rudder centred and the controller not stepped (disarmed, or a
+        ground station's HOLD / MANUAL mode); the servo model still runs."""
+        applied = self.ctx.applied(0.0, self._prev_applied)
+        self._prev_applied = applied
+        self.controller.applied(applied)
+        return ControlStep(m.step, m.t_s, Command(rudder_rad=0.0), applied)
 
     def step(self, m: Measurement) -> ControlStep:
         """One step. A command that is not a finite number is replaced by a centred

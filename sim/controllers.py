@@ -30,7 +30,15 @@ from sim.control import (
     Task,
     register,
 )
-from sim.guidance import DONE, CteGains, LosGains, SwitchGains, WaypointGuidance
+from sim.guidance import (
+    DONE,
+    HEADING,
+    CteGains,
+    LosGains,
+    SwitchGains,
+    WaypointGuidance,
+    los_rudder,
+)
 from sim.observer import LuenbergerObserver, ObserverGains, observer_gain
 from sim.params import FT_TO_M
 from sim.reference import HeadingProfile
@@ -173,6 +181,17 @@ class _HeadingSmcBase(Controller):
         if task.reference is not None:
             self.reference = task.reference
 
+    def set_params(self, params: Any) -> None:
+        """New eta / eps (eq. 3.17) from the next step; the poles stay (a new K and S
+        mid-run would jump the sliding variable)."""
+        if params.smc.poles != self.params.smc.poles:
+            raise ValueError("the SMC poles are fixed for the run")
+        if getattr(params, "observer", None) != getattr(self.params, "observer", None):
+            raise ValueError("the observer is fixed for the run")
+        self._design = design_smc(self.ctx.thesis_model, params.smc)
+        self.law = HeadingSmc(self._design)
+        self.params = params
+
     def _command(self, m: Measurement, v: float, r: float, psi: float) -> Command:
         psi_d, psi_d_dot = self.reference(m.t_s)
         split = self.law(v, r, psi, psi_d, psi_d_dot)
@@ -262,20 +281,48 @@ class WaypointTracker(Controller):
         self.feed = _ObserverFeed(ctx, params.observer) if params.estimator == "observer" \
             else None
         self.guidance: WaypointGuidance | None = None
+        self.hold: HeadingProfile | None = None
 
     def reset(self, task: Task) -> None:
+        """A waypoint mission, or a heading reference: then it holds that heading with
+        its LOS heading SMC (eq. 3.45-3.46; a ground station's HEADING mode)."""
         m, p = self.ctx.model, self.params
-        # gamma1 = a22 and gamma2 = b2 of the nominal SI model (eq. 3.50)
-        self.guidance = WaypointGuidance(list(task.waypoints), m.u0, float(m.A[1, 1]),
-                                         float(m.B[1]), p.los, p.cte, p.switch)
+        self.hold = task.reference if not task.waypoints else None
+        if self.hold is None:
+            # gamma1 = a22 and gamma2 = b2 of the nominal SI model (eq. 3.50)
+            self.guidance = WaypointGuidance(list(task.waypoints), m.u0, float(m.A[1, 1]),
+                                             float(m.B[1]), p.los, p.cte, p.switch)
         if self.feed is not None:
             self.feed.reset()
 
+    def set_params(self, params: Any) -> None:
+        """New LOS / CTE gains and switch angles from the next step, on the same mission."""
+        if params.estimator != self.params.estimator or params.observer != self.params.observer:
+            raise ValueError("the estimator and the observer are fixed for the run")
+        self.params = params
+        if self.guidance is not None:
+            g = self.guidance
+            g.los, g.cte, g.switch = params.los, params.cte, params.switch
+
+    def _hold(self, m: Measurement, r: float, hold: HeadingProfile) -> Command:
+        psi_d = hold(m.t_s)[0]
+        parts = los_rudder(r, m.yaw, psi_d, self.params.los)
+        return Command(rudder_rad=parts.total, nominal_rad=parts.nominal,
+                       switching_rad=parts.switching, sigma=parts.sigma,
+                       psi_ref_rad=wrap_angle(psi_d),
+                       guidance=GuidanceStatus(HEADING, -1, math.nan, math.nan, math.nan,
+                                               math.nan))
+
     def step(self, m: Measurement) -> Command:
-        if self.guidance is None:
-            raise RuntimeError("waypoint controller stepped before it was given a mission")
         est = self.feed.estimate(m.yaw) if self.feed is not None else None
         r = est[1] if est is not None else m.yawspeed
+        if self.hold is not None:
+            cmd = self._hold(m, r, self.hold)
+            if self.feed is not None:
+                cmd.estimate, cmd.psi_err_rad = est, self.feed.error()
+            return cmd
+        if self.guidance is None:
+            raise RuntimeError("waypoint controller stepped before it was given a mission")
         g = self.guidance.step(m.x, m.y, m.yaw, r)
         parts = g.rudder
         cmd = Command(
