@@ -8,11 +8,14 @@ they return. A new mission replaces the stored one only when the whole upload su
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import replace
 
 from auvlog.link import LinkStats, MAVLinkMessage, mavlink2
-from auvlog.mission.geodesy import GeoOrigin
+from auvlog.mission.geodesy import GeoOrigin, local_to_global
 from auvlog.mission.items import (
+    GLOBAL_FRAMES,
+    LOCAL_FRAMES,
     LOCAL_INT_SCALE,
     MISSION,
     MissionError,
@@ -62,6 +65,8 @@ class MissionServer:
         default_radius_m: float | None = None,
         local_int_scale: float = LOCAL_INT_SCALE,
         stats: LinkStats | None = None,
+        download_global: bool = False,
+        check: Callable[[list[Waypoint]], tuple[int, str] | None] | None = None,
     ) -> None:
         self.system_id = system_id
         self.component_id = component_id
@@ -73,6 +78,10 @@ class MissionServer:
         self.default_radius_m = default_radius_m
         self.local_int_scale = local_int_scale
         self.stats = stats
+        #: Download every item in MAV_FRAME_GLOBAL_INT (local ones converted with origin).
+        self.download_global = download_global and origin is not None
+        #: A whole mission's check: its waypoints (home excluded) -> (index, reason) or None.
+        self.check = check
         #: Stored (last completed) mission, home included.
         self.items: list[MissionItem] = []
         #: Waypoints of the stored mission (home excluded), local NED.
@@ -236,6 +245,10 @@ class MissionServer:
             )
         except MissionError as e:
             return self._fail(e.ack or M.MAV_MISSION_ERROR, str(e))
+        if self.check is not None and wps:
+            bad = self.check(wps)
+            if bad is not None:
+                return self._fail(M.MAV_MISSION_INVALID, f"item {bad[0] + 1}: {bad[1]}")
         partner = self._partner
         self._store(self._rx, origin, wps)
         self.state = IDLE
@@ -253,6 +266,11 @@ class MissionServer:
         if not 0 <= seq < len(self.items):
             return [self._ack(src, M.MAV_MISSION_INVALID_SEQUENCE)]
         item = replace(self.items[seq], current=1 if seq == self.current_seq else 0)
+        if self.download_global and item.frame in LOCAL_FRAMES and self.origin is not None:
+            lat, lon = local_to_global(item.x, item.y, self.origin)
+            item = replace(item, frame=M.MAV_FRAME_GLOBAL_INT, x=lat, y=lon, z=-item.z)
+        elif self.download_global and item.frame in GLOBAL_FRAMES:
+            item = replace(item, frame=M.MAV_FRAME_GLOBAL_INT)
         return [item_to_msg(item, src[0], src[1], use_int=as_int,
                             local_int_scale=self.local_int_scale)]
 
