@@ -20,6 +20,7 @@ from foxglove_schemas_protobuf.Log_pb2 import Log
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 from google.protobuf.message import Message
 
+from auvlog.gcs_stats import GCS_LINK_TOPIC, GcsLinkStatsMessage
 from auvlog.internals import TOPIC as INTERNALS_TOPIC
 from auvlog.internals import internals_class
 from auvlog.proto import auvlog_pb2 as pb
@@ -279,6 +280,23 @@ _SPECS: tuple[ChannelSpec, ...] = (
     ChannelSpec(
         "/controller/link", pb.LinkStats, CONTROLLER, "about 1 Hz of sim time, and at the end",
         "The controller side's MAVLink link counters, cumulative since start.", _LINK_FIELDS,
+    ),
+    ChannelSpec(
+        GCS_LINK_TOPIC, GcsLinkStatsMessage, CONTROLLER,
+        "about 1 Hz of sim time, and at the end (with --gcs)",
+        "The ground-station link's datagram counters, cumulative since start "
+        "(auvlog/mission/gcslink.py).",
+        (
+            _f("t_sim_s", "s", "sim time"),
+            _f("wall_time_ns", "ns", "wall clock when logged (Unix epoch)"),
+            _f("rx_datagrams", "-", "datagrams read from the ground-station port"),
+            _f("accepted", "-", "from the bound ground station, within the rate limit"),
+            _f("foreign", "-", "from another sender: ignored"),
+            _f("foreign_senders", "-", "distinct other senders (counted up to 64)"),
+            _f("rate_limited", "-", "from the bound station beyond the rate limit: dropped"),
+            _f("rejected", "-", "from the bound station, no packet accepted (CRC, signing)"),
+            _f("tx_datagrams", "-", "datagrams sent to the ground station"),
+        ),
     ),
     ChannelSpec(
         "/controller/mavlink", pb.MavlinkPacket, CONTROLLER, "every datagram sent or received",

@@ -78,6 +78,17 @@ class Seeds:
 
 
 @dataclass(frozen=True)
+class ParamChange:
+    """A scripted parameter change (scenario ``[[param_change]]``): parameter ``name``
+    (``auvlog.mission.params``, wire units) becomes ``value`` from the first step at or
+    after ``t_s`` (sim s), in SIL lockstep and real time alike."""
+
+    t_s: float
+    name: str
+    value: float
+
+
+@dataclass(frozen=True)
 class RunRecord:
     """Every resolved value of one run (SI, rad). ``auvlog.scenario`` makes it."""
 
@@ -108,6 +119,8 @@ class RunRecord:
     seeds: Seeds = Seeds()
     figures: tuple[str, ...] = ()
     """Thesis figures the scenario reproduces."""
+    param_changes: tuple[ParamChange, ...] = ()
+    """Scripted parameter changes, by time."""
     schema_version: int = SCHEMA_VERSION
 
     @property

@@ -21,7 +21,7 @@ import numpy as np
 
 from auvlog.faults import FaultSpec
 from auvlog.plugins import PluginError, absolute_type, resolve_controller
-from auvlog.record import ControllerSpec, PlantSpec, RunRecord, Seeds
+from auvlog.record import ControllerSpec, ParamChange, PlantSpec, RunRecord, Seeds
 from auvlog.tomltable import Table
 from sim.control import WAYPOINT_TASK, Controller, Task
 from sim.model import DEFAULT_RUDDER_LIMIT_RAD, DEFAULT_RUDDER_RATE_RADPS, Actuator, PlantState
@@ -264,6 +264,7 @@ def record_from_data(raw: dict[str, Any], file: str | Path) -> RunRecord:
     actuator = _actuator(top)
     cls, kind, params = _controller(top, file)
     task, stop = _task(top, cls, kind, file)
+    changes = _param_changes(top, params, duration)
     top.done()
     norm = actuator.limit_rad or DEFAULT_RUDDER_LIMIT_RAD
     controller = ControllerSpec(kind, params, cls.sensors(params),
@@ -272,7 +273,30 @@ def record_from_data(raw: dict[str, Any], file: str | Path) -> RunRecord:
         name=name, description=description, source=fname, dt_s=dt, duration_s=duration,
         plant=plant, actuator=actuator, rudder_norm_rad=norm, controller=controller,
         task=task, stop_on_complete=stop, mode=mode, speed=speed, origin=origin,
-        faults=faults, seeds=Seeds(perturb_seed, plant.noise.seed), figures=tuple(figures))
+        faults=faults, seeds=Seeds(perturb_seed, plant.noise.seed), figures=tuple(figures),
+        param_changes=changes)
+
+
+def _param_changes(top: Table, params: Any, duration: float) -> tuple[ParamChange, ...]:
+    """``[[param_change]]`` rows: t_s, name (a parameter of the controller), value."""
+    from auvlog.mission.params import changed
+
+    out = []
+    rows = top.get("param_change", [])
+    if not isinstance(rows, list):
+        top.fail_key("param_change", "must be an array of tables ([[param_change]])")
+    for i, row in enumerate(rows):
+        t = Table(row, f"param_change[{i}]", top.file, ScenarioError)
+        c = ParamChange(t.number("t_s", nonneg=True), t.string("name"), t.number("value"))
+        t.done()
+        if c.t_s > duration:
+            t.fail_key("t_s", f"{c.t_s} is after the run's end ({duration} s)")
+        try:
+            params = changed(params, c.name, c.value)
+        except ValueError as exc:
+            t.fail_key("name", str(exc))
+        out.append(c)
+    return tuple(out)
 
 
 def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:

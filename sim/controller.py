@@ -21,13 +21,16 @@ from auvlog.channels import MODE_VALUES
 from auvlog.internals import TOPIC as INTERNALS_TOPIC
 from auvlog.internals import InternalsError, InternalsLog
 from auvlog.link import mavlink2
-from auvlog.mission import MissionServer
+from auvlog.mission import GeoOrigin, MissionServer
+from auvlog.mission.commands import statustext
+from auvlog.mission.gcslink import GcsAddress
 from auvlog.node import Failed, Node, PeerLost
 from auvlog.plugins import resolve_controller
 from auvlog.proto import auvlog_pb2 as pb
 from auvlog.record import RunRecord
 from sim.closedloop import autopilot_for
 from sim.control import WAYPOINT_TASK, ControlStep, Task
+from sim.gcs import GroundStation
 from sim.messages import (
     CONTROLLER_COMPID,
     PLANT_COMPID,
@@ -35,7 +38,7 @@ from sim.messages import (
     actuator_message,
     packet_from_messages,
 )
-from sim.waypoints import Waypoint
+from sim.waypoints import Waypoint, mission_problem
 from sim.wire import SENSOR_SETS, SensorPacket, packet_fields, rudder_to_wire
 
 #: Plausible magnitudes of received fields (rad, m): beyond them a bundle is rejected.
@@ -43,59 +46,15 @@ MAX_ABS = {"yaw": math.pi + 1e-3, "yawspeed": 10.0, "x": 1e7, "y": 1e7, "vx": 10
            "vy": 100.0}
 
 
-#: Origin used for GLOBAL_POSITION_INT when the scenario sets none: Monterey Bay, where
-#: the Naval Postgraduate School ran ARIES (lat deg, lon deg).
+#: Geodetic origin of the local frame when the scenario sets none: Monterey Bay, where
+#: the Naval Postgraduate School ran ARIES (lat deg, lon deg). One per run, never moved.
 DEFAULT_ORIGIN = (36.6, -121.9)
 
 
-class GroundStation:
-    """The controller as the vehicle towards a ground station (MAVProxy, QGroundControl).
-
-    Sends HEARTBEAT (submarine) at 1 Hz and ATTITUDE, GLOBAL_POSITION_INT and
-    NAV_CONTROLLER_OUTPUT at ``rate_hz`` of wall time, MISSION_CURRENT and
-    MISSION_ITEM_REACHED as they happen; takes mission uploads (unsigned: ground stations
-    do not sign by default, so bind it to loopback).
-    """
-
-    def __init__(self, address: tuple[str, int], origin: tuple[float, float],
-                 rate_hz: float = 10.0) -> None:
-        from auvlog.link import Heartbeat, Link
-        from auvlog.mission import GeoOrigin
-
-        self.link = Link(peer=address, system_id=VEHICLE_SYSID, component_id=CONTROLLER_COMPID)
-        self.hb = Heartbeat(self.link, mav_type=mavlink2.MAV_TYPE_SUBMARINE,
-                            autopilot=mavlink2.MAV_AUTOPILOT_GENERIC,
-                            base_mode=mavlink2.MAV_MODE_FLAG_AUTO_ENABLED
-                            | mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
-        self.origin = GeoOrigin(*origin)
-        self.period = 1.0 / rate_hz
-        self._next = 0.0
-
-    def telemetry(self, p: SensorPacket, c: ControlStep, now: float) -> None:
-        """Send the periodic messages if due (wall clock ``now``, monotonic s)."""
-        out = self.hb.poll(now)
-        cmd, g = c.command, c.command.guidance
-        if now >= self._next:
-            self._next = now + self.period
-            out.append(mavlink2.MAVLink_attitude_message(p.t_ms, 0.0, 0.0, p.yaw, 0.0, 0.0,
-                                                         p.yawspeed))
-            if not math.isnan(p.x):
-                from auvlog.mission import local_to_global
-
-                lat, lon = local_to_global(p.x, p.y, self.origin)
-                hdg = round(math.degrees(p.yaw) % 360.0 * 100) % 36000
-                out.append(mavlink2.MAVLink_global_position_int_message(
-                    p.t_ms, round(lat * 1e7), round(lon * 1e7), 0, 0, 0, 0, 0, hdg))
-            if g is not None and not math.isnan(g.wp_dist_m):
-                bearing = round(math.degrees(cmd.psi_ref_rad))
-                out.append(mavlink2.MAVLink_nav_controller_output_message(
-                    0.0, 0.0, bearing, bearing, min(round(g.wp_dist_m), 65535), 0.0, 0.0,
-                    g.xte_m))
-        if out:
-            self.send(out)
-
-    def send(self, msgs: list) -> None:
-        self.link.send(msgs)
+def _mission_check(wps: list[Waypoint]) -> tuple[int, str] | None:
+    """An uploaded mission's waypoints checked like a scenario's (one waypoint is fine:
+    it is flown from where the vehicle is)."""
+    return mission_problem(wps) if len(wps) > 1 else None
 
 
 class ControllerProcess:
@@ -106,8 +65,16 @@ class ControllerProcess:
         self.dt_ms = rec.dt_ms
         self.field_names = packet_fields(SENSOR_SETS[rec.controller.sensors])
         self.needs_mission = resolve_controller(rec.controller.type).task_kind == WAYPOINT_TASK
+        self.origin = GeoOrigin(*(rec.origin or DEFAULT_ORIGIN))
         self.mission = MissionServer(system_id=VEHICLE_SYSID, component_id=CONTROLLER_COMPID,
-                                     stats=node.link.stats)
+                                     stats=node.link.stats, origin=self.origin,
+                                     download_global=True, check=_mission_check)
+        #: Mission seq of the controller's waypoint 0 (the track start) minus one: the
+        #: guidance's target index + seq_offset is the current mission item.
+        self.seq_offset = 0
+        self.last_packet: SensorPacket | None = None
+        self.params = rec.controller.params
+        self._script = sorted(rec.param_changes, key=lambda c: c.t_s)
         # Designed now, before READY: a mission then starts at once (the design imports
         # scipy, which takes most of a second).
         self.design = autopilot_for(rec)
@@ -128,26 +95,65 @@ class ControllerProcess:
 
     # ---------------------------------------------------------------- mission
     def home(self) -> Waypoint:
-        """Item 0 of the mission (home) in local NED: the start of the first track line."""
+        """Item 0 of the mission (home) in local NED: the start of the first track line
+        of a mission received before the run starts."""
         from auvlog.mission import GLOBAL_FRAMES, global_to_local
 
         h = self.mission.items[0]
         radius = self.mission.waypoints[0].watch_radius_m
         if h.frame in GLOBAL_FRAMES:
-            origin = self.mission.mission_origin
-            x, y = global_to_local(h.x, h.y, origin) if origin else (0.0, 0.0)
-            return Waypoint(x, y, radius)
+            return Waypoint(*global_to_local(h.x, h.y, self.origin), radius)
         return Waypoint(h.x, h.y, radius)
 
-    def start_mission(self) -> None:
-        wps = [self.home(), *self.mission.waypoints]
-        self.ap = self.design.reset(Task(waypoints=tuple(wps)))
+    def fly_from(self, seq: int) -> None:
+        """Track toward mission item ``seq`` (>= 1) and on: from home before the run
+        starts, from where the vehicle is once it runs (a mid-run upload, a new current
+        item, back to AUTO), so the run goes on."""
+        wps = self.mission.waypoints[seq - 1:]
+        p = self.last_packet
+        if p is None or math.isnan(p.x):
+            start = self.home() if seq == 1 else self.mission.waypoints[seq - 2]
+        else:
+            start = Waypoint(float(p.x), float(p.y), wps[0].watch_radius_m)
+        self.seq_offset = seq - 1
+        self.ap = self.design.reset(Task(waypoints=(start, *wps)))
+        self.mission.set_current(seq)
+        self.last_wp, self._done_sent = -1, False
         m = pb.Mission(t_sim_s=self.node.t_sim_s, wall_time_ns=time.time_ns(),
                        source="MAVLink mission upload")
-        for w in wps:
+        for w in (start, *wps):
             m.waypoints.add(x_m=w.x_m, y_m=w.y_m, watch_radius_m=w.watch_radius_m)
         self.node.write("/controller/mission", m)
-        self.node.event(f"mission received: {len(wps)} waypoints")
+        self.node.event(f"mission: tracking item {seq} of {len(self.mission.items) - 1} from "
+                        f"({start.x_m:.1f}, {start.y_m:.1f}) m")
+
+    def resume(self) -> None:
+        """Back to the task: the mission from its current item, or the scenario's."""
+        if self.needs_mission:
+            if self.mission.waypoints:
+                self.fly_from(max(self.mission.current_seq, 1))
+        else:
+            self.ap = self.design.reset(self.rec.task)
+
+    def set_params(self, params) -> None:
+        """New controller parameters from the next step (``Controller.set_params``)."""
+        self.design.set_params(params)
+        self.params = params
+
+    def scripted_changes(self, t_s: float) -> None:
+        """A scenario's ``[[param_change]]`` due by ``t_s``: applied before that step."""
+        from auvlog.mission.params import changed
+
+        while self._script and self._script[0].t_s <= t_s + 1e-9:
+            c = self._script.pop(0)
+            try:
+                self.set_params(changed(self.params, c.name, c.value))
+                if self.gcs is not None and self.gcs.params is not None:
+                    self.gcs.params.params = self.params
+                self.node.event(f"parameter {c.name} -> {c.value:g} at step "
+                                f"{self.last_step + 1} (scenario script)")
+            except ValueError as exc:
+                self.node.event(f"scripted parameter change refused: {exc}", "warning")
 
     # ---------------------------------------------------------------- logging
     def log_step(self, p: SensorPacket, c: ControlStep) -> None:
@@ -227,27 +233,35 @@ class ControllerProcess:
         if p.step < self.last_step or self.ap is None:
             return  # stale (reordered or replayed bundle), or no mission yet
         node.t_sim_s = p.t_s
+        self.last_packet = p
+        if self._script:
+            self.scripted_changes(p.t_s)
         try:
-            c = self.ap.step(p)
+            c = self.ap.step(p) if self.gcs is None or self.gcs.flying else self.ap.centred(p)
         except Exception as exc:
             self.fail_safe(exc)
         cmd = c.command
         wp_index = cmd.guidance.wp_index if cmd.guidance is not None else -1
+        # a mission ends the run only when no ground station may give it another
+        done = cmd.done and self.gcs is None
         reply = [actuator_message(p.t_ms, rudder_to_wire(cmd.rudder_rad, self.rec.rudder_norm_rad),
-                                  cmd.done)]
-        if wp_index != self.last_wp and wp_index >= 0:
+                                  done)]
+        if wp_index != self.last_wp and wp_index >= 1:
             mission_msgs = []
-            if self.last_wp >= 0:
-                # seq counts the home item at 0, so waypoint i is item i + 1
-                mission_msgs.append(mavlink2.MAVLink_mission_item_reached_message(self.last_wp + 1))
-            mission_msgs.append(self.mission.set_current(wp_index + 1))
+            if self.last_wp >= 1:
+                # the guidance's target i is mission item i + seq_offset (home is item 0)
+                mission_msgs.append(mavlink2.MAVLink_mission_item_reached_message(
+                    self.last_wp + self.seq_offset))
+            mission_msgs.append(self.mission.set_current(wp_index + self.seq_offset))
             self.last_wp = wp_index
             reply += mission_msgs
             if self.gcs is not None:
                 self.gcs.send(mission_msgs)
-        if cmd.done and self.gcs is not None and self.last_wp >= 0 and not self._done_sent:
+        if cmd.done and self.gcs is not None and self.last_wp >= 1 and not self._done_sent:
             self._done_sent = True
-            self.gcs.send([mavlink2.MAVLink_mission_item_reached_message(self.last_wp + 1)])
+            self.gcs.send([mavlink2.MAVLink_mission_item_reached_message(
+                self.last_wp + self.seq_offset), statustext("mission complete: holding the "
+                                                            "last leg's heading")])
         self.last_step, self.last_reply = p.step, reply
         now = time.monotonic()
         node.link.send(reply + node.hb.poll(now), peer=self.plant_peer)
@@ -255,7 +269,7 @@ class ControllerProcess:
         self.log_step(p, c)
         node.flush_datagrams()
         if self.gcs is not None:
-            self.gcs.telemetry(p, c, now)
+            self.gcs.on_step(p, c)
 
     def on_mission_message(self, msg, reply) -> None:
         """Mission protocol from the launcher or a ground station (``reply`` sends back)."""
@@ -267,16 +281,13 @@ class ControllerProcess:
                 and self.mission.last_result == mavlink2.MAV_MISSION_ACCEPTED):
             self.mission_version = self.mission.version
             if self.mission.items:
-                self.start_mission()
-                self.last_wp = -1
-
-    def handle_gcs(self) -> None:
-        dg = self.gcs.link.recv(0) if self.gcs is not None else None
-        while dg is not None:
-            for msg in dg.messages:
-                if msg.get_type().startswith("MISSION_"):
-                    self.on_mission_message(msg, self.gcs.send)
-            dg = self.gcs.link.recv(0)
+                self.fly_from(1)
+        elif self.mission.last_result not in (None, mavlink2.MAV_MISSION_ACCEPTED) \
+                and self.mission.last_error:
+            err, self.mission.last_error = self.mission.last_error, None
+            self.node.event(f"mission upload refused: {err}", "warning")
+            if self.gcs is not None:
+                self.gcs.status(f"mission refused: {err}", mavlink2.MAV_SEVERITY_WARNING)
 
     def handle(self, dg) -> None:
         node = self.node
@@ -306,9 +317,9 @@ class ControllerProcess:
                 node.flush_datagrams()  # idle: log what came in (garbage, retries)
             elif dg.messages:
                 self.handle(dg)
-            if self.gcs is not None:
-                self.handle_gcs()
             now = time.monotonic()
+            if self.gcs is not None:
+                self.gcs.idle(now)
             out = self.mission.poll(now)
             if out:
                 link.send(out)
@@ -320,22 +331,35 @@ class ControllerProcess:
 
 def run(run_dir: Path, rec: RunRecord, *, port: int, key: bytes | None, peer_timeout_s: float,
         host: str = LOOPBACK,
-        log: bool = True, gcs: tuple[str, int] | None = None, spin_s: float = 0.0) -> int:
+        log: bool = True, gcs: GcsAddress | None = None, gcs_key: bytes | None = None,
+        spin_s: float = 0.0) -> int:
     """The controller process body; returns its exit code."""
     node = Node("controller", run_dir, rec, host=host, port=port, peer=None, key=key,
                 system_id=VEHICLE_SYSID,
                 component_id=CONTROLLER_COMPID, mav_type=mavlink2.MAV_TYPE_SUBMARINE,
                 log_enabled=log, faults=rec.faults.get("to_plant"), spin_s=spin_s)
-    ground = GroundStation(gcs, rec.origin or DEFAULT_ORIGIN) if gcs else None
+    ground = GroundStation(gcs, GeoOrigin(*(rec.origin or DEFAULT_ORIGIN)),
+                           system_id=VEHICLE_SYSID, component_id=CONTROLLER_COMPID,
+                           key=gcs_key) if gcs else None
     # READY only once designed: the plant starts on READY, and its peer timeout must not
     # run while this side imports scipy (seconds on a loaded machine)
     c = ControllerProcess(rec, node, peer_timeout_s, ground)
+    if ground is not None:
+        ground.attach(c)
     print(f"READY {node.link.address[0]}:{node.link.address[1]}", flush=True)
     node.event(f"controller start: {rec.name}, {rec.controller.type}")
     try:
-        code, _ = node.run(c.run, lambda: f"plant lost: nothing for {peer_timeout_s:.1f} s "
+        body = c.run if ground is None else lambda: _with_stats(c, ground)
+        code, _ = node.run(body, lambda: f"plant lost: nothing for {peer_timeout_s:.1f} s "
                            f"after t = {node.t_sim_s:.2f} s; stopped commanding")
     finally:
         if ground is not None:
-            ground.link.close()
+            ground.gl.close()
     return code
+
+
+def _with_stats(c: ControllerProcess, ground: GroundStation) -> None:
+    try:
+        c.run()
+    finally:  # the last counts, while the log is still open
+        ground.log_stats()

@@ -26,6 +26,7 @@ LAYERS: tuple[tuple[str, int], ...] = (
     ("auvlog", 2),
     ("sim.plant", 3),
     ("sim.controller", 3),
+    ("sim.gcs", 3),
     ("sim.launcher", 3),
     ("sim.closedloop", 3),
     ("sim.messages", 3),

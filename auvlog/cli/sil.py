@@ -61,14 +61,34 @@ def cmd_plant(args: argparse.Namespace) -> int:
                      spin_s=args.spin_us * 1e-6, wait_controller_s=args.wait_controller)
 
 
+def _gcs(args: argparse.Namespace):
+    """(address, key) of --gcs / --gcs-key, checked before anything starts (one line)."""
+    from auvlog.mission.gcslink import parse_gcs, read_gcs_key
+
+    if args.gcs_key and not args.gcs:
+        raise CliError("--gcs-key: needs --gcs")
+    if not args.gcs:
+        return None, None
+    try:
+        address = parse_gcs(args.gcs)
+    except ValueError as exc:
+        raise CliError(f"--gcs: {exc}") from None
+    try:
+        key = read_gcs_key(args.gcs_key) if args.gcs_key else None
+    except ValueError as exc:
+        raise CliError(f"--gcs-key: {exc}") from None
+    return address, key
+
+
 def cmd_controller(args: argparse.Namespace) -> int:
     from auvlog.runfolder import read_key
     from sim import controller
 
     run_dir = Path(args.run)
+    gcs, gcs_key = _gcs(args)
     return controller.run(run_dir, _record_of_run(run_dir), port=args.port, host=args.host,
                           key=read_key(run_dir), peer_timeout_s=args.peer_timeout,
-                          log=not args.no_log, gcs=_peer(args.gcs) if args.gcs else None,
+                          log=not args.no_log, gcs=gcs, gcs_key=gcs_key,
                           spin_s=args.spin_us * 1e-6)
 
 
@@ -84,6 +104,7 @@ def cmd_sil(args: argparse.Namespace) -> int:
                 overrides.setdefault("link", {}).setdefault(direction, {}).update(spec)
         except ValueError as exc:
             raise CliError(str(exc)) from None
+    _gcs(args)  # a bad --gcs / --gcs-key: one line, exit 2, nothing created
     rec = load(args.scenario, overrides)  # validated before anything is created
     if args.speed is not None and not args.speed > 0:
         raise CliError(f"--speed: must be > 0 (got {args.speed})")
@@ -96,10 +117,17 @@ def cmd_sil(args: argparse.Namespace) -> int:
                             peer_timeout_s=args.peer_timeout, progress=not args.quiet,
                             log=not args.no_log, extra_plant=["--resend", str(args.resend)],
                             rerun=args.rerun, spin_us=args.spin_us,
-                            extra_controller=["--gcs", args.gcs] if args.gcs else None,
+                            extra_controller=_gcs_flags(args),
                             external=external, wait_controller_s=args.wait_controller)
     print(f"run folder: {run_dir}")
     return code
+
+
+def _gcs_flags(args: argparse.Namespace) -> list[str] | None:
+    if not args.gcs:
+        return None
+    key = ["--gcs-key", str(Path(args.gcs_key).resolve())] if args.gcs_key else []
+    return ["--gcs", args.gcs, *key]
 
 
 def _check_external(args: argparse.Namespace, rec) -> None:
@@ -158,7 +186,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="stream the run live to a Rerun viewer: spawn one (default) or "
                    "connect to URL, e.g. rerun+http://127.0.0.1:9876/proxy")
     p.add_argument("--gcs", metavar="udp:HOST:PORT", help="also act as the vehicle towards a "
-                   "ground station at HOST:PORT (e.g. udp:127.0.0.1:14550)")
+                   "ground station at HOST:PORT (e.g. udp:127.0.0.1:14550), or udpin:HOST:PORT "
+                   "to listen there for the first one that speaks (numeric IPv4; "
+                   "docs/mavlink.md)")
+    p.add_argument("--gcs-key", metavar="FILE", help="sign the ground-station link with this "
+                   "key (32 bytes, 64 hex digits or a passphrase, as MAVProxy's 'signing "
+                   "setup'); unsigned ground-station packets are then rejected")
     p.add_argument("--controller", choices=("auvlog", "external"), default="auvlog",
                    help="external: start no controller process; print one line "
                    "'external controller: plant at udp:HOST:PORT, signing key FILE|none, "
@@ -189,4 +222,5 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description="SMC / observer-SMC / LOS+CTE autopilot over MAVLink/UDP.")
     _common(p)
     p.add_argument("--gcs", metavar="udp:HOST:PORT", help="ground station address")
+    p.add_argument("--gcs-key", metavar="FILE", help="ground-station signing key file")
     p.set_defaults(func=cmd_controller)

@@ -19,14 +19,10 @@ import ipaddress
 import time
 from dataclasses import dataclass, fields
 
-from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
-
+from auvlog.gcs_stats import GCS_LINK_TOPIC, GcsLinkStats, GcsLinkStatsMessage
 from auvlog.link import Datagram, Link
 
-__all__ = ["GCS_LINK_TOPIC", "GcsAddress", "GcsLink", "GcsLinkStats", "parse_gcs"]
-
-GCS_LINK_TOPIC = "/controller/gcs_link"
-
+__all__ = ["GCS_LINK_TOPIC", "GcsAddress", "GcsLink", "GcsLinkStats", "parse_gcs", "read_gcs_key"]
 
 @dataclass(frozen=True)
 class GcsAddress:
@@ -61,38 +57,27 @@ def parse_gcs(text: str) -> GcsAddress:
     return GcsAddress(str(ip), int(port), scheme == "udpin")
 
 
-@dataclass
-class GcsLinkStats:
-    """What came in on the ground-station port (datagrams) and what was done with it."""
+def read_gcs_key(path: str) -> bytes:
+    """The signing key of ``--gcs-key FILE``: 32 raw bytes, 64 hex digits, or a passphrase
+    (key = SHA-256 of it, as MAVProxy's ``signing setup`` makes it). ``ValueError``
+    naming the file when it cannot be read or is empty."""
+    import hashlib
 
-    rx_datagrams: int = 0
-    accepted: int = 0
-    """From the bound ground station, within the rate limit, with an accepted packet."""
-    foreign: int = 0
-    """From any other sender (ignored)."""
-    foreign_senders: int = 0
-    rate_limited: int = 0
-    rejected: int = 0
-    """From the bound station but no packet accepted (CRC, unsigned with --gcs-key ...)."""
-    tx_datagrams: int = 0
-
-
-def _stats_class() -> type:
-    fdp = descriptor_pb2.FileDescriptorProto(name="auvlog/gcs_link.proto", package="auvlog",
-                                             syntax="proto3")
-    msg = fdp.message_type.add(name="GcsLinkStats")
-    F = descriptor_pb2.FieldDescriptorProto
-    names = [("t_sim_s", F.TYPE_DOUBLE), ("wall_time_ns", F.TYPE_INT64)]
-    names += [(f.name, F.TYPE_UINT64) for f in fields(GcsLinkStats)]
-    for number, (name, typ) in enumerate(names, 1):
-        msg.field.add(name=name, number=number, type=typ, label=F.LABEL_OPTIONAL)
-    pool = descriptor_pool.DescriptorPool()
-    pool.Add(fdp)
-    return message_factory.GetMessageClass(pool.FindMessageTypeByName("auvlog.GcsLinkStats"))
-
-
-#: The protobuf class of /controller/gcs_link (its schema travels in the MCAP file).
-GcsLinkStatsMessage = _stats_class()
+    try:
+        data = open(path, "rb").read(4096)  # noqa: SIM115 (bounded read of a small file)
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    if len(data) == 32:
+        return data
+    text = data.decode("utf-8", "replace").strip()
+    if not text:
+        raise ValueError(f"{path}: empty (32 bytes, 64 hex digits or a passphrase)")
+    try:
+        if len(text) == 64:
+            return bytes.fromhex(text)
+    except ValueError:
+        pass
+    return hashlib.sha256(text.encode()).digest()
 
 
 class GcsLink:
