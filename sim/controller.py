@@ -256,7 +256,7 @@ class ControllerProcess:
             self.last_wp = wp_index
             reply += mission_msgs
             if self.gcs is not None:
-                self.gcs.send(mission_msgs)
+                self.gcs.send(mission_msgs[:-1] + self.gcs.mission_current())
         if cmd.done and self.gcs is not None and self.last_wp >= 1 and not self._done_sent:
             self._done_sent = True
             self.gcs.send([mavlink2.MAVLink_mission_item_reached_message(

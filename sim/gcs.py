@@ -126,6 +126,11 @@ class GroundStation:
         else:
             s.mission_state = M.MISSION_STATE_PAUSED
 
+    def mission_current(self) -> list:
+        """MISSION_CURRENT now (with the mission state)."""
+        self.mission_state()
+        return self.telemetry.messages(["MISSION_CURRENT"], self.snapshot)
+
     def log_stats(self) -> None:
         self.proc.node.write(GCS_LINK_TOPIC, self.gl.message(self.proc.node.t_sim_s))
 
@@ -156,8 +161,7 @@ class GroundStation:
             why = self.set_mission_current(int(msg.seq))
             if why is not None:
                 self.status(f"MISSION_SET_CURRENT: {why}", M.MAV_SEVERITY_WARNING)
-            self.mission_state()
-            self.send(self.telemetry.messages(["MISSION_CURRENT"], self.snapshot))
+            self.send(self.mission_current())
         elif t.startswith("MISSION_"):
             self.proc.on_mission_message(msg, self.send)
         elif t.startswith("PARAM_") and mine and self.params is not None:

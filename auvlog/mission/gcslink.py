@@ -118,7 +118,6 @@ class GcsLink:
             if self.bound is None and dg.accepted:
                 self.bound = dg.peer
                 self.link.peer = dg.peer
-                self.events.append(f"ground station bound: {dg.peer[0]}:{dg.peer[1]}")
             if dg.peer != self.bound:
                 st.foreign += 1
                 if dg.peer not in self._senders and len(self._senders) < 64:
@@ -134,6 +133,8 @@ class GcsLink:
             if not dg.accepted:
                 st.rejected += 1
                 continue
+            if not st.accepted:
+                self.events.append(f"ground station bound: {dg.peer[0]}:{dg.peer[1]}")
             st.accepted += 1
             out.append(dg)
         return out
