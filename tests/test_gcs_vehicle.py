@@ -31,13 +31,27 @@ from auvlog.mission import (
     local_to_global,
     upload_mission,
 )
+from auvlog.mission.gcslink import GcsAddress, parse_gcs
 from auvlog.scenario import load_scenario
 from sim.guidance import LosGains, los_rudder
 
 pytestmark = pytest.mark.e2e  # real SIL processes over UDP
 
 M = mavlink2
-SCENARIO = "fig4-17-waypoints-rectangle-realtime"
+#: A long straight first leg (north), so the mission uploaded mid-run starts from a
+#: straight track; 10 Hz keeps a loaded machine in real time at 10x.
+SCENARIO = """
+name = "gcs-session"
+duration_s = 900.0
+dt_s = 0.1
+[run]
+mode = "realtime"
+speed = 10.0
+[controller]
+type = "waypoint"
+[mission]
+waypoints = [[0.0, 0.0, 4.0], [400.0, 0.0, 4.0], [400.0, 300.0, 4.0], [0.0, 300.0, 4.0]]
+"""
 ORIGIN = GeoOrigin(36.6, -121.9)  # the default origin (the scenario sets none)
 NAV_WP = M.MAV_CMD_NAV_WAYPOINT
 
@@ -98,6 +112,37 @@ def _session(g: Gcs, out: SimpleNamespace) -> None:
     out.heartbeat = g.last("HEARTBEAT")
     g.send([M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3)])
     out.download = download_mission(g.link, timeout_s=1.0, retries=5)
+    # a malformed mission: a zero-length leg
+    p = g.fresh("GLOBAL_POSITION_INT")
+    here = (p.lat / 1e7, p.lon / 1e7)
+    bad = [MissionItem(0, C.MAV_FRAME_GLOBAL, NAV_WP, x=here[0], y=here[1]),
+           MissionItem(1, C.MAV_FRAME_GLOBAL_INT, NAV_WP, 1, 1, 0, 3.0, x=here[0] + 1e-3,
+                       y=here[1]),
+           MissionItem(2, C.MAV_FRAME_GLOBAL_INT, NAV_WP, 0, 1, 0, 3.0, x=here[0] + 1e-3,
+                       y=here[1])]
+    try:
+        upload_mission(g.link, bad, timeout_s=1.0, retries=5, on_message=g.seen.append)
+        out.bad_ack = M.MAV_MISSION_ACCEPTED
+    except MissionError as exc:
+        out.bad_ack = exc.ack
+    # a global mission placed around the vehicle, uploaded mid-run
+    p = g.fresh("GLOBAL_POSITION_INT")
+    x0, y0 = global_to_local(p.lat / 1e7, p.lon / 1e7, ORIGIN)
+    psi = math.atan2(p.vy, p.vx)  # the course over ground
+    ahead = [(40.0, 0.0), (90.0, 20.0), (140.0, 20.0)]  # along, starboard (m)
+    local = [(x0 + a * math.cos(psi) - s * math.sin(psi), y0 + a * math.sin(psi)
+              + s * math.cos(psi)) for a, s in ahead]
+    items = [MissionItem(0, C.MAV_FRAME_GLOBAL, NAV_WP, x=44.0, y=7.0)]  # a home elsewhere
+    for k, (x, y) in enumerate(local, start=1):
+        lat, lon = local_to_global(x, y, ORIGIN)
+        items.append(MissionItem(k, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, NAV_WP, int(k == 1), 1,
+                                 0, 4.0, x=lat, y=lon))
+    out.upload = upload_mission(g.link, items, timeout_s=1.0, retries=5,
+                                on_message=g.seen.append)
+    out.uploaded_t_ms = g.fresh("ATTITUDE").time_boot_ms
+    out.placed = local
+    g.wait(lambda m: m.get_type() == "MISSION_ITEM_REACHED" and m.seq == 2, timeout_s=20)
+    out.reached_t_ms = g.fresh("ATTITUDE").time_boot_ms
     custom = C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     res = out.results = {}
     res["arm"] = g.command(C.MAV_CMD_COMPONENT_ARM_DISARM, 1)
@@ -148,37 +193,6 @@ def _session(g: Gcs, out: SimpleNamespace) -> None:
             intruder.send_raw(raw, peer=g.vehicle)
         out.intruder_heard = intruder.recv(0.5)
     out.flood_sent = 3005
-    # a malformed mission: a zero-length leg
-    p = g.fresh("GLOBAL_POSITION_INT")
-    here = (p.lat / 1e7, p.lon / 1e7)
-    bad = [MissionItem(0, C.MAV_FRAME_GLOBAL, NAV_WP, x=here[0], y=here[1]),
-           MissionItem(1, C.MAV_FRAME_GLOBAL_INT, NAV_WP, 1, 1, 0, 3.0, x=here[0] + 1e-3,
-                       y=here[1]),
-           MissionItem(2, C.MAV_FRAME_GLOBAL_INT, NAV_WP, 0, 1, 0, 3.0, x=here[0] + 1e-3,
-                       y=here[1])]
-    try:
-        upload_mission(g.link, bad, timeout_s=1.0, retries=5, on_message=g.seen.append)
-        out.bad_ack = M.MAV_MISSION_ACCEPTED
-    except MissionError as exc:
-        out.bad_ack = exc.ack
-    # a global mission placed around the vehicle, uploaded mid-run
-    p = g.fresh("GLOBAL_POSITION_INT")
-    x0, y0 = global_to_local(p.lat / 1e7, p.lon / 1e7, ORIGIN)
-    psi = math.radians(p.hdg / 100)
-    ahead = [(30.0, 0.0), (75.0, 25.0), (120.0, 25.0)]  # along, starboard (m)
-    local = [(x0 + a * math.cos(psi) - s * math.sin(psi), y0 + a * math.sin(psi)
-              + s * math.cos(psi)) for a, s in ahead]
-    items = [MissionItem(0, C.MAV_FRAME_GLOBAL, NAV_WP, x=44.0, y=7.0)]  # a home elsewhere
-    for k, (x, y) in enumerate(local, start=1):
-        lat, lon = local_to_global(x, y, ORIGIN)
-        items.append(MissionItem(k, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, NAV_WP, int(k == 1), 1,
-                                 0, 4.0, x=lat, y=lon))
-    out.upload = upload_mission(g.link, items, timeout_s=1.0, retries=5,
-                                on_message=g.seen.append)
-    out.uploaded_t_ms = g.fresh("ATTITUDE").time_boot_ms
-    out.placed = local
-    g.wait(lambda m: m.get_type() == "MISSION_ITEM_REACHED" and m.seq == 2, timeout_s=20)
-    out.reached_t_ms = g.fresh("ATTITUDE").time_boot_ms
     g.send([M.MAVLink_mission_clear_all_message(1, 1, M.MAV_MISSION_TYPE_MISSION)])
     out.clear_ack = g.wait(lambda m: m.get_type() == "MISSION_ACK").type
 
@@ -189,9 +203,10 @@ def session(tmp_path_factory) -> SimpleNamespace:
     probe = Link()
     port = probe.address[1]
     probe.close()
-    out = SimpleNamespace(run=tmp / "run")
-    proc = subprocess.Popen([sys.executable, "-m", "auvlog.cli", "sil", SCENARIO, "--out",
-                             str(out.run), "--quiet", "--speed", "10", "--gcs",
+    out = SimpleNamespace(run=tmp / "run", scenario=tmp / "gcs-session.toml")
+    out.scenario.write_text(SCENARIO)
+    proc = subprocess.Popen([sys.executable, "-m", "auvlog.cli", "sil", str(out.scenario),
+                             "--out", str(out.run), "--quiet", "--gcs",
                              f"udp:127.0.0.1:{port}"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     g = None
@@ -215,14 +230,14 @@ def session(tmp_path_factory) -> SimpleNamespace:
 def test_a_late_joining_ground_station_learns_the_active_waypoint_within_1_s(session):
     first_ms, last_ms, cur = session.join
     assert last_ms - first_ms <= 1000
-    assert cur.seq >= 1 and cur.total > 10
+    assert cur.seq == 1 and cur.total == 4
     assert cur.mission_state == M.MISSION_STATE_ACTIVE
     hb = session.heartbeat
     assert hb.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and hb.custom_mode == 3  # AUTO
 
 
 def test_the_mission_downloads_in_global_int_at_its_true_lat_lon(session):
-    rec = load_scenario(SCENARIO)
+    rec = load_scenario(session.scenario)
     items = session.download
     assert len(items) == len(rec.waypoints)  # home + the waypoints after it
     assert {it.frame for it in items} == {M.MAV_FRAME_GLOBAL_INT}
@@ -242,10 +257,11 @@ def test_every_command_is_acknowledged_with_its_result(session):
                  "bad_current": D}
     assert session.version.capabilities & M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
     assert session.current.seq == 3
-    assert session.hold_hb.custom_mode == 1 and session.hold_hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+    hb = session.hold_hb
+    assert hb.custom_mode == 1 and hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
     assert not session.disarmed_hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
     events = session.log.topics["/controller/events"].message.tolist()
-    assert sum(e.startswith("command ") and "accepted" in e for e in events) == 12
+    assert sum(e.startswith("command ") and "accepted" in e for e in events) == 13
     assert "disarmed: rudder centred" in events and "mode HOLD: rudder centred" in events
 
 
@@ -295,27 +311,28 @@ def test_a_malformed_mission_gets_a_mission_ack_error(session):
 def test_a_mid_run_global_mission_is_flown_where_it_was_placed(session):
     assert session.upload.ok
     log = session.log.topics
-    mission = log["/controller/mission"].waypoints.iloc[-1]
+    mission = log["/controller/mission"].waypoints.iloc[1]  # [0]: the scenario's
     got = [(w["x_m"], w["y_m"]) for w in mission[1:]]
     for (x, y), (px, py) in zip(got, session.placed, strict=True):
         assert math.hypot(x - px, y - py) < 0.05  # converted with the fixed origin
     # flown from where the vehicle was: the start of the new track is its position
     state = log["/plant/state"]
+    state = state.assign(t=state.index)
     t_up = session.uploaded_t_ms / 1000.0
     start = mission[0]
-    near = state[(state.t_sim_s > t_up - 1.5) & (state.t_sim_s < t_up + 0.5)]
+    near = state[(state.t > t_up - 1.5) & (state.t < t_up + 0.5)]
     assert min(math.hypot(r.x_m - start["x_m"], r.y_m - start["y_m"])
                for r in near.itertuples()) < 2.0
     # cross-track error to the second new leg, once settled: small
     (ax, ay), (bx, by) = session.placed[0], session.placed[1]
     leg = math.hypot(bx - ax, by - ay)
     t_done = session.reached_t_ms / 1000.0
-    on_leg = state[(state.t_sim_s > t_done - 22.0) & (state.t_sim_s < t_done - 3.0)]
+    on_leg = state[(state.t > t_done - 22.0) & (state.t < t_done - 3.0)]
     xte = [abs((r.y_m - ay) * (bx - ax) - (r.x_m - ax) * (by - ay)) / leg
            for r in on_leg.itertuples()]
     assert len(xte) > 100 and max(xte) < 3.0
     # and the run went on after the new mission's second waypoint
-    assert state.t_sim_s.iloc[-1] > t_done
+    assert state.t.iloc[-1] > t_done
     assert session.clear_ack == M.MAV_MISSION_ACCEPTED
 
 
@@ -332,13 +349,18 @@ def test_telemetry_a_ground_station_expects(session):
 
 
 def test_a_bad_gcs_value_is_refused_before_anything_starts(tmp_path: Path):
-    values = ["tcp:127.0.0.1:14550", "udp:example.invalid:14550", "udp:127.0.0.1:0"]
-    procs = [subprocess.Popen([sys.executable, "-m", "auvlog.cli", "sil",
-                               "fig4-13-waypoints-offset", "--out", str(tmp_path / f"r{i}"),
-                               "--gcs", v], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                              text=True) for i, v in enumerate(values)]
-    for i, p in enumerate(procs):
-        _, err = p.communicate(timeout=60)
-        assert p.returncode == 2, err
-        assert len(err.strip().splitlines()) == 1 and "--gcs" in err
-        assert not (tmp_path / f"r{i}").exists()
+    for bad in ("tcp:127.0.0.1:14550", "udp:127.0.0.1:0", "udp:127.0.0.1", "udp::14550",
+                "udp:224.0.0.1:14550"):
+        with pytest.raises(ValueError, match=r"expected|numeric|cannot be"):
+            parse_gcs(bad)
+    assert parse_gcs("udpin:0.0.0.0:14550") == GcsAddress("0.0.0.0", 14550, listen=True)
+    # through the CLI: a host name is refused unresolved, nothing is created
+    out = tmp_path / "run"
+    p = subprocess.run([sys.executable, "-m", "auvlog.cli", "sil", "fig4-13-waypoints-offset",
+                        "--out", str(out), "--gcs", "udp:gcs.example.invalid:14550"],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2
+    assert p.stderr.strip().splitlines() == [
+        "auvlog sil: error: --gcs: 'gcs.example.invalid' in 'udp:gcs.example.invalid:14550' "
+        "is not a numeric IPv4 address (host names are not resolved)"]
+    assert not out.exists()
