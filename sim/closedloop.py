@@ -116,8 +116,13 @@ def run_in_process(rec: RunRecord) -> Result:
     rows: list[dict] = []
     completed = False
     norm = rec.rudder_norm_rad
+    from auvlog.mission.params import ParamScript
+
+    script = ParamScript(rec.param_changes, rec.controller.params)
     while not veh.finished:
         m = veh.measure()
+        for _, params in script.due(m.t_s) if script.pending else ():
+            ap.set_params(params)  # a scripted change: before this step, as in the SIL
         c = ap.step(m)
         rows.append(step_row(veh.t_ms / 1000.0, veh.state, c))
         veh.advance(rudder_to_wire(c.command.rudder_rad, norm))

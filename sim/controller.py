@@ -24,6 +24,7 @@ from auvlog.link import mavlink2
 from auvlog.mission import GeoOrigin, MissionServer
 from auvlog.mission.commands import statustext
 from auvlog.mission.gcslink import GcsAddress
+from auvlog.mission.params import ParamScript
 from auvlog.node import Failed, Node, PeerLost
 from auvlog.plugins import resolve_controller
 from auvlog.proto import auvlog_pb2 as pb
@@ -74,7 +75,7 @@ class ControllerProcess:
         self.seq_offset = 0
         self.last_packet: SensorPacket | None = None
         self.params = rec.controller.params
-        self._script = sorted(rec.param_changes, key=lambda c: c.t_s)
+        self._script = ParamScript(rec.param_changes, rec.controller.params)
         # Designed now, before READY: a mission then starts at once (the design imports
         # scipy, which takes most of a second).
         self.design = autopilot_for(rec)
@@ -142,18 +143,12 @@ class ControllerProcess:
 
     def scripted_changes(self, t_s: float) -> None:
         """A scenario's ``[[param_change]]`` due by ``t_s``: applied before that step."""
-        from auvlog.mission.params import changed
-
-        while self._script and self._script[0].t_s <= t_s + 1e-9:
-            c = self._script.pop(0)
-            try:
-                self.set_params(changed(self.params, c.name, c.value))
-                if self.gcs is not None and self.gcs.params is not None:
-                    self.gcs.params.params = self.params
-                self.node.event(f"parameter {c.name} -> {c.value:g} at step "
-                                f"{self.last_step + 1} (scenario script)")
-            except ValueError as exc:
-                self.node.event(f"scripted parameter change refused: {exc}", "warning")
+        for c, params in self._script.due(t_s):
+            self.set_params(params)
+            if self.gcs is not None and self.gcs.params is not None:
+                self.gcs.params.params = params
+            self.node.event(f"parameter {c.name} -> {c.value:g} at step {self.last_step + 1} "
+                            "(scenario script)")
 
     # ---------------------------------------------------------------- logging
     def log_step(self, p: SensorPacket, c: ControlStep) -> None:
@@ -234,7 +229,7 @@ class ControllerProcess:
             return  # stale (reordered or replayed bundle), or no mission yet
         node.t_sim_s = p.t_s
         self.last_packet = p
-        if self._script:
+        if self._script.pending:
             self.scripted_changes(p.t_s)
         try:
             c = self.ap.step(p) if self.gcs is None or self.gcs.flying else self.ap.centred(p)

@@ -24,7 +24,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["ParamServer", "Tunable", "changed", "tunables"]
+__all__ = ["ParamScript", "ParamServer", "Tunable", "changed", "tunables"]
 
 #: Largest magnitude of a tunable (wire units).
 MAX_ABS = 1e6
@@ -120,6 +120,25 @@ def changed(params: Any, name: str, wire_value: float) -> Any:
     if check is not None:
         check()
     return new
+
+
+class ParamScript:
+    """A run's scripted changes (``RunRecord.param_changes``) over its parameters: each
+    lands at the first step whose time is at or after its ``t_s`` (the same step in the
+    SIL pair and the in-process loop)."""
+
+    def __init__(self, changes: Any, params: Any) -> None:
+        self.pending = sorted(changes, key=lambda c: c.t_s)
+        self.params = params
+
+    def due(self, t_s: float) -> list[tuple[Any, Any]]:
+        """(change, the parameters after it) of each change due at step time ``t_s``."""
+        out = []
+        while self.pending and self.pending[0].t_s <= t_s + 1e-9:
+            c = self.pending.pop(0)
+            self.params = changed(self.params, c.name, c.value)
+            out.append((c, self.params))
+        return out
 
 
 class ParamServer:
