@@ -21,6 +21,7 @@ from auvlog.mcaplog import read_run
 from auvlog.mission import upload_mission
 from sim.launcher import end_process
 from sim.waypoints import Waypoint
+from tests.conftest import manifest_entry
 
 pytestmark = pytest.mark.e2e  # real SIL processes over UDP
 
@@ -75,7 +76,12 @@ def test_ground_station_sees_the_vehicle_and_uploads_a_mission(tmp_path: Path):
     run = read_run(out)
     missions = run.topics["/controller/mission"]
     assert len(missions) == 2, err
-    assert [w["x_m"] for w in missions.waypoints.iloc[-1]] == [0.0, 40.0, 80.0]
+    start, *wps = missions.waypoints.iloc[-1]
+    assert [w["x_m"] for w in wps] == [40.0, 80.0]
+    # a mission uploaded mid-run is tracked from where the vehicle is, not from home
+    inp = run.topics["/controller/input"]
+    here = inp[inp.index <= missions.index[-1]].iloc[-1]
+    assert (start["x_m"], start["y_m"]) == (here.x_m, here.y_m) != (0.0, 0.0)
 
 
 MAVPROXY = shutil.which("mavproxy.py", path=os.path.dirname(sys.executable))
@@ -93,11 +99,12 @@ class _Lines:
 
     def wait_for(self, text: str, timeout_s: float) -> bool:
         end = time.monotonic() + timeout_s
-        while time.monotonic() < end:
+        while True:
             if any(text in line for line in self.lines):
                 return True
+            if time.monotonic() >= end:
+                return False
             time.sleep(0.1)
-        return False
 
 
 @pytest.mark.skipif(MAVPROXY is None, reason="MAVProxy not installed (make test installs it)")
@@ -108,7 +115,7 @@ def test_mavproxy_wp_load_of_a_qgc_file_reaches_the_controller(tmp_path: Path):
     env = {**os.environ, "HOME": str(tmp_path)}
     wp_file = SCENARIOS / "offset-monterey.waypoints"
     mp = subprocess.Popen([MAVPROXY, "--master", f"udpin:127.0.0.1:{port}", "--no-state",
-                           "--default-modules", "wp", "--target-system", "1",
+                           "--default-modules", "wp,param", "--target-system", "1",
                            "--target-component", "1"],
                           stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                           stderr=subprocess.STDOUT, text=True, cwd=tmp_path, env=env)
@@ -116,14 +123,32 @@ def test_mavproxy_wp_load_of_a_qgc_file_reaches_the_controller(tmp_path: Path):
     p, out = _sil(tmp_path, port, "fig4-13-waypoints-offset", "--mode", "realtime")
     try:
         assert out_lines.wait_for("Detected vehicle 1:1", 30), out_lines.lines
+        manifest_entry(out, "pids", 60)  # the plant runs: the launcher's upload is done
         mp.stdin.write(f"wp load {wp_file}\n")  # type: ignore[union-attr]
         mp.stdin.flush()  # type: ignore[union-attr]
         # MAVProxy prints "Sent all N waypoints" once the vehicle has acked the upload
         assert out_lines.wait_for("Sent all", 30), out_lines.lines[-20:]
+        # wp list: the items come back in MAV_FRAME_GLOBAL_INT (5) at their true lat/lon
+        mp.stdin.write("wp list\n")  # type: ignore[union-attr]
+        mp.stdin.flush()  # type: ignore[union-attr]
+        assert out_lines.wait_for("16 5 36.6010813", 30), out_lines.lines[-20:]
+        # param set of a gain: the controller takes it (an event with its step) and a
+        # fetch reads the new value back
+        assert out_lines.wait_for("Received 13 parameters", 30), out_lines.lines[-20:]
+        mp.stdin.write("param set CTE_ETA 0.2\n")  # type: ignore[union-attr]
+        for _ in range(10):  # MAVProxy sends a set from its idle loop: fetch until it is in
+            mp.stdin.write("param fetch CTE_ETA\n")  # type: ignore[union-attr]
+            mp.stdin.flush()  # type: ignore[union-attr]
+            if out_lines.wait_for("CTE_ETA = 0.2000000", 1.0):
+                break
+        assert out_lines.wait_for("CTE_ETA = 0.2000000", 0), "".join(out_lines.lines[-20:])
     finally:
         err = _stop(p)
         end_process(mp, timeout_s=3)  # then SIGKILL: interactive MAVProxy may ignore SIGTERM
-    missions = read_run(out).topics["/controller/mission"]
+    log = read_run(out).topics
+    events = log["/controller/events"].message.tolist()
+    assert any(e.startswith("parameter CTE_ETA: 0.05 -> 0.2 at step ") for e in events), events
+    missions = log["/controller/mission"]
     assert len(missions) == 2, err
     wps = missions.waypoints.iloc[-1]
     # home (item 0) is the track start; then the file's three waypoints
