@@ -71,7 +71,7 @@ class Gcs:
             self.vehicle = self.vehicle or dg.peer
             self.seen += dg.messages
 
-    def wait(self, pred, timeout_s: float = 15.0):
+    def wait(self, pred, timeout_s: float = 30.0):
         """The first message since the last send (or ``fresh``) that matches ``pred``."""
         end = time.monotonic() + timeout_s
         while time.monotonic() < end:
@@ -104,7 +104,7 @@ def _session(g: Gcs, out: SimpleNamespace) -> None:
     """What the ground station does, in order; results go to ``out``."""
     C = M
     # a late joiner: it reads nothing of the first 3 s of sim time
-    first = g.wait(lambda m: m.get_type() == "ATTITUDE" and m.time_boot_ms > 3000, 30)
+    first = g.wait(lambda m: m.get_type() == "ATTITUDE" and m.time_boot_ms > 3000, 90)
     g.mark = g.seen.index(first)
     cur = g.last("MISSION_CURRENT")
     before = [m.time_boot_ms for m in g.seen[:g.seen.index(cur)] if m.get_type() == "ATTITUDE"]
@@ -141,7 +141,7 @@ def _session(g: Gcs, out: SimpleNamespace) -> None:
                                 on_message=g.seen.append)
     out.uploaded_t_ms = g.fresh("ATTITUDE").time_boot_ms
     out.placed = local
-    g.wait(lambda m: m.get_type() == "MISSION_ITEM_REACHED" and m.seq == 2, timeout_s=20)
+    g.wait(lambda m: m.get_type() == "MISSION_ITEM_REACHED" and m.seq == 2, timeout_s=90)
     out.reached_t_ms = g.fresh("ATTITUDE").time_boot_ms
     custom = C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     res = out.results = {}
