@@ -138,7 +138,11 @@ class GroundStation:
     def poll(self) -> None:
         for dg in self.gl.poll():
             for msg in dg.messages:
-                self.dispatch(msg)
+                try:
+                    self.dispatch(msg)
+                except Exception as exc:  # a ground station's message never stops the loop
+                    self.proc.node.event(f"ground-station {msg.get_type()} not handled: "
+                                         f"{type(exc).__name__}: {exc}", "warning")
         while self.gl.events:
             text = self.gl.events.pop(0)
             self.proc.node.event(text)

@@ -122,6 +122,9 @@ def test_unknown_commands_are_unsupported_and_refusals_denied():
     cmd = M.MAVLink_command_long_message(1, 1, 12345, 0, 0, 0, 0, 0, 0, 0, 0)
     ack, _, why = handle_command(cmd, V())
     assert ack.result == M.MAV_RESULT_UNSUPPORTED and ack.command == 12345 and why
+    inf = M.MAVLink_command_long_message(1, 1, M.MAV_CMD_DO_SET_MODE, 0, float("inf"),
+                                         float("nan"), 0, 0, 0, 0, 0)
+    assert handle_command(inf, V())[0].result == M.MAV_RESULT_FAILED
     base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     for mode, want in ((1, M.MAV_RESULT_ACCEPTED), (3, M.MAV_RESULT_DENIED),
                        (7, M.MAV_RESULT_DENIED)):

@@ -120,7 +120,7 @@ def handle_command(msg: Any, vehicle: VehicleCommands) -> tuple[Any, str, str | 
     name, fn = entry
     try:
         why = fn(vehicle, [float(x) for x in params])
-    except ValueError as exc:
+    except (ValueError, OverflowError) as exc:  # int() of NaN / inf parameters
         return command_ack(msg, M.MAV_RESULT_FAILED), name, str(exc)
     result = M.MAV_RESULT_ACCEPTED if why is None else M.MAV_RESULT_DENIED
     return command_ack(msg, result), name, why
