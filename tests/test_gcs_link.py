@@ -13,6 +13,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from auvlog.link import Link, mavlink2
@@ -22,6 +23,8 @@ from auvlog.mission.gcslink import GcsAddress, GcsLink, read_gcs_key
 from auvlog.mission.params import ParamServer, changed, tunables
 from auvlog.record import ParamChange
 from auvlog.scenario import ScenarioError, parse_scenario
+from replay.metrics import compute
+from replay.metrics.heading import SEG_COLUMNS, split_segments
 from sim.closedloop import run_in_process
 from sim.controllers import SmcParams, WaypointParams
 from sim.guidance import track_geometry
@@ -178,5 +181,19 @@ def test_a_scripted_parameter_change_lands_at_its_step_in_lockstep_sil(tmp_path)
     assert np.array_equal(cmd.total_rad.to_numpy(), a.frame.total_rad.to_numpy())
     events = log["/controller/events"].message.tolist()
     assert "parameter CTE_ETA -> 0.2 at step 120 (scenario script)" in events
+    # the metrics name the change and its time (heading segments split there)
+    m = compute(tmp_path / "run")
+    assert m.info["parameter_changes"] == [
+        (12.0, "parameter CTE_ETA -> 0.2 at step 120 (scenario script)")]
     with pytest.raises(ScenarioError, match=r"param_change\[0\].name: .*outside"):
         parse_scenario(SCRIPTED.replace("value = 0.2", "value = -1.0"), "bad.toml")
+
+
+def test_a_parameter_change_splits_the_heading_segment_it_falls_in():
+    segs = pd.DataFrame([[0.0, 10.0, "step", 25.0, 25.0], [10.0, 30.0, "ramp", 25.0, 45.0]],
+                        columns=SEG_COLUMNS)
+    out = split_segments(segs, [5.0, 20.0, 30.0])
+    assert out.values.tolist() == [[0.0, 5.0, "step", 25.0, 25.0],
+                                   [5.0, 10.0, "hold", 25.0, 25.0],
+                                   [10.0, 20.0, "ramp", 25.0, 35.0],
+                                   [20.0, 30.0, "ramp", 35.0, 45.0]]

@@ -109,6 +109,23 @@ def segments_from_command(
                          "ref_end_deg": end_ref})
 
 
+def split_segments(segments: pd.DataFrame, times_s: Sequence[float]) -> pd.DataFrame:
+    """``segments`` split at each time of ``times_s`` inside one (a parameter change
+    during a run): the metrics then compare before and after. The part after a split
+    starts as a ``hold`` of the reference there (its jump, if any, was before)."""
+    rows = [list(r) for r in segments[SEG_COLUMNS].itertuples(index=False)]
+    for t in sorted(times_s):
+        for i, (t0, t1, _kind, ref0, ref1) in enumerate(rows):
+            if t0 + 1e-9 < t < t1 - 1e-9:
+                frac = (t - t0) / (t1 - t0)
+                at = ref0 + (ref1 - ref0) * frac
+                kind2 = "ramp" if abs(ref1 - at) > 1e-9 else "hold"
+                rows[i][1], rows[i][4] = t, at
+                rows.insert(i + 1, [t, t1, kind2, at, ref1])
+                break
+    return pd.DataFrame(rows, columns=SEG_COLUMNS)
+
+
 def _segment_ids(t: np.ndarray, t0: np.ndarray) -> np.ndarray:
     """Segment of each time ``t`` (-1 before the first start ``t0``); a sample within
     1e-9 s before a boundary belongs to the new segment (float round-off of t_sim_s)."""

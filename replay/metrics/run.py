@@ -38,6 +38,7 @@ from replay.metrics.heading import (
     heading_metrics,
     segments_from_breakpoints,
     segments_from_command,
+    split_segments,
 )
 from replay.metrics.inputs import RunInputs, load_run, mission_waypoints
 from replay.metrics.mission import cross_track, leg_metrics, waypoint_metrics
@@ -130,8 +131,11 @@ def compute_inputs(inp: RunInputs, opts: MetricOptions = MetricOptions()) -> Run
                          "the break, not the end of the run")
 
     vals = _span_metrics(state)
+    changes = _param_changes(inp.get("/controller/events"))
+    if changes:
+        info["parameter_changes"] = changes
     h_vals, segs = _heading_group(state, cmd if ref_cmd is None else ref_cmd, gd, rec, opts,
-                                  notes)
+                                  notes, [t for t, _ in changes])
     vals.update(h_vals)
     m_vals, legs, wps = _mission_group(inp, state, gd, opts, notes)
     vals.update(m_vals)
@@ -198,13 +202,23 @@ _WAYPOINT_RUN_HEADING = ("heading_err_rms_deg", "heading_err_max_deg", "heading_
                          "heading_ise_deg2_s")
 
 
+def _param_changes(events: Frame) -> list[tuple[float, str]]:
+    """(t_sim_s, text) of each parameter change a run logged (a ground station's PARAM_SET
+    or a scenario's [[param_change]]: events "parameter NAME ...")."""
+    if events is None or "message" not in events:
+        return []
+    hit = events[events["message"].astype(str).str.startswith("parameter ")]
+    return [(float(t), str(m)) for t, m in zip(hit.index, hit["message"], strict=True)]
+
+
 def _heading_group(state: Frame, cmd: Frame, gd: Frame, rec: RunRecord,
-                   opts: MetricOptions, notes: list[str]
+                   opts: MetricOptions, notes: list[str], split_s: list[float] | None = None
                    ) -> tuple[dict[str, float], pd.DataFrame]:
     """Heading metrics and the segment table (empty in a waypoint run, i.e. with guidance).
 
     Segments come from the run record's reference breakpoints, else (with a warning) from
-    the changes of the command's reference.
+    the changes of the command's reference; a parameter change (``split_s``) splits the
+    segment it falls in, so its metrics compare before and after.
     """
     if state is None or cmd is None:
         return {}, pd.DataFrame()
@@ -224,6 +238,8 @@ def _heading_group(state: Frame, cmd: Frame, gd: Frame, rec: RunRecord,
         seg_def = segments_from_command(cmd, psi0)
         notes.append("no heading reference in the run record: heading segments from "
                      "changes of psi_ref_rad in /controller/command")
+    if split_s:
+        seg_def = split_segments(seg_def, split_s)
     return heading_metrics(err, seg_def, opts)
 
 
