@@ -3,7 +3,8 @@
 Every file the project writes whole (manifests, run records, campaign rows and tables,
 .rrd recordings) goes through ``atomic_path``: written under a temporary name in the
 same folder, then renamed over the final name, which POSIX makes atomic. On an error
-the temporary file is removed, so nothing half-made is left behind.
+the temporary file is removed, so nothing half-made is left behind, and the error names
+the final file (a full disk: "cannot write runs/x/manifest.json").
 """
 
 from __future__ import annotations
@@ -29,6 +30,11 @@ def atomic_path(final: str | os.PathLike[str]) -> Iterator[Path]:
     try:
         yield tmp
         os.replace(tmp, final)
+    except OSError as exc:
+        if exc.filename in (None, str(tmp), tmp):
+            # name the file the caller asked for, not the temporary one (a full disk)
+            raise type(exc)(exc.errno, exc.strerror, str(final)) from None
+        raise
     finally:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()

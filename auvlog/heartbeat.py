@@ -25,8 +25,9 @@ class Heartbeat:
 
     ``now`` arguments are ``time.monotonic()`` seconds. :meth:`poll` returns
     ``[HEARTBEAT]`` when due (bundle it into the step's datagram) or ``[]``.
-    :meth:`peer_silent_for` is the time since the link last accepted a packet (or since
-    construction if nothing was ever accepted, or if there is no link).
+    :meth:`peer_silent_for` is the time since the link last accepted a packet that proves
+    the peer lives (``Link.last_peer_monotonic``: from the peer's ids, of the types it
+    must send; or since construction if none came, or if there is no link).
     """
 
     def __init__(
@@ -72,7 +73,7 @@ class Heartbeat:
         return [self.message()]
 
     def peer_silent_for(self, now: float) -> float:
-        """Seconds since the last accepted packet from the peer (or since start)."""
-        last = self.link.last_accepted_monotonic if self.link is not None else None
+        """Seconds since the last proof of life from the peer (or since start)."""
+        last = self.link.last_peer_monotonic if self.link is not None else None
         return now - (self._created if last is None else last)
 

@@ -126,6 +126,9 @@ class Link:
     counted ``oversize`` and dropped. on_datagram: raw datagram hook (see
     :data:`DatagramHook`), called for every datagram sent and received. spin_s: how long
     (wall s) :meth:`recv` polls before it sleeps (see :attr:`spin_s`).
+    reject_own_ids: refuse received packets that carry this link's own ids (an echo).
+    peer_ids, peer_types: what counts as life of the peer (:attr:`last_peer_monotonic`):
+    accepted packets from these (sysid, compid) senders of these message types (None: any).
     """
 
     def __init__(
@@ -143,6 +146,9 @@ class Link:
         rcvbuf_bytes: int = 1 << 20,
         faults: FaultSpec | None = None,
         spin_s: float = 0.0,
+        reject_own_ids: bool = True,
+        peer_ids: frozenset[tuple[int, int]] | None = None,
+        peer_types: frozenset[str] | None = None,
     ) -> None:
         if signing_key is not None and len(signing_key) != 32:
             raise ValueError(f"signing_key must be 32 bytes, got {len(signing_key)}")
@@ -167,6 +173,10 @@ class Link:
         self.peer: tuple[str, int] | None = peer
         #: ``time.monotonic()`` (s) of the last datagram with an accepted packet, or None.
         self.last_accepted_monotonic: float | None = None
+        #: ``time.monotonic()`` (s) of the last datagram with a packet that proves the peer
+        #: lives (from ``peer_ids``, of ``peer_types``), or None: what a peer timeout reads.
+        self.last_peer_monotonic: float | None = None
+        self.peer_ids, self.peer_types = peer_ids, peer_types
 
         self._key = signing_key
         self._link_id = link_id
@@ -178,7 +188,7 @@ class Link:
             self.mav.signing.sign_outgoing = True
             self.mav.signing.timestamp = signing_timestamp_now()
         # RX side: framing, CRC, signature, replay and sequence checks.
-        self._check = RxChecker(signing_key, self.mav, self.stats)
+        self._check = RxChecker(signing_key, self.mav, self.stats, reject_own_ids)
 
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
@@ -358,13 +368,23 @@ class Link:
             msgs = self._parse(data)
         accepted = bool(msgs)
         if accepted:
-            self.last_accepted_monotonic = time.monotonic()
+            self.last_accepted_monotonic = now = time.monotonic()
+            if self._alive(msgs):
+                self.last_peer_monotonic = now
             if self.peer is None:
                 self.peer = peer
         hook = self.on_datagram
         if hook is not None:
             hook(RX, data, wall_ns, f"{peer[0]}:{peer[1]}", accepted)
         return Datagram(msgs, data, peer, wall_ns, accepted)
+
+    def _alive(self, msgs: list[MAVLinkMessage]) -> bool:
+        """Whether msgs prove the peer lives: one from its ids, of a type it must send."""
+        ids, types = self.peer_ids, self.peer_types
+        if ids is None and types is None:
+            return True
+        return any((ids is None or (m._header.srcSystem, m._header.srcComponent) in ids)
+                   and (types is None or m.get_type() in types) for m in msgs)
 
     def _parse(self, data: bytes) -> list[MAVLinkMessage]:
         """Split a datagram into packets, check and decode them; count every rejection."""

@@ -3,14 +3,22 @@
 The plant and the controller processes are each a ``Node``: the same logging of raw
 datagrams, link statistics and events, so the two files read alike. A ``Node`` knows
 nothing about the vehicle; the process on top of it does.
+
+How a process ends is in its MCAP end record (``auvlog.<name>.end``: status, exit code,
+reason) and in its exit code (``auvlog.exitcodes``). A process started by the launcher
+(``AUVLOG_PARENT_PID`` set) dies with it: Linux sends it SIGHUP when the launcher dies
+(``PR_SET_PDEATHSIG``; elsewhere a thread watches the parent pid), and SIGHUP, SIGTERM and
+SIGINT all end the run the same clean way (log closed, footer written).
 """
 
 from __future__ import annotations
 
+import ctypes
 import json
 import os
 import signal
 import sys
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import asdict
@@ -23,9 +31,17 @@ from auvlog import exitcodes
 from auvlog.addresses import LOOPBACK
 from auvlog.faults import FaultSpec
 from auvlog.link import Heartbeat, Link, LinkStats
-from auvlog.mcaplog import McapLog
+from auvlog.mcaplog import LogWriteError, McapLog
+from auvlog.progress import say
 from auvlog.proto import auvlog_pb2 as pb
 from auvlog.record import RECORD_METADATA, RunRecord, record_metadata
+
+#: Environment variable naming the launcher's pid: a child that has it dies with it.
+PARENT_ENV = "AUVLOG_PARENT_PID"
+#: Sim seconds of log a SIGKILL may lose at most (chunks closed by sim time too: lockstep
+#: runs many times faster than the wall clock; docs/reliability.md).
+FLUSH_SIM_S = 0.5
+_PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
 LEVELS = {"debug": Log.DEBUG, "info": Log.INFO, "warning": Log.WARNING, "error": Log.ERROR}
 
@@ -48,6 +64,33 @@ def _fresh(run_dir: Path, name: str) -> Path:
         p = run_dir / f"{name}-{k}.mcap"
         k += 1
     return p
+
+
+def die_with_parent(sig: int = signal.SIGHUP) -> str:
+    """If ``AUVLOG_PARENT_PID`` is set, have ``sig`` sent to this process when that parent
+    dies (also when it already has). Returns how: "prctl", "watch" or "" (not asked)."""
+    try:
+        parent = int(os.environ.get(PARENT_ENV, ""))
+    except ValueError:
+        return ""
+    how = "watch"
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            if libc.prctl(_PR_SET_PDEATHSIG, int(sig), 0, 0, 0) == 0:
+                how = "prctl"
+        except (OSError, AttributeError):
+            pass
+    if how == "watch":
+        def watch() -> None:
+            while os.getppid() == parent:
+                time.sleep(0.5)
+            os.kill(os.getpid(), sig)
+
+        threading.Thread(target=watch, name="parent-watch", daemon=True).start()
+    elif os.getppid() != parent:  # it died before prctl: the signal will never come
+        os.kill(os.getpid(), sig)
+    return how
 
 
 class Stop(Exception):  # noqa: N818 (a control-flow signal, not an error)
@@ -90,6 +133,8 @@ class Node:
         log_enabled: bool = True,
         faults: FaultSpec | None = None,
         spin_s: float = 0.0,
+        peer_ids: frozenset[tuple[int, int]] | None = None,
+        peer_types: frozenset[str] | None = None,
     ) -> None:
         self.name = name
         self.run_dir = run_dir
@@ -106,7 +151,8 @@ class Node:
         self.log_path = _fresh(run_dir, name)
         metadata = {**manifest_metadata(manifest), RECORD_METADATA: record_metadata(record)}
         self.log = (
-            McapLog(self.log_path, self.run_epoch_ns, metadata, flush_interval_s=flush_s)
+            McapLog(self.log_path, self.run_epoch_ns, metadata, flush_interval_s=flush_s,
+                    flush_sim_s=FLUSH_SIM_S)
             if log_enabled
             else None
         )
@@ -116,7 +162,8 @@ class Node:
         self._datagrams: list[tuple[float, int, bytes, int, str, bool]] = []
         hook = self._on_datagram if (log_enabled and log_mavlink) else None
         self.link = Link(host, port, peer=peer, system_id=system_id, component_id=component_id,
-                         signing_key=key, on_datagram=hook, faults=faults, spin_s=spin_s)
+                         signing_key=key, on_datagram=hook, faults=faults, spin_s=spin_s,
+                         peer_ids=peer_ids, peer_types=peer_types)
         self.hb = Heartbeat(self.link, mav_type=mav_type)
         if self.log is not None:
             # What the launcher adds to manifest.json later (ports, pids), from this side.
@@ -130,11 +177,21 @@ class Node:
         self.resent = 0
         self._topic = f"/{name}/mavlink"
         self._stopping = False
-        signal.signal(signal.SIGTERM, self._on_signal)
-        signal.signal(signal.SIGINT, self._on_signal)
+        self._signal = 0
+        for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
+            signal.signal(sig, self._on_signal)
+        self.parent_watch = die_with_parent()
 
     def _on_signal(self, signum: int, frame: object) -> None:
         self._stopping = True
+        self._signal = signum
+
+    def _stop_reason(self) -> str:
+        at = f"at t = {self.t_sim_s:.2f} s"
+        if self._signal == signal.SIGHUP:
+            return f"stopped {at}: the launcher is gone (SIGHUP)"
+        name = signal.Signals(self._signal).name if self._signal else "signal"
+        return f"stopped by {name} {at}"
 
     def check_stop(self) -> None:
         if self._stopping:
@@ -167,7 +224,7 @@ class Node:
     def event(self, text: str, level: str = "info") -> None:
         """An event on /<name>/events (and on stderr for warnings and errors)."""
         if level in ("warning", "error"):
-            print(f"{self.name}: {text}", file=sys.stderr, flush=True)
+            say(f"{self.name}: {text}", sys.stderr)
         if self.log is None:
             return
         m = Log(level=LEVELS[level], message=text, name=self.name)
@@ -200,42 +257,68 @@ class Node:
         ))
 
     def run(self, body: Callable[[], None], lost: Callable[[], str]) -> tuple[int, str]:
-        """Run a process body; a lost peer or a signal ends it with an event and a clean
-        log (footer written). Returns (exit code, status); ``lost()`` says what was lost."""
-        status, code = "completed", exitcodes.OK
+        """Run a process body; a lost peer, a signal, a failure or a full disk ends it with
+        an event and a closed log (footer written where the disk allows). Returns (exit
+        code, status); ``lost()`` says what was lost. An unexpected exception is recorded
+        as "crashed" (never "completed") and re-raised: a bug shows its traceback."""
+        try:
+            outcome = self._outcome(body, lost)
+        except BaseException as exc:
+            self._end("crashed", exitcodes.FAILED, f"crashed at t = {self.t_sim_s:.2f} s: "
+                      f"{type(exc).__name__}: {exc}", "error")
+            raise
+        return self._end(*outcome)
+
+    def _outcome(self, body: Callable[[], None],
+                 lost: Callable[[], str]) -> tuple[str, int, str, str]:
+        """(status, exit code, reason, event level) of running body."""
         try:
             body()
         except PeerLost as exc:
-            status, code = "peer lost", exitcodes.PEER_LOST
-            self.event(str(exc) or lost(), "error")
+            return "peer lost", exitcodes.PEER_LOST, str(exc) or lost(), "error"
         except Stop:
-            status, code = "stopped", exitcodes.INTERRUPTED
-            self.event(f"stopped by signal at t = {self.t_sim_s:.2f} s", "warning")
+            return "stopped", exitcodes.INTERRUPTED, self._stop_reason(), "warning"
         except Failed as exc:
-            status, code = "failed", exc.code
-            self.event(str(exc), "error")
-            print(f"{self.name}: {exc}", file=sys.stderr, flush=True)
-        except Exception as exc:
-            # a bug: say it in the log (which still gets its footer), then the traceback
-            status = "crashed"
-            self.event(f"crashed at t = {self.t_sim_s:.2f} s: {type(exc).__name__}: {exc}",
-                       "error")
-            raise
-        finally:
-            self.close(status)
+            status = "no progress" if exc.code == exitcodes.NO_PROGRESS else "failed"
+            return status, exc.code, str(exc), "error"
+        except LogWriteError as exc:
+            return "disk full", exitcodes.DISK_FULL, self._disk_full(exc), "error"
+        return "completed", exitcodes.OK, "", "info"
+
+    def _disk_full(self, exc: OSError) -> str:
+        return (f"disk full: cannot write {exc.filename} ({exc.strerror}) at t = "
+                f"{self.t_sim_s:.2f} s; stopped")
+
+    def _end(self, status: str, code: int, why: str, level: str) -> tuple[int, str]:
+        """The reason as an event, the end record, the log closed; (code, status)."""
+        try:
+            if why:
+                self.event(why, level)
+            self.close(status, code, why)
+        except LogWriteError as exc:  # the disk filled up while closing
+            if status != "disk full":
+                status, code = "disk full", exitcodes.DISK_FULL
+                say(f"{self.name}: {self._disk_full(exc)}", sys.stderr)
+            self.close(status, code, why)  # the broken log is only closed now
         return code, status
 
-    def close(self, status: str) -> None:
-        """Final stats and status record, then close the file (footer written)."""
-        if self.log is not None and not self.log.closed:
-            self.flush_datagrams()
-            self.log_stats()
-            self.log.metadata(f"auvlog.{self.name}.end", {
-                "status": status, "t_sim_s": repr(self.t_sim_s),
-                "end_wall_ns": str(time.time_ns()),
-                "link_stats": json.dumps(self.stats().as_dict()),
-                "faults_injected": json.dumps(
-                    asdict(self.link.faults.counts) if self.link.faults else {}),
-            })
-            self.log.close()
-        self.link.close()
+    def close(self, status: str, code: int | None = None, why: str = "") -> None:
+        """Final stats and the end record (status, exit code, reason), then close the
+        file (footer written)."""
+        try:
+            if self.log is not None and not self.log.closed:
+                self.flush_datagrams()
+                self.log_stats()
+                self.log.metadata(f"auvlog.{self.name}.end", {
+                    "status": status, "t_sim_s": repr(self.t_sim_s),
+                    "exit_code": "" if code is None else str(code), "reason": why,
+                    "end_wall_ns": str(time.time_ns()),
+                    "link_stats": json.dumps(self.stats().as_dict()),
+                    "faults_injected": json.dumps(
+                        asdict(self.link.faults.counts) if self.link.faults else {}),
+                })
+                self.log.close()
+        finally:
+            if self.log is not None and self.log.error is not None:
+                self.log.close()  # broken: closes the file, raises nothing more
+            self.link.close()

@@ -17,17 +17,43 @@
 
 Disabled (``enabled=False``), every method writes nothing.
 
+``say(text, out=None)``: one line to ``out`` (default ``sys.stdout``) that tolerates a
+reader that went away (a closed pipe: the launcher died): the stream is pointed at
+/dev/null and the line dropped, never a BrokenPipeError. The SIL processes' READY,
+progress and done lines and their stderr messages go through it.
+
 Uses: ``sim.launcher`` (plant progress, ``every_pct=10``), the campaign (runs done,
 ``every_s=10``), ``replay.rerun_export`` (stage lines, ``stamp="replay"``).
 """
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from typing import TextIO
 
-__all__ = ["Progress"]
+__all__ = ["Progress", "say"]
+
+
+def say(text: str, out: TextIO | None = None) -> bool:
+    """Write one line and flush; False (and ``out`` silenced) if nobody reads it any more."""
+    out = out if out is not None else sys.stdout
+    try:
+        out.write(text + "\n")
+        out.flush()
+        return True
+    except (BrokenPipeError, ConnectionResetError, ValueError):
+        # ValueError: the stream was closed. Point the descriptor at /dev/null so that the
+        # interpreter's final flush does not raise again.
+        try:
+            fd = out.fileno()
+            null = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(null, fd)
+            os.close(null)
+        except (OSError, ValueError):
+            pass
+        return False
 
 
 class Progress:

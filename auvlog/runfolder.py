@@ -2,7 +2,13 @@
 
 Layout: ``manifest.json`` (everything needed to understand or redo the run),
 ``scenario.json`` (the resolved scenario both processes load), ``signing.key`` (32 random
-bytes, mode 0600, absent with ``--no-signing``), ``plant.mcap``, ``controller.mcap``.
+bytes, mode 0600, absent with ``--no-signing``), ``plant.mcap``, ``controller.mcap``
+(mode 0600). The folder is made with mode 0700: the MCAP files hold the run's signed
+datagrams, which another local user must not read and echo.
+
+Signing fails closed: when the manifest says ``"signing": true`` a process that finds no
+key, or a key that is not 32 bytes, refuses to start (:func:`run_key`) instead of
+running unsigned.
 """
 
 from __future__ import annotations
@@ -35,13 +41,29 @@ def git_revision() -> str | None:
     return out.stdout.strip() or None if out.returncode == 0 else None
 
 
+class SigningKeyError(ValueError):
+    """Signing is on but the run's key is missing or malformed (one line, naming the file)."""
+
+
+#: Mode of a run folder: its files are the owner's alone.
+RUN_DIR_MODE = 0o700
+
+
+def private_dir(p: Path) -> None:
+    """Make p (and its missing parents) with mode 0700, whatever the umask."""
+    p.mkdir(parents=True, exist_ok=True, mode=RUN_DIR_MODE)
+    os.chmod(p, RUN_DIR_MODE)
+
+
 def new_run_dir(base: Path, name: str) -> Path:
-    """A fresh folder ``base/<name>-<UTC time>-<4 hex>`` (never reuses one)."""
+    """A fresh folder ``base/<name>-<UTC time>-<4 hex>``, mode 0700 (never reuses one)."""
     stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    base.mkdir(parents=True, exist_ok=True)
     for _ in range(100):
         p = base / f"{name}-{stamp}-{secrets.token_hex(2)}"
         try:
-            p.mkdir(parents=True)
+            p.mkdir(mode=RUN_DIR_MODE)
+            os.chmod(p, RUN_DIR_MODE)
             return p
         except FileExistsError:
             continue
@@ -60,6 +82,39 @@ def write_key(run_dir: Path) -> bytes:
 def read_key(run_dir: Path) -> bytes | None:
     p = run_dir / KEY
     return p.read_bytes() if p.exists() else None
+
+
+def _manifest_signing(run_dir: Path) -> bool | None:
+    """The manifest's ``signing`` (None: no manifest or no such field)."""
+    try:
+        data = json.loads((run_dir / MANIFEST).read_text())
+    except (OSError, ValueError):
+        return None
+    v = data.get("signing") if isinstance(data, dict) else None
+    return v if isinstance(v, bool) else None
+
+
+def run_key(run_dir: Path) -> bytes | None:
+    """The key a process of this run must sign with, or None (signing off).
+
+    The manifest's ``signing`` decides; without it, the key file's presence. Fails
+    closed: raises :class:`SigningKeyError` when signing is on and the key file is
+    missing, not a regular file or not 32 bytes."""
+    signing = _manifest_signing(run_dir)
+    p = run_dir / KEY
+    if signing is False:
+        return None
+    if not p.exists():
+        if signing:
+            raise SigningKeyError(f"{p}: missing, but {run_dir / MANIFEST} says signing is "
+                                  "on; refusing to run unsigned")
+        return None
+    if not p.is_file():
+        raise SigningKeyError(f"{p}: not a regular file")
+    key = p.read_bytes()
+    if len(key) != 32:
+        raise SigningKeyError(f"{p}: {len(key)} bytes; a signing key has 32")
+    return key
 
 
 def write_json(path: Path, data: dict[str, Any]) -> None:

@@ -75,7 +75,9 @@ class LinkStats:
     sequence number that fills no gap counts in ``duplicates`` (until RESYNC_AFTER such
     packets in a row re-synchronise the sender: a restart). ``rejected_values`` is
     for the caller (domain checks), ``resent`` for protocol retransmissions (mission
-    upload retries) through this link.
+    upload retries) through this link. ``reflected`` counts packets that carry the
+    receiver's own (sysid, compid): its own datagrams sent back (an echo), rejected
+    before any other check, so that they can never pass as a peer's.
     """
 
     tx_packets: int = 0
@@ -95,6 +97,7 @@ class LinkStats:
     rejected_values: int = 0
     resent: int = 0
     duplicates: int = 0
+    reflected: int = 0
 
     def as_dict(self) -> dict[str, int]:
         """All counters as a plain dict (field name -> count)."""
@@ -107,13 +110,17 @@ class RxChecker:
     signing_key: 32-byte secret, or None to accept unsigned packets. mav: the link's
     sending ``MAVLink`` object; its ``signing.timestamp`` is the local signing time that
     a new stream is compared with, and it follows the timestamps of accepted packets
-    (spec). stats: the link's counters.
+    (spec). stats: the link's counters. reject_own_ids: refuse packets from the ids of
+    ``mav`` (the receiver's own: an echo of what it sent), counted ``reflected``.
     """
 
     def __init__(
-        self, signing_key: bytes | None, mav: mavlink2.MAVLink, stats: LinkStats
+        self, signing_key: bytes | None, mav: mavlink2.MAVLink, stats: LinkStats,
+        reject_own_ids: bool = True,
     ) -> None:
         self.stats = stats
+        #: The receiver's own (sysid, compid), refused on receipt; None: not checked.
+        self.own_ids = (mav.srcSystem, mav.srcComponent) if reject_own_ids else None
         self._key = signing_key
         self._mav = mav
         # A key-less decoder: decode() is stateless without a key, so the signature and
@@ -128,6 +135,7 @@ class RxChecker:
         """Split a datagram into packets, check and decode them; count every rejection."""
         st = self.stats
         rx = self._rx
+        own = self.own_ids
         pkts: list[bytes] = []
         msgs: list[mavlink2.MAVLink_message] = []
         for pkt in self._frames(data):
@@ -144,6 +152,11 @@ class RxChecker:
                 continue
             if isinstance(m, mavlink2.MAVLink_unknown):
                 st.unknown_msgid += 1
+                continue
+            if own is not None and (m._header.srcSystem, m._header.srcComponent) == own:
+                # our own packet sent back: signed with our key and fresh as a new stream,
+                # it would pass every check below (docs/reliability.md, echo attack)
+                st.reflected += 1
                 continue
             pkts.append(pkt)
             msgs.append(m)

@@ -5,7 +5,10 @@ station) before the first step, answers each step's sensors with one
 HIL_ACTUATOR_CONTROLS, answers a repeated step with the command already computed (no
 double state update), and ignores stale or invalid sensor bundles (counted). When the
 plant says it is powering off the controller closes its log and exits 0; when the plant
-falls silent for ``peer_timeout_s`` it stops commanding, logs it and exits 3.
+falls silent for ``peer_timeout_s`` (only its HEARTBEAT and sensor messages count), or
+never speaks within ``wait_plant_s``, it stops commanding, logs it and exits 3; when the
+plant is heard but no step could be computed for ``peer_timeout_s`` (its values
+rejected, no mission) it stops with exit 5 (no progress) instead of waiting for ever.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from auvlog.link import mavlink2
 from auvlog.mission import MissionServer
 from auvlog.node import Failed, Node, PeerLost
 from auvlog.plugins import resolve_controller
+from auvlog.progress import say
 from auvlog.proto import auvlog_pb2 as pb
 from auvlog.record import RunRecord
 from sim.closedloop import autopilot_for
@@ -46,6 +50,10 @@ MAX_ABS = {"yaw": math.pi + 1e-3, "yawspeed": 10.0, "x": 1e7, "y": 1e7, "vx": 10
 #: Origin used for GLOBAL_POSITION_INT when the scenario sets none: Monterey Bay, where
 #: the Naval Postgraduate School ran ARIES (lat deg, lon deg).
 DEFAULT_ORIGIN = (36.6, -121.9)
+#: What proves the plant lives (Link peer_types): its heartbeat and its sensor messages.
+PLANT_LIFE = frozenset({"HEARTBEAT", "ATTITUDE", "LOCAL_POSITION_NED"})
+#: How long (wall s) a controller waits for the plant's first packet by default.
+WAIT_PLANT_S = 60.0
 
 
 class GroundStation:
@@ -100,8 +108,11 @@ class GroundStation:
 
 class ControllerProcess:
     def __init__(self, rec: RunRecord, node: Node, peer_timeout_s: float,
-                 gcs: GroundStation | None = None) -> None:
+                 gcs: GroundStation | None = None, wait_plant_s: float = WAIT_PLANT_S) -> None:
         self.rec, self.node, self.peer_timeout_s = rec, node, peer_timeout_s
+        self.wait_plant_s = wait_plant_s
+        #: monotonic s of the last step computed (or of the plant first heard)
+        self.progress_at = 0.0
         self.gcs = gcs
         self.dt_ms = rec.dt_ms
         self.field_names = packet_fields(SENSOR_SETS[rec.controller.sensors])
@@ -249,7 +260,7 @@ class ControllerProcess:
             self._done_sent = True
             self.gcs.send([mavlink2.MAVLink_mission_item_reached_message(self.last_wp + 1)])
         self.last_step, self.last_reply = p.step, reply
-        now = time.monotonic()
+        self.progress_at = now = time.monotonic()
         node.link.send(reply + node.hb.poll(now), peer=self.plant_peer)
         # The plant integrates while this side logs.
         self.log_step(p, c)
@@ -288,7 +299,8 @@ class ControllerProcess:
                 self.on_mission_message(msg, lambda r: node.link.send(r, peer=dg.peer))
             elif src == (VEHICLE_SYSID, PLANT_COMPID):
                 self.plant_peer = dg.peer
-                self.heard_plant = True
+                if not self.heard_plant:
+                    self.heard_plant, self.progress_at = True, time.monotonic()
                 if t == "HEARTBEAT" and msg.system_status == mavlink2.MAV_STATE_POWEROFF:
                     self.finished = True
                 sensors.append(msg)
@@ -297,8 +309,25 @@ class ControllerProcess:
             if p is not None:
                 self.on_sensors(p)
 
+    def check_peer(self, now: float, started: float) -> None:
+        """Stop if the plant never spoke, fell silent or makes no progress (module doc)."""
+        node = self.node
+        if not self.heard_plant:
+            if now - started > self.wait_plant_s:
+                raise PeerLost(f"no plant connected within {self.wait_plant_s:g} s; "
+                               "stopped")
+        elif node.hb.peer_silent_for(now) > self.peer_timeout_s:
+            raise PeerLost()
+        elif now - self.progress_at > self.peer_timeout_s:
+            why = "no mission yet" if self.ap is None else (
+                f"{node.rejected_values} sensor bundles rejected as out of range")
+            raise Failed(f"no progress: the plant is heard but no step was computed for "
+                         f"{self.peer_timeout_s:.1f} s after t = {node.t_sim_s:.2f} s "
+                         f"({why}); stopped commanding", exitcodes.NO_PROGRESS)
+
     def run(self) -> None:
         node, link = self.node, self.node.link
+        started = time.monotonic()
         while not self.finished:
             node.check_stop()
             dg = link.recv(0.1)
@@ -312,25 +341,26 @@ class ControllerProcess:
             out = self.mission.poll(now)
             if out:
                 link.send(out)
-            if self.heard_plant and node.hb.peer_silent_for(now) > self.peer_timeout_s:
-                raise PeerLost()
+            self.check_peer(now, started)
             if self.plant_peer and node.hb.due(now):
                 link.send(node.hb.poll(now), peer=self.plant_peer)
 
 
 def run(run_dir: Path, rec: RunRecord, *, port: int, key: bytes | None, peer_timeout_s: float,
         host: str = LOOPBACK,
-        log: bool = True, gcs: tuple[str, int] | None = None, spin_s: float = 0.0) -> int:
+        log: bool = True, gcs: tuple[str, int] | None = None, spin_s: float = 0.0,
+        wait_plant_s: float = WAIT_PLANT_S) -> int:
     """The controller process body; returns its exit code."""
     node = Node("controller", run_dir, rec, host=host, port=port, peer=None, key=key,
                 system_id=VEHICLE_SYSID,
                 component_id=CONTROLLER_COMPID, mav_type=mavlink2.MAV_TYPE_SUBMARINE,
-                log_enabled=log, faults=rec.faults.get("to_plant"), spin_s=spin_s)
+                log_enabled=log, faults=rec.faults.get("to_plant"), spin_s=spin_s,
+                peer_ids=frozenset({(VEHICLE_SYSID, PLANT_COMPID)}), peer_types=PLANT_LIFE)
     ground = GroundStation(gcs, rec.origin or DEFAULT_ORIGIN) if gcs else None
     # READY only once designed: the plant starts on READY, and its peer timeout must not
     # run while this side imports scipy (seconds on a loaded machine)
-    c = ControllerProcess(rec, node, peer_timeout_s, ground)
-    print(f"READY {node.link.address[0]}:{node.link.address[1]}", flush=True)
+    c = ControllerProcess(rec, node, peer_timeout_s, ground, wait_plant_s)
+    say(f"READY {node.link.address[0]}:{node.link.address[1]}")
     node.event(f"controller start: {rec.name}, {rec.controller.type}")
     try:
         code, _ = node.run(c.run, lambda: f"plant lost: nothing for {peer_timeout_s:.1f} s "

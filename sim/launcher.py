@@ -3,8 +3,14 @@
 Order: validate the scenario (nothing is created if it is bad), make the run folder with
 its manifest, resolved scenario and signing key, start the controller, upload the
 mission to it over the MAVLink mission protocol, start the plant, show progress, forward
-Ctrl-C to both, and record exit statuses in the manifest. Exit code 0 when both sides
-finished; otherwise non-zero with a line naming the side that failed.
+Ctrl-C (and SIGTERM, SIGHUP) to both, and record exit statuses in the manifest. Exit
+code 0 when both sides finished; otherwise non-zero with a line naming the side that
+failed (``DISK_FULL`` when a side, or the manifest, found the disk full).
+
+No orphans: the children (each in its own session, so a terminal's Ctrl-C reaches only
+the launcher) get ``AUVLOG_PARENT_PID`` and so die with the launcher even when it is
+killed with SIGKILL (``auvlog.node.die_with_parent``); a launcher that leaves by an
+exception ends their process groups on its way out.
 
 With an external controller (``run_external``) only the plant starts; the launcher
 prints :func:`connect_line` and waits for the plant, which waits for the controller's
@@ -24,6 +30,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from auvlog import exitcodes
+from auvlog.node import PARENT_ENV
 from auvlog.progress import Progress
 from auvlog.record import RECORD_FILE, RunRecord, write_record
 from auvlog.runfolder import (
@@ -31,6 +38,7 @@ from auvlog.runfolder import (
     MANIFEST,
     base_manifest,
     new_run_dir,
+    private_dir,
     update_manifest,
     write_json,
     write_key,
@@ -54,7 +62,8 @@ class Side:
     def __init__(self, name: str, argv: list[str], on_line=None) -> None:
         self.name = name
         self.proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stdin=subprocess.DEVNULL,
-                                     text=True, bufsize=1, start_new_session=True)
+                                     text=True, bufsize=1, start_new_session=True,
+                                     env={**os.environ, PARENT_ENV: str(os.getpid())})
         self.ready = threading.Event()
         self.address: tuple[str, int] | None = None
         self._on_line = on_line
@@ -186,7 +195,7 @@ def prepare(rec: RunRecord, out: Path | None, runs_base: Path, *,
             signing: bool) -> tuple[Path, bytes | None]:
     """The run folder with its run record, manifest and key (before any process)."""
     run_dir = out if out is not None else new_run_dir(runs_base, rec.name)
-    run_dir.mkdir(parents=True, exist_ok=True)
+    private_dir(run_dir)
     key = write_key(run_dir) if signing else None
     write_record(run_dir, rec)
     write_json(run_dir / MANIFEST, base_manifest(
@@ -226,23 +235,33 @@ def _now_utc() -> str:
     return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
 
 
+#: Signals the launcher forwards to its children while they run (SIGINT as SIGINT,
+#: the others as SIGTERM): each side then closes its log and exits.
+FORWARDED = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
 class _Interrupts:
-    """While active, Ctrl-C is forwarded to the children as SIGINT (and remembered)."""
+    """While active, Ctrl-C, SIGTERM and SIGHUP are forwarded to the children (and
+    remembered); on the way out, children still running are ended with their groups."""
 
     def __init__(self, sides: list[Side]) -> None:
-        self.sides, self.interrupted, self._old = sides, False, None
+        self.sides, self.interrupted, self._old = sides, False, {}
 
     def _forward(self, signum: int, frame: object) -> None:
         self.interrupted = True
         for s in self.sides:
-            s.signal(signal.SIGINT)
+            s.signal(signal.SIGINT if signum == signal.SIGINT else signal.SIGTERM)
 
     def __enter__(self) -> _Interrupts:
-        self._old = signal.signal(signal.SIGINT, self._forward)
+        self._old = {sig: signal.signal(sig, self._forward) for sig in FORWARDED}
         return self
 
     def __exit__(self, *exc: object) -> None:
-        signal.signal(signal.SIGINT, self._old)
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        for s in self.sides:  # normally none: a launcher that failed must leave no orphan
+            if s.proc.poll() is None:
+                end_process(s.proc, signal.SIGTERM, 10.0, group=True)
 
 
 def _launch_failed(run_dir: Path, sides: list[Side], exc: LaunchError,
@@ -251,11 +270,40 @@ def _launch_failed(run_dir: Path, sides: list[Side], exc: LaunchError,
     for s in sides:
         s.signal(signal.SIGTERM)
     codes = {s.name: s.wait(10) for s in sides}
-    update_manifest(run_dir, exit_status=codes, error=str(exc), end_wall_time=_now_utc())
+    record_manifest(run_dir, exit_status=codes, error=str(exc), end_wall_time=_now_utc())
     if follower is not None:
         stop_follower(follower)
     print(f"auvlog sil: {exc}", file=sys.stderr)
     return exitcodes.FAILED
+
+
+def record_manifest(run_dir: Path, **fields: object) -> bool:
+    """``fields`` into the run's manifest; False (after one line naming the file) when the
+    disk is full: exit statuses are then only in the launcher's exit code and message."""
+    try:
+        update_manifest(run_dir, **fields)
+    except OSError as exc:
+        if not exitcodes.disk_full(exc):
+            raise
+        print(f"auvlog sil: disk full: cannot write {exc.filename} ({exc.strerror}); "
+              f"{', '.join(fields)} not recorded there", file=sys.stderr)
+        return False
+    return True
+
+
+def _verdict(codes: dict[str, int | None], recorded: bool, interrupted: bool,
+             what: str) -> int:
+    """The launcher's exit code and its last line on stderr (see the module doc)."""
+    failed = [n for n, c in codes.items() if c != 0]
+    if interrupted:
+        print(f"auvlog sil: interrupted; {what} closed", file=sys.stderr)
+        return exitcodes.INTERRUPTED
+    if failed:
+        text = "; ".join(f"{n} {exitcodes.describe(codes[n])}" for n in failed)  # type: ignore[arg-type]
+        print(f"auvlog sil: {text}", file=sys.stderr)
+    if not recorded or exitcodes.DISK_FULL in codes.values():
+        return exitcodes.DISK_FULL
+    return exitcodes.FAILED if failed else exitcodes.OK
 
 
 def connect_line(plant: tuple[str, int], run_dir: Path, signing: bool) -> str:
@@ -280,7 +328,7 @@ def run_external(rec: RunRecord, run_dir: Path, common: list[str], show: PlantPr
             paddr = plant.wait_ready()
         except LaunchError as exc:
             return _launch_failed(run_dir, [plant], exc, None)
-        update_manifest(run_dir, ports={"plant": paddr[1]}, pids={"plant": plant.proc.pid},
+        record_manifest(run_dir, ports={"plant": paddr[1]}, pids={"plant": plant.proc.pid},
                         controller="external", launcher_pid=os.getpid(), spin_us=spin_us,
                         wait_controller_s=wait_controller_s)
         print(connect_line(paddr, run_dir, signing), flush=True)
@@ -295,15 +343,12 @@ def run_external(rec: RunRecord, run_dir: Path, common: list[str], show: PlantPr
                if code == exitcodes.PEER_LOST and steps == 0 else "")
         text = f"plant {exitcodes.describe(code)}" + (f": {why}" if why else "")
         fields = {"failed": "controller" if why else "plant", "error": text}
-    update_manifest(run_dir, exit_status={"plant": code}, **_plant_stats(show), **fields,
-                    end_wall_time=_now_utc())
-    if intr.interrupted:
-        print("auvlog sil: interrupted; the plant's log closed", file=sys.stderr)
-        return exitcodes.INTERRUPTED
-    if code != 0:
+    recorded = record_manifest(run_dir, exit_status={"plant": code}, **_plant_stats(show),
+                               **fields, end_wall_time=_now_utc())
+    if code != 0 and not intr.interrupted and fields.get("failed") == "controller":
         print(f"auvlog sil: {fields['error']}", file=sys.stderr)
         return exitcodes.FAILED
-    return exitcodes.OK
+    return _verdict({"plant": code}, recorded, intr.interrupted, "the plant's log")
 
 
 def run_sil(rec: RunRecord, *, out: Path | None = None, runs_base: Path = Path("runs"),
@@ -348,7 +393,7 @@ def run_sil(rec: RunRecord, *, out: Path | None = None, runs_base: Path = Path("
                                            *(extra_plant or [])), on_line=show)
                 sides.append(plant)
                 paddr = plant.wait_ready()
-                update_manifest(run_dir, ports={"controller": caddr[1], "plant": paddr[1]},
+                record_manifest(run_dir, ports={"controller": caddr[1], "plant": paddr[1]},
                                 pids={"controller": ctl.proc.pid, "plant": plant.proc.pid},
                                 launcher_pid=os.getpid(), spin_us=spin_us)
             except LaunchError as exc:
@@ -356,15 +401,8 @@ def run_sil(rec: RunRecord, *, out: Path | None = None, runs_base: Path = Path("
             codes["plant"], codes["controller"] = supervise(plant, ctl, peer_timeout_s)
         finally:
             show.end()
-    update_manifest(run_dir, exit_status=codes, **_plant_stats(show), end_wall_time=_now_utc())
+    recorded = record_manifest(run_dir, exit_status=codes, **_plant_stats(show),
+                               end_wall_time=_now_utc())
     if follower is not None:
         stop_follower(follower)  # it sees exit_status, polls once more and exits
-    failed = [n for n, c in codes.items() if c != 0]
-    if intr.interrupted:
-        print("auvlog sil: interrupted; both logs closed", file=sys.stderr)
-        return exitcodes.INTERRUPTED, run_dir
-    if failed:
-        text = "; ".join(f"{n} {exitcodes.describe(codes[n])}" for n in failed)
-        print(f"auvlog sil: {text}", file=sys.stderr)
-        return exitcodes.FAILED, run_dir
-    return exitcodes.OK, run_dir
+    return _verdict(codes, recorded, intr.interrupted, "both logs"), run_dir

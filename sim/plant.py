@@ -7,8 +7,11 @@ controller answers a repeated step with the command it already computed.
 
 Real time: steps tick on the wall clock (scaled by ``speed``); the rudder is the last
 command received (zero-order hold); the loop latency (sensors sent -> matching actuator
-received) is measured per step. If the controller falls silent for ``peer_timeout_s`` the
-rudder is centred (real time) or the run stops with an error (lockstep).
+received) is measured per step. If no valid command comes for ``peer_timeout_s`` the
+rudder is centred (real time) or the run stops with an error (lockstep): "controller
+lost" when the controller fell silent (only HEARTBEAT and HIL_ACTUATOR_CONTROLS from the
+controller ids count as its life; an echo of the plant's own packets is refused by the
+link), "no progress" (exit 5) when it is heard but sends no command the plant accepts.
 
 Without a peer address (an external controller, docs/mavlink.md "Writing a controller in
 another process") the plant first waits up to ``wait_controller_s`` for a packet that
@@ -25,10 +28,12 @@ from pathlib import Path
 from foxglove_schemas_protobuf.LocationFix_pb2 import LocationFix
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 
+from auvlog import exitcodes
 from auvlog.addresses import LOOPBACK
 from auvlog.link import mavlink2
 from auvlog.mission import GeoOrigin, local_to_global
-from auvlog.node import Node, PeerLost
+from auvlog.node import Failed, Node, PeerLost
+from auvlog.progress import say
 from auvlog.proto import auvlog_pb2 as pb
 from auvlog.record import RunRecord
 from sim.angles import wrap_angle
@@ -42,6 +47,8 @@ from sim.messages import (
 )
 
 CONTROLLER_IDS = (VEHICLE_SYSID, CONTROLLER_COMPID)
+#: What proves the controller lives (Link peer_types): its heartbeat and its commands.
+CONTROLLER_LIFE = frozenset({"HEARTBEAT", "HIL_ACTUATOR_CONTROLS"})
 
 
 class PlantProcess:
@@ -61,6 +68,8 @@ class PlantProcess:
         self.complete = False
         self._t0 = time.monotonic()
         self._last_progress = 0.0
+        #: monotonic s of the last command accepted (or of the start of stepping)
+        self.commanded_at = self._t0
 
     # ---------------------------------------------------------------- logging
     def log_state(self) -> None:
@@ -100,8 +109,7 @@ class PlantProcess:
         if self.progress and now - self._last_progress > 0.5:
             self._last_progress = now
             rate = self.veh.step / max(now - self._t0, 1e-9)
-            print(f"progress {self.veh.t_ms / 1000.0:.2f} {self.rec.duration_s:.2f} {rate:.0f}",
-                  flush=True)
+            say(f"progress {self.veh.t_ms / 1000.0:.2f} {self.rec.duration_s:.2f} {rate:.0f}")
 
     # ---------------------------------------------------------------- stepping
     def wait_for_controller(self, timeout_s: float) -> None:
@@ -143,6 +151,20 @@ class PlantProcess:
             return c
         return None
 
+    def stalled(self, now: float, waited_s: float) -> Exception:
+        """Why no valid command came for waited_s: the controller fell silent (PeerLost,
+        the default message) or it is heard but sends nothing the plant accepts (Failed,
+        exit NO_PROGRESS: the livelock of a pair where one side rejects the other's
+        values, which heartbeats alone would keep going for ever)."""
+        silence = self.node.hb.peer_silent_for(now)
+        if silence > self.peer_timeout_s:
+            return PeerLost()
+        return Failed(
+            f"no progress: the controller is heard (last {silence:.1f} s ago) but sent no "
+            f"command the plant accepts for {waited_s:.1f} s at t = {self.veh.t_ms / 1000.0:.2f}"
+            f" s ({self.node.rejected_values} rejected as out of range); stopping "
+            f"({self.mode})", exitcodes.NO_PROGRESS)
+
     def _peer_state(self, hb) -> None:
         """A controller that says it failed (MAV_STATE_EMERGENCY) ends the run now: no
         waiting out the peer timeout on a rudder nobody commands."""
@@ -166,6 +188,7 @@ class PlantProcess:
 
     def run_lockstep(self) -> None:
         veh, node, link = self.veh, self.node, self.node.link
+        self.commanded_at = time.monotonic()
         while not veh.finished:
             node.check_stop()
             t_ms = veh.t_ms
@@ -178,58 +201,83 @@ class PlantProcess:
                     control = self._actuator_for(dg.messages, t_ms)
                 now = time.monotonic()
                 if control is None and now >= resend_at:
-                    if node.hb.peer_silent_for(now) > self.peer_timeout_s:
-                        raise PeerLost()
+                    if now - self.commanded_at > self.peer_timeout_s:
+                        raise self.stalled(now, self.peer_timeout_s)
                     node.check_stop()
                     link.send(msgs + node.hb.poll(now))
                     node.resent += 1
                     resend_at = now + self.resend_s
+            self.commanded_at = time.monotonic()
             veh.advance(control)
             self.show_progress()
             if self.complete and self.rec.stop_on_complete:
                 node.event(f"mission complete at t = {veh.t_ms / 1000.0:.2f} s")
                 break
 
+    #: Real time, behind schedule: datagrams still read per tick (a loop that cannot keep
+    #: up must still hear its controller; a flood must not hold the tick).
+    BEHIND_READS = 64
+
+    def collect(self, next_tick: float, sent_at: dict[int, float]) -> float | None:
+        """Read commands until next_tick (at least the waiting ones, up to BEHIND_READS,
+        when behind); the newest valid one (ZOH), or None."""
+        node, veh, control = self.node, self.veh, None
+        behind = 0
+        while True:
+            wait = next_tick - time.monotonic()
+            if wait <= 0.0:
+                behind += 1
+                if behind > self.BEHIND_READS:
+                    return control
+            dg = node.link.recv(max(wait, 0.0))
+            if dg is None:
+                if wait <= 0.0:
+                    return control
+                continue
+            for msg in dg.messages:
+                if msg.get_type() == "HEARTBEAT":
+                    self._peer_state(msg)
+                if msg.get_type() != "HIL_ACTUATOR_CONTROLS":
+                    continue
+                t_ms = msg.time_usec // 1000
+                c = self._actuator_for([msg], t_ms)
+                t_sent = sent_at.pop(t_ms, None)
+                if c is None or t_sent is None:
+                    continue
+                control = c
+                self.commanded_at = time.monotonic()
+                lat = self.commanded_at - t_sent
+                self.latencies.append(lat)
+                node.write("/plant/latency", pb.LoopLatency(
+                    t_sim_s=t_ms / 1000.0, wall_time_ns=dg.wall_time_ns,
+                    step=t_ms // veh.dt_ms, latency_s=lat))
+
     def run_realtime(self) -> None:
-        veh, node, link = self.veh, self.node, self.node.link
+        veh, node = self.veh, self.node
         period = self.rec.dt_s / self.speed
         sent_at: dict[int, float] = {}
         control = 0.0
         centred = False
-        next_tick = time.monotonic()
+        next_tick = self.commanded_at = time.monotonic()
         while not veh.finished:
             node.check_stop()
             sent_at[veh.t_ms] = self.publish()[1]
             next_tick += period
             # Collect commands until the next tick; the newest one is held (ZOH).
-            while (wait := next_tick - time.monotonic()) > 0:
-                dg = link.recv(wait)
-                if dg is None or not dg.messages:
-                    continue
-                for msg in dg.messages:
-                    if msg.get_type() == "HEARTBEAT":
-                        self._peer_state(msg)
-                    if msg.get_type() != "HIL_ACTUATOR_CONTROLS":
-                        continue
-                    t_ms = msg.time_usec // 1000
-                    c = self._actuator_for([msg], t_ms)
-                    t_sent = sent_at.pop(t_ms, None)
-                    if c is None or t_sent is None:
-                        continue
-                    control = c
-                    lat = time.monotonic() - t_sent
-                    self.latencies.append(lat)
-                    node.write("/plant/latency", pb.LoopLatency(
-                        t_sim_s=t_ms / 1000.0, wall_time_ns=dg.wall_time_ns,
-                        step=t_ms // veh.dt_ms, latency_s=lat))
+            got = self.collect(next_tick, sent_at)
+            control = control if got is None else got
             while sent_at and next(iter(sent_at)) < veh.t_ms - 5000:
                 del sent_at[next(iter(sent_at))]  # answers older than 5 s sim: not waited for
-            silence = node.hb.peer_silent_for(time.monotonic())
-            if silence > self.abort_after_s:
-                raise PeerLost()
-            silent = silence > self.peer_timeout_s
+            now = time.monotonic()
+            idle = now - self.commanded_at  # fail safe on this clock, whatever else came
+            if idle > self.abort_after_s:
+                raise self.stalled(now, self.abort_after_s)
+            silent = idle > self.peer_timeout_s
             if silent and not centred:
-                node.event("controller lost: rudder centred (fail safe)", "warning")
+                heard = node.hb.peer_silent_for(now) <= self.peer_timeout_s
+                node.event("controller lost: " + (
+                    f"no command accepted for {idle:.1f} s although it is heard; "
+                    if heard else "") + "rudder centred (fail safe)", "warning")
                 centred = True
             elif not silent and centred:
                 node.event("controller back: following its commands again")
@@ -260,8 +308,9 @@ def run(run_dir: Path, rec: RunRecord, *, peer: tuple[str, int] | None, port: in
     node = Node("plant", run_dir, rec, host=host, port=port, peer=peer, key=key,
                 system_id=VEHICLE_SYSID,
                 component_id=PLANT_COMPID, mav_type=mavlink2.MAV_TYPE_SUBMARINE,
-                log_enabled=log, faults=rec.faults.get("to_controller"), spin_s=spin_s)
-    print(f"READY {node.link.address[0]}:{node.link.address[1]}", flush=True)
+                log_enabled=log, faults=rec.faults.get("to_controller"), spin_s=spin_s,
+                peer_ids=frozenset({CONTROLLER_IDS}), peer_types=CONTROLLER_LIFE)
+    say(f"READY {node.link.address[0]}:{node.link.address[1]}")
     p = PlantProcess(rec, node, mode=mode, speed=speed, peer_timeout_s=peer_timeout_s,
                      resend_s=resend_s, progress=progress)
     node.event(f"plant start: {rec.name}, {mode}, dt = {rec.dt_s} s")
@@ -279,6 +328,6 @@ def run(run_dir: Path, rec: RunRecord, *, peer: tuple[str, int] | None, port: in
     code, status = node.run(body, lambda: f"controller lost: no answer for {waited:.1f} s "
                             f"at t = {node.t_sim_s:.2f} s; stopping ({mode})")
     rate = p.veh.step / max(time.monotonic() - p._t0, 1e-9)
-    print(f"done {status} {p.veh.t_ms / 1000.0:.3f} {p.veh.step} {rate:.1f}", flush=True)
+    say(f"done {status} {p.veh.t_ms / 1000.0:.3f} {p.veh.step} {rate:.1f}")
     return code
 

@@ -54,3 +54,9 @@ def main(argv: list[str] | None = None) -> int:
         # stdout at /dev/null so the interpreter's final flush does not raise again
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return exitcodes.OK
+    except OSError as exc:
+        if not exitcodes.disk_full(exc):
+            raise
+        print(f"auvlog {args.command}: error: disk full: cannot write {exc.filename} "
+              f"({exc.strerror})", file=sys.stderr)
+        return exitcodes.DISK_FULL

@@ -48,28 +48,38 @@ def _spin_us(text: str) -> float:
     return v
 
 
+def _key(run_dir: Path) -> bytes | None:
+    """The run's signing key; fails closed (one line, exit 2) before anything starts."""
+    from auvlog.runfolder import SigningKeyError, run_key
+
+    try:
+        return run_key(run_dir)
+    except (SigningKeyError, OSError) as exc:
+        raise CliError(str(exc)) from None
+
+
 def cmd_plant(args: argparse.Namespace) -> int:
-    from auvlog.runfolder import read_key
+    run_dir = Path(args.run)
+    key = _key(run_dir)
     from sim import plant
 
-    run_dir = Path(args.run)
     rec = _record_of_run(run_dir, args.mode, args.speed)
     return plant.run(run_dir, rec, peer=_peer(args.peer), port=args.port, host=args.host,
-                     key=read_key(run_dir), mode=rec.mode, speed=rec.speed,
+                     key=key, mode=rec.mode, speed=rec.speed,
                      peer_timeout_s=args.peer_timeout, resend_s=args.resend,
                      progress=args.progress, log=not args.no_log,
                      spin_s=args.spin_us * 1e-6, wait_controller_s=args.wait_controller)
 
 
 def cmd_controller(args: argparse.Namespace) -> int:
-    from auvlog.runfolder import read_key
+    run_dir = Path(args.run)
+    key = _key(run_dir)
     from sim import controller
 
-    run_dir = Path(args.run)
     return controller.run(run_dir, _record_of_run(run_dir), port=args.port, host=args.host,
-                          key=read_key(run_dir), peer_timeout_s=args.peer_timeout,
+                          key=key, peer_timeout_s=args.peer_timeout,
                           log=not args.no_log, gcs=_peer(args.gcs) if args.gcs else None,
-                          spin_s=args.spin_us * 1e-6)
+                          spin_s=args.spin_us * 1e-6, wait_plant_s=args.wait_plant)
 
 
 def cmd_sil(args: argparse.Namespace) -> int:
@@ -189,4 +199,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description="SMC / observer-SMC / LOS+CTE autopilot over MAVLink/UDP.")
     _common(p)
     p.add_argument("--gcs", metavar="udp:HOST:PORT", help="ground station address")
+    p.add_argument("--wait-plant", type=float, default=WAIT_CONTROLLER_S, metavar="S",
+                   help="exit 3 if no plant packet arrives within S s of wall time "
+                   f"(default {WAIT_CONTROLLER_S:g})")
     p.set_defaults(func=cmd_controller)

@@ -32,7 +32,7 @@ from auvlog.mcaplog.format import (
 from auvlog.mcaplog.frames import RUN_FILES, McapData, RunData, read_file, read_run
 from auvlog.mcaplog.inspect import ChannelSummary, FileSummary, schema_fields, summarize_file
 from auvlog.mcaplog.tail import McapTail
-from auvlog.mcaplog.writer import McapLog
+from auvlog.mcaplog.writer import LogWriteError, McapLog
 
 __all__ = [
     "LIBRARY",
@@ -41,6 +41,7 @@ __all__ = [
     "RUN_METADATA",
     "ChannelSummary",
     "FileSummary",
+    "LogWriteError",
     "McapData",
     "McapFormatError",
     "McapLog",

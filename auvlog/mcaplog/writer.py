@@ -1,16 +1,25 @@
 """MCAP writer (:class:`McapLog`): fast and crash-safe.
 
 Records are packed directly (no per-message record objects), chunks are zstd-compressed,
-closed when they reach ``chunk_size`` bytes or when the oldest buffered message is
-``flush_interval_s`` wall seconds old (a background thread also closes an idle chunk), and
-each closed chunk goes to the OS in one ``write``. A writer killed with SIGKILL therefore
-loses at most about ``flush_interval_s`` of messages; the file then has no summary/footer
-and the reader recovers everything before the break.
+closed when they reach ``chunk_size`` bytes, when the oldest buffered message is
+``flush_interval_s`` wall seconds old (a background thread also closes an idle chunk), or
+when the buffered messages span ``flush_sim_s`` of sim time (a lockstep run goes many
+times faster than the wall clock), and each closed chunk goes to the OS in one ``write``.
+A writer killed with SIGKILL therefore loses at most about ``flush_interval_s`` of wall
+time and ``flush_sim_s`` of sim time; the file then has no summary/footer and the reader
+recovers everything before the break.
+
+The file is created with mode 0600: it holds the run's signed datagrams, which a local
+process must not read and echo (docs/reliability.md). A write that fails (a full disk)
+raises :class:`LogWriteError` once, naming the file; the log is broken from then on:
+later writes are dropped and :meth:`McapLog.close` writes no summary, so the file stays
+what a killed writer leaves, readable up to its last whole chunk.
 """
 
 from __future__ import annotations
 
 import atexit
+import contextlib
 import itertools
 import logging
 import os
@@ -62,6 +71,10 @@ from auvlog.mcaplog.format import (
 log = logging.getLogger(__package__)
 
 
+class LogWriteError(OSError):
+    """Writing the MCAP file failed (errno, strerror and filename of the OS error)."""
+
+
 class _Chan:
     """Per-topic writer state (slots: the hot path reads these attributes)."""
 
@@ -85,6 +98,8 @@ class McapLog:
     ``chunk_size``: uncompressed chunk size (bytes) that closes a chunk.
     ``flush_interval_s``: wall seconds after which an open chunk is closed and written to
     the OS, whether or not more messages come (bounds the loss on SIGKILL).
+    ``flush_sim_s``: sim seconds of messages (by log time) after which the open chunk is
+    closed (None: no such bound), the same bound in sim time.
     ``compression``: ``"zstd"`` or ``""`` (none).
 
     Thread-safe: ``write`` may be called from several threads.
@@ -99,6 +114,7 @@ class McapLog:
         *,
         chunk_size: int = 512 * 1024,
         flush_interval_s: float = 0.5,
+        flush_sim_s: float | None = None,
         compression: str = "zstd",
         zstd_level: int = 1,
     ) -> None:
@@ -110,10 +126,17 @@ class McapLog:
         self.run_epoch_ns = run_epoch_ns
         self._chunk_size = int(chunk_size)
         self._flush_interval = float(flush_interval_s)
+        self._flush_sim_ns = _U64_MAX if flush_sim_s is None else round(flush_sim_s * 1e9)
+        self._chunk_t0 = 0  # log time (ns) of the open chunk's first message
         self._compression = compression
         self._zstd = zstandard.ZstdCompressor(level=zstd_level) if compression else None
         self._lock = threading.Lock()
-        self._fh = open(self.path, "wb", buffering=0)  # noqa: SIM115 (closed in close())
+        #: The write error that broke the log (raised once), or None.
+        self.error: LogWriteError | None = None
+        self._error_raised = False
+        fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        os.fchmod(fd, 0o600)  # a file that existed keeps its mode otherwise
+        self._fh = open(fd, "wb", buffering=0)  # noqa: SIM115 (closed in close())
         self._pos = 0
         self._crc = 0
         self._closed = False
@@ -133,7 +156,6 @@ class McapLog:
         self._chunk_indexes: list[bytes] = []
         self._metadata_indexes: list[bytes] = []
 
-        self._emit(MAGIC + _record(_OP_HEADER, _str(profile) + _str(LIBRARY)))
         meta = {k: dict(v) for k, v in (metadata or {}).items()}
         run = meta.pop(RUN_METADATA, {})
         run = {
@@ -142,9 +164,16 @@ class McapLog:
             "pid": str(os.getpid()),
             **run,
         }
-        self._write_metadata(RUN_METADATA, run)
-        for name, data in meta.items():
-            self._write_metadata(name, data)
+        try:
+            self._emit(MAGIC + _record(_OP_HEADER, _str(profile) + _str(LIBRARY)))
+            self._write_metadata(RUN_METADATA, run)
+            for name, data in meta.items():
+                self._write_metadata(name, data)
+        except BaseException:
+            self._closed = True
+            with contextlib.suppress(OSError):
+                self._fh.close()
+            raise
 
         self._stop = threading.Event()
         self._flusher = threading.Thread(
@@ -183,6 +212,9 @@ class McapLog:
         with self._lock:
             if self._closed:
                 raise ValueError(f"{self.path}: write after close")
+            if self.error is not None:
+                self._raise_once()
+                return
             buf = self._buf
             ch.index += (t, len(buf))
             buf += head
@@ -190,7 +222,9 @@ class McapLog:
             self._nmsg_chunk += 1
             if self._nmsg_chunk == 1:
                 self._deadline = time.monotonic() + self._flush_interval
-            elif len(buf) >= self._chunk_size or self._due:
+                self._chunk_t0 = t
+            elif (len(buf) >= self._chunk_size or self._due
+                  or t - self._chunk_t0 >= self._flush_sim_ns):
                 self._close_chunk()
 
     def metadata(self, name: str, data: dict[str, str]) -> None:
@@ -198,29 +232,42 @@ class McapLog:
         with self._lock:
             if self._closed:
                 raise ValueError(f"{self.path}: metadata after close")
+            if self.error is not None:
+                self._raise_once()
+                return
             self._write_metadata(name, data)
 
     def flush(self) -> None:
         """Close the open chunk and hand everything written so far to the OS."""
         with self._lock:
-            if not self._closed:
-                self._close_chunk()
+            if self._closed:
+                return
+            if self.error is not None:
+                self._raise_once()
+                return
+            self._close_chunk()
 
     def close(self) -> None:
-        """Close the open chunk, write the summary and footer, close the file. Idempotent."""
+        """Close the open chunk, write the summary and footer, close the file. Idempotent.
+        A broken log (:attr:`error`) is only closed; a write error here is raised once."""
         with self._lock:
             if self._closed:
                 return
             self._closed = True
             try:
-                self._close_chunk()
-                self._write_summary()
+                if self.error is None:
+                    self._close_chunk()
+                    self._write_summary()
+            except LogWriteError:
+                self._error_raised = False  # raised below, once the file is closed
             finally:
-                self._fh.close()
+                with contextlib.suppress(OSError):  # what a full disk could not take
+                    self._fh.close()
         atexit.unregister(self.close)
         self._stop.set()
         if self._flusher is not threading.current_thread():
             self._flusher.join(timeout=2.0)
+        self._raise_once()
 
     @property
     def closed(self) -> bool:
@@ -240,15 +287,30 @@ class McapLog:
 
     # -- internals ----------------------------------------------------------------------
 
+    def _raise_once(self) -> None:
+        """Raise the error that broke the log, the first time only (lock held or closed)."""
+        if self.error is not None and not self._error_raised:
+            self._error_raised = True
+            raise self.error
+
+    def _write_os(self, data: bytes | bytearray) -> None:
+        """All of data to the OS; an OS error breaks the log (:attr:`error`) and is raised."""
+        view = memoryview(data)
+        try:
+            while view:
+                n = self._fh.write(view)
+                if n is None:  # pragma: no cover - only for non-blocking files
+                    n = 0
+                view = view[n:]
+        except OSError as exc:
+            self.error = LogWriteError(exc.errno, exc.strerror, str(self.path))
+            self._error_raised = True
+            raise self.error from None
+
     def _emit(self, data: bytes | bytearray) -> None:
         """Write bytes of the data section straight to the OS (unbuffered file)."""
         self._crc = zlib.crc32(data, self._crc)
-        view = memoryview(data)
-        while view:
-            n = self._fh.write(view)
-            if n is None:  # pragma: no cover - only for non-blocking files
-                n = 0
-            view = view[n:]
+        self._write_os(data)
         self._pos += len(data)
 
     def _register(self, topic: str, message: Message) -> _Chan:
@@ -309,13 +371,16 @@ class McapLog:
                 with self._lock:
                     if (
                         not self._closed
+                        and self.error is None
                         and self._nmsg_chunk
                         and time.monotonic() >= self._deadline
                     ):
                         try:
                             self._close_chunk()
-                        except Exception:  # pragma: no cover - disk full etc.
-                            log.exception("%s: background flush failed", self.path)
+                        except LogWriteError:
+                            # the writer thread raises it at its next write or close
+                            self._error_raised = False
+                            return
 
     def _close_chunk(self) -> None:
         """Compress the open chunk and write chunk + message indexes (lock held)."""
@@ -410,4 +475,4 @@ class McapLog:
             summary_offset_start
         )
         crc = zlib.crc32(footer_head, zlib.crc32(summary))
-        self._fh.write(bytes(summary) + footer_head + _U32.pack(crc) + MAGIC)
+        self._write_os(bytes(summary) + footer_head + _U32.pack(crc) + MAGIC)
