@@ -43,6 +43,16 @@ def run_folder(tmp_path: Path, signing: bool = True, **overrides):
     return run_dir, key, rec
 
 
+def long_heading(tmp_path: Path) -> str:
+    """The heading scenario flown for an hour of sim time: still running when killed."""
+    from auvlog.scenario import builtin_scenarios
+
+    text = builtin_scenarios()[HEADING].read_text()
+    p = tmp_path / "long.toml"
+    p.write_text(text.replace("duration_s = 60.0", "duration_s = 3600.0"))
+    return str(p)
+
+
 def spawn(*args: str) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "auvlog.cli", *args],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -197,35 +207,57 @@ def test_a_controller_that_only_sends_rejected_values_stops_a_lockstep_plant(tmp
     assert float(end["t_sim_s"]) == 0.0
 
 
-def _fake_plant(key: bytes, addr: tuple[str, int], proc: subprocess.Popen) -> int:
-    """Heartbeats and sensors the controller must reject (yaw 100 rad) until it exits."""
-    sent = 0
+def _fake_plant(key: bytes, addr: tuple[str, int], stop: threading.Event) -> None:
+    """Heartbeats and sensors the controller must reject (yaw 100 rad) until stopped."""
     with Link(system_id=1, component_id=25, signing_key=key, peer=addr) as lk:
-        while proc.poll() is None and sent < 3000:
+        while not stop.is_set():
             lk.send([mav.MAVLink_heartbeat_message(12, 0, 0, 0, 4, 3),
                      mav.MAVLink_attitude_message(0, 0.0, 0.0, 100.0, 0.0, 0.0, 0.0)])
-            sent += 1
             lk.recv(0.02)
-    return sent
 
 
-@pytest.mark.e2e
-def test_a_controller_stops_without_progress_and_without_a_plant(tmp_path):
-    run_dir, key, _ = run_folder(tmp_path)
-    c = spawn("controller", "--run", str(run_dir), "--peer-timeout", "1")
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@contextlib.contextmanager
+def _own_signals():
+    """A Node in this process takes SIGTERM/SIGINT/SIGHUP: give them back afterwards."""
+    old = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)}
     try:
-        host, _, port = c.stdout.readline().strip()[6:].rpartition(":")  # type: ignore[union-attr]
-        _fake_plant(key, (host, int(port)), c)
-        _, err = finish(c, 30)
+        yield
     finally:
-        if c.poll() is None:
-            c.kill()
-    assert c.returncode == exitcodes.NO_PROGRESS and "no progress" in err, err
-    assert end_record(run_dir / "controller.mcap")["status"] == "no progress"
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def test_a_controller_stops_without_progress_and_without_a_plant(tmp_path, capsys):
+    """In process (the controller's own loop, real UDP): a plant that is heard but whose
+    every bundle is rejected, then no plant at all."""
+    from sim import controller
+
+    run_dir, key, rec = run_folder(tmp_path)
+    port, stop = _free_port(), threading.Event()
+    th = threading.Thread(target=_fake_plant, args=(key, ("127.0.0.1", port), stop),
+                          daemon=True)
+    th.start()
+    try:
+        with _own_signals():
+            code = controller.run(run_dir, rec, port=port, key=key, peer_timeout_s=1.0)
+    finally:
+        stop.set()
+        th.join(10)
+    err = capsys.readouterr().err
+    assert code == exitcodes.NO_PROGRESS and "no progress" in err, err
+    end = end_record(run_dir / "controller.mcap")
+    assert end["status"] == "no progress" and "sensor bundles rejected" in end["reason"]
     # one that never hears a plant gives up too
-    alone = spawn("controller", "--run", str(run_dir), "--wait-plant", "0.5")
-    _, err = finish(alone, 30)
-    assert alone.returncode == exitcodes.PEER_LOST and "no plant connected" in err, err
+    with _own_signals():
+        code = controller.run(run_dir, rec, port=0, key=key, peer_timeout_s=1.0,
+                              wait_plant_s=0.5)
+    assert code == exitcodes.PEER_LOST and "no plant connected" in capsys.readouterr().err
     assert end_record(run_dir / "controller-2.mcap")["status"] == "peer lost"
 
 
@@ -275,15 +307,11 @@ def test_an_unexpected_exception_is_recorded_as_crashed_not_completed(tmp_path):
     from auvlog.node import Node
 
     run_dir, _, rec = run_folder(tmp_path, signing=False)
-    old = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)}
-    try:
+    with _own_signals():
         node = Node("plant", run_dir, rec, peer=None, key=None, system_id=1, component_id=25,
                     mav_type=mav.MAV_TYPE_SUBMARINE)
         with pytest.raises(ZeroDivisionError):
             node.run(lambda: 1 / 0, lambda: "")
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
     e = end_record(run_dir / "plant.mcap")
     assert e["status"] == "crashed" and e["exit_code"] == str(exitcodes.FAILED)
     assert "ZeroDivisionError" in e["reason"]
@@ -307,7 +335,12 @@ def echo_on(port: int, stop: threading.Event, counts: dict[str, int]) -> None:
     """A local process without the key on a dead side's freed port: every datagram that
     arrives goes back to its sender (signed, fresh, with the sender's own ids)."""
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", port))
+    for _ in range(200):  # the killed process's socket goes once the kernel reaps it
+        try:
+            s.bind(("127.0.0.1", port))
+            break
+        except OSError:
+            time.sleep(0.01)
     s.settimeout(0.05)
     with s:
         while not stop.is_set():
@@ -323,7 +356,7 @@ def kill_in_lockstep(tmp_path: Path, victim: str, after_s: float,
                      echo: bool = False) -> tuple[float, str, Path, int]:
     """kill -9 of victim after_s into a lockstep run (an echo on its port if asked):
     (sim s lost, the launcher's stderr, the run folder, datagrams echoed)."""
-    p, out = start_sil(tmp_path, HEADING, "--peer-timeout", "1")
+    p, out = start_sil(tmp_path, long_heading(tmp_path), "--peer-timeout", "1")
     stop, counts = threading.Event(), {"echoed": 0}
     th = None
     try:
@@ -345,7 +378,7 @@ def kill_in_lockstep(tmp_path: Path, victim: str, after_s: float,
 
 @pytest.mark.e2e
 def test_kill_9_of_the_plant_in_lockstep_loses_under_a_second_of_sim_time(tmp_path, record):
-    loss, err, _, _ = kill_in_lockstep(tmp_path, "plant", 1.5)
+    loss, err, _, _ = kill_in_lockstep(tmp_path, "plant", 1.0)
     assert "plant exited -9" in err and "controller exited 3" in err, err
     assert 0.0 <= loss < 1.0, loss
     record("lost_sim_s", loss)
@@ -356,7 +389,7 @@ def test_kill_9_of_the_controller_and_an_echo_on_its_port_stop_a_lockstep_plant(
                                                                                 record):
     """Item 1 of issue 17: the echo of the plant's own signed datagrams kept it waiting
     for ever. Also the controller's crash loss in lockstep."""
-    loss, err, out, echoed = kill_in_lockstep(tmp_path, "controller", 1.5, echo=True)
+    loss, err, out, echoed = kill_in_lockstep(tmp_path, "controller", 1.0, echo=True)
     assert "controller lost" in err and "plant exited 3" in err, err
     end, st = end_record(out / "plant.mcap"), stats_of(out / "plant.mcap")
     assert end["status"] == "peer lost" and end["exit_code"] == str(exitcodes.PEER_LOST)
