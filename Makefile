@@ -41,5 +41,7 @@ reliability-doc: $(STAMP)
 	rm -f .reliability.jsonl
 	AUVLOG_RECORD=$(CURDIR)/.reliability.jsonl $(BIN)/python -m pytest -q \
 	  tests/test_reliability.py tests/test_sil.py -k "reliability or kill or loss or fuzz or attacker or restarted"
+	AUVLOG_RECORD=$(CURDIR)/.reliability.jsonl $(BIN)/python -m pytest -q tests/test_failsafe.py
+	$(BIN)/python bench/bench_kill.py --kills 10 --record .reliability.jsonl
 	$(BIN)/python bench/reliability_doc.py .reliability.jsonl > docs/reliability.md
 	rm -f .reliability.jsonl

@@ -40,6 +40,63 @@ TESTS = [
      ""),
 ]
 
+#: Issue 17 ("fail safe means fail safe"), items 1, 3, 4 and 5: tests/test_failsafe.py and
+#: bench/bench_kill.py (each entry: the record's test name, the case, how it is tried).
+FAIL_SAFE_TESTS = [
+    ("test_kill_9_of_the_controller_and_an_echo_on_its_port_stop_a_lockstep_plant",
+     "Echo attack, lockstep: the controller killed, a process without the key binds its "
+     "freed port and sends the plant's own signed datagrams back",
+     "Packets that carry the receiver's own (sysid, compid) are refused (`reflected`); "
+     "only HEARTBEAT and HIL_ACTUATOR_CONTROLS from the controller ids count as its life. "
+     "The plant stops on schedule (peer timeout 1 s), exit 3; it does not hang."),
+    ("test_an_echo_does_not_hold_a_realtime_rudder_hard_over",
+     "Echo attack, real time (10x): the controller held the rudder hard over (0.4 rad), "
+     "then its port echoes",
+     "The plant fails safe on the time since the last command it accepted, whatever "
+     "else arrives: \"controller lost\", rudder centred to the end of the run."),
+    ("test_the_mcap_files_and_the_run_folder_are_private",
+     "MCAP files (which hold fresh signed datagrams) and the run folder",
+     "Files 0600 (also a file of that name that was there before), folder 0700."),
+    ("test_signing_on_without_a_good_key_refuses_to_start[missing]",
+     "Signing on, `signing.key` missing when a side starts",
+     "Fails closed: one line naming the file, exit 2, before the socket or the log exist "
+     "(the manifest's `signing` is therefore what ran)."),
+    ("test_signing_on_without_a_good_key_refuses_to_start[truncated]",
+     "Signing on, `signing.key` truncated (10 bytes)", "One line, exit 2, no traceback."),
+    ("test_a_controller_that_only_sends_rejected_values_stops_a_lockstep_plant",
+     "Livelock: a controller whose heartbeats and answers arrive but whose every value the "
+     "plant rejects (lockstep)",
+     "Liveness is progress: no command accepted for the peer timeout stops the plant with "
+     "\"no progress\", exit 5 (`auvlog.exitcodes.NO_PROGRESS`)."),
+    ("test_a_controller_stops_without_progress_and_without_a_plant",
+     "A controller that hears a plant whose every bundle it rejects; a controller that "
+     "never hears a plant",
+     "Exit 5 (no progress) after the peer timeout; exit 3 after `--wait-plant` S."),
+    ("test_kill_9_of_the_launcher_ends_both_children",
+     "kill -9 of the launcher (real time)",
+     "The children get `AUVLOG_PARENT_PID` and `PR_SET_PDEATHSIG` (SIGHUP; elsewhere a "
+     "parent-pid watch): both close their logs and exit 130; the end record says why. "
+     "Their progress lines to the dead launcher's pipe are dropped "
+     "(`test_progress_lines_to_a_closed_pipe_are_dropped`), never a BrokenPipeError."),
+    ("test_an_unexpected_exception_is_recorded_as_crashed_not_completed",
+     "An unexpected exception in a process body",
+     "The end record says \"crashed\" with exit code 1 and the exception, never "
+     "\"completed\"; the traceback follows (a bug)."),
+    ("test_kill_9_of_the_plant_in_lockstep_loses_under_a_second_of_sim_time",
+     "kill -9 of the plant mid-run (lockstep)",
+     "Chunks close every 0.5 s of sim time as well as of wall time "
+     "(`auvlog.node.FLUSH_SIM_S`)."),
+    ("bench_kill.py",
+     "kill -9 in lockstep, 10 kills per side at random times (bench/bench_kill.py)",
+     "Sim seconds each killed side's file lost (the survivor's last step minus the "
+     "victim's last recovered one); the bound is 1 s."),
+    ("test_a_full_disk_is_one_line_its_own_exit_code_and_readable_files",
+     "Disk full during a lockstep run (a 1 MB tmpfs when run as root, else RLIMIT_FSIZE)",
+     "Each side: one line naming its file, exit 6 (`auvlog.exitcodes.DISK_FULL`); the "
+     "launcher records the exit statuses if the manifest still fits (else one line "
+     "saying so) and exits 6; the partial MCAP files read back; no temporary file left."),
+]
+
 BAD_INPUTS = """\
 ## Bad input tried (each: one line naming the file and field, exit 2, nothing lost)
 
@@ -73,7 +130,7 @@ def main(path: str) -> None:
            "outages, fixed and random delay, duplication, reordering, bit flips; per "
            "direction in a scenario (`[link.to_controller]`, `[link.to_plant]`) or with "
            "`auvlog sil --fault DIR:KEY=V,...`.", ""]
-    for name, title, how in TESTS:
+    for name, title, how in TESTS + FAIL_SAFE_TESTS:
         r = rec.get(name)
         out.append(f"## {title}")
         out.append("")

@@ -155,7 +155,7 @@ def test_an_echo_does_not_hold_a_realtime_rudder_hard_over(tmp_path, record):
     record("rudder_after_lost_rad", float(after.rudder_cmd_rad.abs().max()))
 
 
-def test_the_mcap_files_and_the_run_folder_are_private(tmp_path):
+def test_the_mcap_files_and_the_run_folder_are_private(tmp_path, record):
     run_dir, _, _ = run_folder(tmp_path)
     assert (run_dir.stat().st_mode & 0o777) == 0o700
     from auvlog.mcaplog import McapLog
@@ -165,13 +165,15 @@ def test_the_mcap_files_and_the_run_folder_are_private(tmp_path):
     os.chmod(p, 0o644)  # an old file of that name: rewritten private
     McapLog(p, 0).close()
     assert (p.stat().st_mode & 0o777) == 0o600
+    record("modes", {"run folder": oct(run_dir.stat().st_mode & 0o777),
+                     "plant.mcap": oct(p.stat().st_mode & 0o777)})
 
 
 # -- 3. signing fails closed -----------------------------------------------------------------
 
 @pytest.mark.e2e
 @pytest.mark.parametrize("damage", ["missing", "truncated"])
-def test_signing_on_without_a_good_key_refuses_to_start(tmp_path, damage):
+def test_signing_on_without_a_good_key_refuses_to_start(tmp_path, damage, record):
     run_dir, _, _ = run_folder(tmp_path)
     keyfile = run_dir / "signing.key"
     if damage == "missing":
@@ -187,12 +189,15 @@ def test_signing_on_without_a_good_key_refuses_to_start(tmp_path, damage):
     assert len(err.strip().splitlines()) == 1 and "signing.key" in err, err
     assert ("missing" if damage == "missing" else "10 bytes") in err
     assert "READY" not in out and not (run_dir / f"{side}.mcap").exists()
+    record(f"{side}_stderr", err.strip().replace(str(tmp_path), "TMP"))
+    record("exit_code", p.returncode)
 
 
 # -- 4. no hang, no orphan -------------------------------------------------------------------
 
 @pytest.mark.e2e
-def test_a_controller_that_only_sends_rejected_values_stops_a_lockstep_plant(tmp_path):
+def test_a_controller_that_only_sends_rejected_values_stops_a_lockstep_plant(tmp_path,
+                                                                            record):
     """The livelock: heartbeats and answers arrive, the plant rejects every answer."""
     run_dir, key, _ = run_folder(tmp_path)
     fake = FakeController(key, 1e9)  # out of range: rejected, step after step
@@ -205,6 +210,7 @@ def test_a_controller_that_only_sends_rejected_values_stops_a_lockstep_plant(tmp
     assert "no progress" in err and "rejected" in err
     assert stats_of(run_dir / "plant.mcap")["rejected_values"] > 10
     assert float(end["t_sim_s"]) == 0.0
+    record("plant_stderr", err.strip())
 
 
 def _fake_plant(key: bytes, addr: tuple[str, int], stop: threading.Event) -> None:
@@ -233,7 +239,7 @@ def _own_signals():
             signal.signal(s, h)
 
 
-def test_a_controller_stops_without_progress_and_without_a_plant(tmp_path, capsys):
+def test_a_controller_stops_without_progress_and_without_a_plant(tmp_path, capsys, record):
     """In process (the controller's own loop, real UDP): a plant that is heard but whose
     every bundle is rejected, then no plant at all."""
     from sim import controller
@@ -251,14 +257,17 @@ def test_a_controller_stops_without_progress_and_without_a_plant(tmp_path, capsy
         th.join(10)
     err = capsys.readouterr().err
     assert code == exitcodes.NO_PROGRESS and "no progress" in err, err
+    record("no_progress_stderr", err.strip())
     end = end_record(run_dir / "controller.mcap")
     assert end["status"] == "no progress" and "sensor bundles rejected" in end["reason"]
     # one that never hears a plant gives up too
     with _own_signals():
         code = controller.run(run_dir, rec, port=0, key=key, peer_timeout_s=1.0,
                               wait_plant_s=0.5)
-    assert code == exitcodes.PEER_LOST and "no plant connected" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert code == exitcodes.PEER_LOST and "no plant connected" in err
     assert end_record(run_dir / "controller-2.mcap")["status"] == "peer lost"
+    record("no_plant_stderr", err.strip())
 
 
 def _gone(pid: int) -> bool:
@@ -303,7 +312,7 @@ def test_progress_lines_to_a_closed_pipe_are_dropped():
     f.close()
 
 
-def test_an_unexpected_exception_is_recorded_as_crashed_not_completed(tmp_path):
+def test_an_unexpected_exception_is_recorded_as_crashed_not_completed(tmp_path, record):
     from auvlog.node import Node
 
     run_dir, _, rec = run_folder(tmp_path, signing=False)
@@ -315,6 +324,7 @@ def test_an_unexpected_exception_is_recorded_as_crashed_not_completed(tmp_path):
     e = end_record(run_dir / "plant.mcap")
     assert e["status"] == "crashed" and e["exit_code"] == str(exitcodes.FAILED)
     assert "ZeroDivisionError" in e["reason"]
+    record("end_record", {k: e[k] for k in ("status", "exit_code", "reason")})
 
 
 # -- 5. crash safety in lockstep, a full disk ------------------------------------------------
