@@ -48,7 +48,7 @@ FAIL_SAFE_TESTS = [
      "freed port and sends the plant's own signed datagrams back",
      "Packets that carry the receiver's own (sysid, compid) are refused (`reflected`); "
      "only HEARTBEAT and HIL_ACTUATOR_CONTROLS from the controller ids count as its life. "
-     "The plant stops on schedule (peer timeout 1 s), exit 3; it does not hang."),
+     "The plant stops on schedule (peer timeout 0.5 s), exit 3; it does not hang."),
     ("test_an_echo_does_not_hold_a_realtime_rudder_hard_over",
      "Echo attack, real time (10x): the controller held the rudder hard over (0.4 rad), "
      "then its port echoes",
@@ -91,7 +91,7 @@ FAIL_SAFE_TESTS = [
      "Sim seconds each killed side's file lost (the survivor's last step minus the "
      "victim's last recovered one); the bound is 1 s."),
     ("test_a_full_disk_is_one_line_its_own_exit_code_and_readable_files",
-     "Disk full during a lockstep run (a 1 MB tmpfs when run as root, else RLIMIT_FSIZE)",
+     "Disk full during a lockstep run (a 512 kB tmpfs when run as root, else RLIMIT_FSIZE)",
      "Each side: one line naming its file, exit 6 (`auvlog.exitcodes.DISK_FULL`); the "
      "launcher records the exit statuses if the manifest still fits (else one line "
      "saying so) and exits 6; the partial MCAP files read back; no temporary file left."),

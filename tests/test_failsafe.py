@@ -133,9 +133,9 @@ def plant_args(run_dir: Path, port: int, *extra: str) -> list[str]:
 
 @pytest.mark.e2e
 def test_an_echo_does_not_hold_a_realtime_rudder_hard_over(tmp_path, record):
-    run_dir, key, rec = run_folder(tmp_path, duration_s=20.0)
+    run_dir, key, rec = run_folder(tmp_path, duration_s=12.0)
     hard_over = 0.4 / rec.rudder_norm_rad
-    fake = FakeController(key, hard_over, answer_until_ms=3000)
+    fake = FakeController(key, hard_over, answer_until_ms=2000)
     try:
         finish(spawn(*plant_args(run_dir, fake.port, "--peer-timeout", "0.5",
                                  "--mode", "realtime", "--speed", "10")))
@@ -147,7 +147,7 @@ def test_an_echo_does_not_hold_a_realtime_rudder_hard_over(tmp_path, record):
     assert len(lost) == 1 and "rudder centred" in lost.message.iloc[0], list(ev.message)
     t_lost = lost.index[0]
     st = plant.topics["/plant/state"]
-    assert st[st.index < 2.9].rudder_cmd_rad.abs().max() == pytest.approx(0.4, rel=1e-6)
+    assert st[st.index < 1.9].rudder_cmd_rad.abs().max() == pytest.approx(0.4, rel=1e-6)
     after = st[st.index > t_lost]
     assert len(after) > 100 and (after.rudder_cmd_rad == 0.0).all()  # centred to the end
     assert stats_of(run_dir / "plant.mcap")["reflected"] > 10
@@ -366,7 +366,7 @@ def kill_in_lockstep(tmp_path: Path, victim: str, after_s: float,
                      echo: bool = False) -> tuple[float, str, Path, int]:
     """kill -9 of victim after_s into a lockstep run (an echo on its port if asked):
     (sim s lost, the launcher's stderr, the run folder, datagrams echoed)."""
-    p, out = start_sil(tmp_path, long_heading(tmp_path), "--peer-timeout", "1")
+    p, out = start_sil(tmp_path, long_heading(tmp_path), "--peer-timeout", "0.5")
     stop, counts = threading.Event(), {"echoed": 0}
     th = None
     try:
@@ -388,7 +388,7 @@ def kill_in_lockstep(tmp_path: Path, victim: str, after_s: float,
 
 @pytest.mark.e2e
 def test_kill_9_of_the_plant_in_lockstep_loses_under_a_second_of_sim_time(tmp_path, record):
-    loss, err, _, _ = kill_in_lockstep(tmp_path, "plant", 1.0)
+    loss, err, _, _ = kill_in_lockstep(tmp_path, "plant", 0.5)
     assert "plant exited -9" in err and "controller exited 3" in err, err
     assert 0.0 <= loss < 1.0, loss
     record("lost_sim_s", loss)
@@ -399,7 +399,7 @@ def test_kill_9_of_the_controller_and_an_echo_on_its_port_stop_a_lockstep_plant(
                                                                                 record):
     """Item 1 of issue 17: the echo of the plant's own signed datagrams kept it waiting
     for ever. Also the controller's crash loss in lockstep."""
-    loss, err, out, echoed = kill_in_lockstep(tmp_path, "controller", 1.0, echo=True)
+    loss, err, out, echoed = kill_in_lockstep(tmp_path, "controller", 0.5, echo=True)
     assert "controller lost" in err and "plant exited 3" in err, err
     end, st = end_record(out / "plant.mcap"), stats_of(out / "plant.mcap")
     assert end["status"] == "peer lost" and end["exit_code"] == str(exitcodes.PEER_LOST)
@@ -412,13 +412,13 @@ def test_kill_9_of_the_controller_and_an_echo_on_its_port_stop_a_lockstep_plant(
 
 
 def _small_disk(path: Path) -> str:
-    """A 1 MB tmpfs at path (root), else '' (the caller limits the file size instead)."""
+    """A 512 kB tmpfs at path (root), else '' (the caller limits the file size instead)."""
     path.mkdir()
     if os.geteuid() != 0 or not shutil.which("mount"):
         return ""
-    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(path)],
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=512k", "tmpfs", str(path)],
                        capture_output=True)
-    return "tmpfs 1 MB" if r.returncode == 0 else ""
+    return "tmpfs 512 kB" if r.returncode == 0 else ""
 
 
 @pytest.mark.e2e
@@ -427,11 +427,11 @@ def test_a_full_disk_is_one_line_its_own_exit_code_and_readable_files(tmp_path, 
     how = _small_disk(disk)
     limit = None
     if not how:  # a file size limit: writes beyond it fail with EFBIG (Python ignores SIGXFSZ)
-        how, limit = "RLIMIT_FSIZE 400 kB", 400_000
+        how, limit = "RLIMIT_FSIZE 250 kB", 250_000
     try:
         p = subprocess.Popen(
             [sys.executable, "-m", "auvlog.cli", "sil", HEADING, "--out", str(disk / "run"),
-             "--quiet", "--peer-timeout", "1"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+             "--quiet", "--peer-timeout", "0.5"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
             text=True, preexec_fn=(lambda: resource.setrlimit(
                 resource.RLIMIT_FSIZE, (limit, limit))) if limit else None)
         _, err = finish(p, 120)
