@@ -48,7 +48,7 @@ FAIL_SAFE_TESTS = [
      "freed port and sends the plant's own signed datagrams back",
      "Packets that carry the receiver's own (sysid, compid) are refused (`reflected`); "
      "only HEARTBEAT and HIL_ACTUATOR_CONTROLS from the controller ids count as its life. "
-     "The plant stops on schedule (peer timeout 0.5 s), exit 3; it does not hang."),
+     "The plant stops on schedule (peer timeout 1 s), exit 3; it does not hang."),
     ("test_an_echo_does_not_hold_a_realtime_rudder_hard_over",
      "Echo attack, real time (10x): the controller held the rudder hard over (0.4 rad), "
      "then its port echoes",

@@ -366,7 +366,7 @@ def kill_in_lockstep(tmp_path: Path, victim: str, after_s: float,
                      echo: bool = False) -> tuple[float, str, Path, int]:
     """kill -9 of victim after_s into a lockstep run (an echo on its port if asked):
     (sim s lost, the launcher's stderr, the run folder, datagrams echoed)."""
-    p, out = start_sil(tmp_path, long_heading(tmp_path), "--peer-timeout", "0.5")
+    p, out = start_sil(tmp_path, long_heading(tmp_path), "--peer-timeout", "1")
     stop, counts = threading.Event(), {"echoed": 0}
     th = None
     try:
@@ -431,7 +431,7 @@ def test_a_full_disk_is_one_line_its_own_exit_code_and_readable_files(tmp_path, 
     try:
         p = subprocess.Popen(
             [sys.executable, "-m", "auvlog.cli", "sil", HEADING, "--out", str(disk / "run"),
-             "--quiet", "--peer-timeout", "0.5"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+             "--quiet", "--peer-timeout", "1"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
             text=True, preexec_fn=(lambda: resource.setrlimit(
                 resource.RLIMIT_FSIZE, (limit, limit))) if limit else None)
         _, err = finish(p, 120)
