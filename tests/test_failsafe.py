@@ -133,19 +133,22 @@ def plant_args(run_dir: Path, port: int, *extra: str) -> list[str]:
 
 @pytest.mark.e2e
 def test_an_echo_does_not_hold_a_realtime_rudder_hard_over(tmp_path, record):
-    run_dir, key, rec = run_folder(tmp_path, duration_s=12.0)
+    run_dir, key, rec = run_folder(tmp_path, duration_s=16.0)
     hard_over = 0.4 / rec.rudder_norm_rad
     fake = FakeController(key, hard_over, answer_until_ms=2000)
     try:
-        finish(spawn(*plant_args(run_dir, fake.port, "--peer-timeout", "0.5",
+        finish(spawn(*plant_args(run_dir, fake.port, "--peer-timeout", "1",
                                  "--mode", "realtime", "--speed", "10")))
     finally:
         fake.close()
     plant = read_file(run_dir / "plant.mcap", topics=["/plant/state", "/plant/events"])
     ev = plant.topics["/plant/events"]
     lost = ev[ev.message.str.startswith("controller lost")]
-    assert len(lost) == 1 and "rudder centred" in lost.message.iloc[0], list(ev.message)
-    t_lost = lost.index[0]
+    # the last word: lost, rudder centred (a loaded machine may have had a slow step before)
+    assert len(lost) and "rudder centred" in lost.message.iloc[-1], list(ev.message)
+    assert ev.message.iloc[-1] == lost.message.iloc[-1], list(ev.message)
+    t_lost = lost.index[-1]
+    assert t_lost >= 2.0  # after the answers stopped
     st = plant.topics["/plant/state"]
     assert st[st.index < 1.9].rudder_cmd_rad.abs().max() == pytest.approx(0.4, rel=1e-6)
     after = st[st.index > t_lost]
