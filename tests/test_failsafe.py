@@ -458,7 +458,7 @@ def test_a_full_disk_is_one_line_its_own_exit_code_and_readable_files(tmp_path, 
     assert codes is None or exitcodes.DISK_FULL in codes.values(), manifest
     assert codes is not None or "not recorded" in err
     record("how", how)
-    record("sil_stderr", err.strip())
+    record("sil_stderr", err.strip().replace(str(tmp_path), "TMP"))
     record("recovered_messages", recovered)
     record("exit_status", codes)
 
