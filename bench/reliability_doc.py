@@ -89,7 +89,9 @@ FAIL_SAFE_TESTS = [
     ("bench_kill.py",
      "kill -9 in lockstep, 10 kills per side at random times (bench/bench_kill.py)",
      "Sim seconds each killed side's file lost (the survivor's last step minus the "
-     "victim's last recovered one); the bound is 1 s."),
+     "victim's last recovered one); the bound is 1 s. Before the sim-time flush the same "
+     "bench lost up to 1.21 s (3 kills per side on a machine loaded 15 deep, where lockstep "
+     "runs slowly), and issue 17 measured 1.0-10.2 s in 20 kills on an idle one."),
     ("test_a_full_disk_is_one_line_its_own_exit_code_and_readable_files",
      "Disk full during a lockstep run (a 512 kB tmpfs when run as root, else RLIMIT_FSIZE)",
      "Each side: one line naming its file, exit 6 (`auvlog.exitcodes.DISK_FULL`); the "
