@@ -26,6 +26,7 @@ BENCHES: dict[str, list[str]] = {
     "bench_batch.py": ["--runs", "8", "--sample", "2"],
     "bench_metrics.py": ["--repeat", "1"],
     "bench_replay.py": ["--repeat", "1"],
+    "bench_kill.py": ["--kills", "1"],
 }
 
 
