@@ -85,6 +85,19 @@ DatagramHook = Callable[[int, bytes, int, str, bool], None]
 REJECTED_HEAD_BYTES = 16
 
 
+
+def _check_args(signing_key: bytes | None, link_id: int, system_id: int, component_id: int,
+                max_datagram: int) -> None:
+    """ValueError on a Link argument out of its MAVLink range."""
+    if signing_key is not None and len(signing_key) != 32:
+        raise ValueError(f"signing_key must be 32 bytes, got {len(signing_key)}")
+    if not 0 <= link_id <= 255:
+        raise ValueError(f"link_id must be 0..255, got {link_id}")
+    if not 1 <= system_id <= 255 or not 0 <= component_id <= 255:
+        raise ValueError(f"bad system_id/component_id {system_id}/{component_id}")
+    if not 0 < max_datagram <= UDP_MAX_PAYLOAD:
+        raise ValueError(f"max_datagram must be 1..{UDP_MAX_PAYLOAD}, got {max_datagram}")
+
 class LinkError(RuntimeError):
     """A local misuse of a :class:`Link` (no peer, datagram too large, closed socket)."""
 
@@ -185,14 +198,7 @@ class Link:
         peer_ids: frozenset[tuple[int, int]] | None = None,
         peer_types: frozenset[str] | None = None,
     ) -> None:
-        if signing_key is not None and len(signing_key) != 32:
-            raise ValueError(f"signing_key must be 32 bytes, got {len(signing_key)}")
-        if not 0 <= link_id <= 255:
-            raise ValueError(f"link_id must be 0..255, got {link_id}")
-        if not 1 <= system_id <= 255 or not 0 <= component_id <= 255:
-            raise ValueError(f"bad system_id/component_id {system_id}/{component_id}")
-        if not 0 < max_datagram <= UDP_MAX_PAYLOAD:
-            raise ValueError(f"max_datagram must be 1..{UDP_MAX_PAYLOAD}, got {max_datagram}")
+        _check_args(signing_key, link_id, system_id, component_id, max_datagram)
         self.stats = LinkStats()
         #: Wall seconds :meth:`recv` polls the socket (yielding the CPU between polls)
         #: before it sleeps; 0 = sleep at once. See docs/link.md ("Waiting").
