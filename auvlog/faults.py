@@ -21,6 +21,10 @@ import numpy as np
 Address = tuple[str, int]
 
 
+#: Upper bounds of the wall-time fields: beyond them a run only waits (peer timeouts fire).
+_MAX = {"delay_s": 10.0, "jitter_s": 10.0, "burst_s": 60.0, "burst_rate_hz": 1000.0}
+
+
 @dataclass(frozen=True)
 class FaultSpec:
     """What one direction of a link suffers. Probabilities are per datagram."""
@@ -57,8 +61,8 @@ class FaultSpec:
             if k not in known:
                 raise ValueError(f"{name}: unknown key (known: {', '.join(sorted(known))})")
             if k == "seed":
-                if isinstance(v, bool) or not isinstance(v, int):
-                    raise ValueError(f"{name}: must be an integer (got {v!r})")
+                if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v < 2**63:
+                    raise ValueError(f"{name}: must be an integer in [0, 2**63) (got {v!r})")
                 out[k] = v
                 continue
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
@@ -67,6 +71,8 @@ class FaultSpec:
                 raise ValueError(f"{name}: must be >= 0 (got {v!r})")
             if k in ("loss", "duplicate", "reorder", "corrupt") and v > 1:
                 raise ValueError(f"{name}: is a probability, must be <= 1 (got {v!r})")
+            if v > _MAX.get(k, math.inf):
+                raise ValueError(f"{name}: must be <= {_MAX[k]:g} (got {v!r})")
             out[k] = float(v)
         return cls(**out)
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import functools
 import math
+import re
 import tomllib
 from importlib import resources
 from pathlib import Path
@@ -22,7 +23,7 @@ import numpy as np
 from auvlog.faults import FaultSpec
 from auvlog.plugins import PluginError, absolute_type, resolve_controller
 from auvlog.record import ControllerSpec, PlantSpec, RunRecord, Seeds
-from auvlog.tomltable import Table
+from auvlog.tomltable import Table, is_number
 from sim.control import WAYPOINT_TASK, Controller, Task
 from sim.model import DEFAULT_RUDDER_LIMIT_RAD, DEFAULT_RUDDER_RATE_RADPS, Actuator, PlantState
 from sim.params import PERTURBABLE, AriesParams, random_factors
@@ -35,17 +36,52 @@ class ScenarioError(ValueError):
     """A scenario that does not parse or validate; the message is one line."""
 
 
+# ---------------------------------------------------------------- bounds (docs/scenarios.md)
+
+#: Step bounds (s): sim time travels as whole milliseconds; above 1 s nothing of the
+#: vehicle's dynamics is resolved.
+MIN_DT_S, MAX_DT_S = 0.001, 1.0
+#: At most this many steps per run (10 h at 100 Hz is 3.6 M): a bound on time and disk.
+MAX_STEPS = 10_000_000
+#: Sim time on the wire is time_boot_ms, a uint32 of ms: it wraps at 4,294,967 s.
+MAX_DURATION_S = 4_000_000.0
+#: dt times the fastest pole (plant, controller, observer; rad/s) at most this: RK4 and
+#: the discrete observer need a few steps per time constant.
+MAX_POLE_DT = 0.5
+#: Waypoints of a mission (the mission protocol counts in uint16; uploads stay short).
+MAX_WAYPOINTS = 1000
+#: |x|, |y| of waypoints and of the initial position (m): MISSION_ITEM_INT carries local
+#: x/y as int32 in 1e-4 m, which ends at 214,748 m; beyond it a waypoint would be clamped.
+MAX_POSITION_M = 200_000.0
+#: Bounds of the physical inputs (units in the names).
+MAX_SPEED_MPS = 10.0
+MAX_RATE_DEG_S = 360.0
+MAX_HEADING_DEG = 3600.0
+MAX_RUDDER_LIMIT_DEG = 90.0
+MAX_RUDDER_RATE_DEG_S = 3600.0
+MIN_FACTOR, MAX_FACTOR = 0.1, 10.0
+MAX_PERCENT = 90.0
+MAX_REALTIME_SPEED = 1000.0
+#: A run name is a folder name under runs/: no path separators, no leading dot.
+NAME_RE = re.compile(r"[A-Za-z0-9_+-][A-Za-z0-9._+-]{0,99}")
+
+
 # ---------------------------------------------------------------- sections
 
 def _timing(top: Table) -> tuple[float, float, str, float]:
     """duration_s, dt_s and the [run] table's default SIL mode and speed."""
-    duration = top.number("duration_s", positive=True)
-    dt = top.number("dt_s", 0.01, positive=True)
+    duration = top.number("duration_s", positive=True, maximum=MAX_DURATION_S)
+    dt = top.number("dt_s", 0.01, minimum=MIN_DT_S, maximum=MAX_DT_S)
     if abs(dt * 1000 - round(dt * 1000)) > 1e-9:
         top.fail("dt_s", f"must be a whole number of milliseconds (got {dt})")
+    if duration < dt:
+        top.fail("duration_s", f"must be at least one step, dt_s = {dt:g} (got {duration:g})")
+    if duration / dt > MAX_STEPS:
+        top.fail("duration_s", f"{duration:g} s at dt_s = {dt:g} is {duration / dt:.0f} steps; "
+                 f"at most {MAX_STEPS} steps")
     run_t = top.table("run")
     mode = run_t.string("mode", "lockstep", ("lockstep", "realtime"))
-    speed = run_t.number("speed", 1.0, positive=True)
+    speed = run_t.number("speed", 1.0, positive=True, maximum=MAX_REALTIME_SPEED)
     run_t.done()
     return duration, dt, mode, speed
 
@@ -83,17 +119,17 @@ def _perturbation(veh: Table) -> tuple[dict[str, float], int | None]:
     factors = {k: 1.0 for k in PERTURBABLE}
     seed = None
     if pert.has("all"):
-        f_all = pert.number("all", positive=True)
+        f_all = pert.number("all", minimum=MIN_FACTOR, maximum=MAX_FACTOR)
         factors = {k: f_all for k in PERTURBABLE}
     if pert.has("percent"):
-        pct = pert.number("percent", nonneg=True)
-        seed = pert.integer("seed", 0)
+        pct = pert.number("percent", nonneg=True, maximum=MAX_PERCENT)
+        seed = pert.integer("seed", 0, minimum=0)
         factors.update(random_factors(np.random.default_rng(seed), pct))
     ft = pert.table("factors")
     for k in list(ft.data):
         if k not in PERTURBABLE:
             ft.fail_key(k, f"unknown coefficient (known: {', '.join(PERTURBABLE)})")
-        factors[k] = ft.number(k, positive=True)
+        factors[k] = ft.number(k, minimum=MIN_FACTOR, maximum=MAX_FACTOR)
     ft.done()
     pert.done()
     return factors, seed
@@ -102,25 +138,31 @@ def _perturbation(veh: Table) -> tuple[dict[str, float], int | None]:
 def _plant(top: Table) -> tuple[PlantSpec, int | None]:
     veh = top.table("vehicle")
     ini = veh.table("initial")
+    pos = {"minimum": -MAX_POSITION_M, "maximum": MAX_POSITION_M}
     initial = PlantState(
-        v=ini.number("v_mps", 0.0),
-        r=math.radians(ini.number("r_deg_s", 0.0)),
-        psi=math.radians(ini.number("psi_deg", 0.0)),
-        x=ini.number("x_m", 0.0),
-        y=ini.number("y_m", 0.0),
+        v=ini.number("v_mps", 0.0, minimum=-MAX_SPEED_MPS, maximum=MAX_SPEED_MPS),
+        r=math.radians(ini.number("r_deg_s", 0.0, minimum=-MAX_RATE_DEG_S,
+                                  maximum=MAX_RATE_DEG_S)),
+        psi=math.radians(ini.number("psi_deg", 0.0, minimum=-360.0, maximum=360.0)),
+        x=ini.number("x_m", 0.0, **pos),
+        y=ini.number("y_m", 0.0, **pos),
     )
     ini.done()
     factors, seed = _perturbation(veh)
     veh.done()
     env = top.table("environment")
-    current = (env.number("current_north_mps", 0.0), env.number("current_east_mps", 0.0))
+    cur = {"minimum": -MAX_SPEED_MPS, "maximum": MAX_SPEED_MPS}
+    current = (env.number("current_north_mps", 0.0, **cur),
+               env.number("current_east_mps", 0.0, **cur))
     env.done()
     sen = top.table("sensors")
     noise = SensorNoise(
-        heading_rad=math.radians(sen.number("heading_noise_deg", 0.0, nonneg=True)),
-        yaw_rate_radps=math.radians(sen.number("yaw_rate_noise_deg_s", 0.0, nonneg=True)),
-        position_m=sen.number("position_noise_m", 0.0, nonneg=True),
-        seed=sen.integer("seed", 0),
+        heading_rad=math.radians(sen.number("heading_noise_deg", 0.0, nonneg=True,
+                                            maximum=180.0)),
+        yaw_rate_radps=math.radians(sen.number("yaw_rate_noise_deg_s", 0.0, nonneg=True,
+                                               maximum=MAX_RATE_DEG_S)),
+        position_m=sen.number("position_noise_m", 0.0, nonneg=True, maximum=1000.0),
+        seed=sen.integer("seed", 0, minimum=0),
     )
     sen.done()
     spec = PlantSpec(AriesParams().scaled(factors), factors, initial, current, noise)
@@ -131,9 +173,11 @@ def _actuator(top: Table) -> Actuator:
     act = top.table("actuator")
     if act.boolean("saturation", True):
         lim_deg = act.optional_number(
-            "rudder_limit_deg", math.degrees(DEFAULT_RUDDER_LIMIT_RAD), positive=True)
+            "rudder_limit_deg", math.degrees(DEFAULT_RUDDER_LIMIT_RAD), positive=True,
+            minimum=0.1, maximum=MAX_RUDDER_LIMIT_DEG)
         rate_deg = act.optional_number(
-            "rudder_rate_deg_s", math.degrees(DEFAULT_RUDDER_RATE_RADPS), positive=True)
+            "rudder_rate_deg_s", math.degrees(DEFAULT_RUDDER_RATE_RADPS), positive=True,
+            minimum=0.1, maximum=MAX_RUDDER_RATE_DEG_S)
         actuator = Actuator(None if lim_deg is None else math.radians(lim_deg),
                             None if rate_deg is None else math.radians(rate_deg))
     else:
@@ -166,7 +210,11 @@ def _reference(top: Table, kind: str) -> HeadingProfile:
     if not top.has("reference"):
         top.fail("reference", f'is required for controller.type = "{kind}"')
     rt = top.table("reference")
-    pts = rt.rows("heading", 2)
+    pts = rt.rows("heading", 2, max_rows=10_000)
+    for i, (t_s, psi_deg) in enumerate(pts):
+        if not 0.0 <= t_s <= MAX_DURATION_S or abs(psi_deg) > MAX_HEADING_DEG:
+            rt.fail(f"{rt.name('heading')}[{i}]", f"t_s must be within [0, {MAX_DURATION_S:g}] "
+                    f"and |psi_deg| <= {MAX_HEADING_DEG:g} (got {[t_s, psi_deg]})")
     try:
         ref = HeadingProfile(tuple(p[0] for p in pts), tuple(math.radians(p[1]) for p in pts))
     except ValueError as exc:
@@ -205,12 +253,13 @@ def _mission(t: Table, file: Path) -> list[Waypoint]:
     if len(ways) != 1:
         t.fail(t.where, "give exactly one of waypoints, corners or file")
     if t.has("waypoints"):
-        wps = [Waypoint(x, y, r) for x, y, r in t.rows("waypoints", 3)]
+        wps = [Waypoint(x, y, r) for x, y, r in t.rows("waypoints", 3, MAX_WAYPOINTS)]
     elif t.has("corners"):
-        corners = [(x, y) for x, y in t.rows("corners", 2)]
-        radius = t.number("fillet_radius_m", positive=True)
-        step = t.number("arc_step_deg", 30.0, positive=True)
-        watch = t.number("watch_radius_m", positive=True)
+        corners = [(x, y) for x, y in t.rows("corners", 2, MAX_WAYPOINTS)]
+        radius = t.number("fillet_radius_m", positive=True, maximum=MAX_POSITION_M)
+        # at least 1 deg: a finer arc only multiplies waypoints
+        step = t.number("arc_step_deg", 30.0, minimum=1.0, maximum=90.0)
+        watch = t.number("watch_radius_m", positive=True, maximum=MAX_POSITION_M)
         wps = [Waypoint(x, y, watch) for x, y in rounded_polyline(corners, radius, step)]
     else:
         # The QGC WPL 110 reader of the link layer; item 0 is home, the track start.
@@ -229,7 +278,12 @@ def _mission(t: Table, file: Path) -> list[Waypoint]:
             wps.insert(0, Waypoint(0.0, 0.0, wps[0].watch_radius_m))
     if len(wps) < 2:
         t.fail(t.where, f"needs at least two waypoints (got {len(wps)})")
+    if len(wps) > MAX_WAYPOINTS:
+        t.fail(t.where, f"at most {MAX_WAYPOINTS} waypoints (got {len(wps)})")
     for i, w in enumerate(wps):
+        if max(abs(w.x_m), abs(w.y_m)) > MAX_POSITION_M:
+            t.fail(f"{t.where}.waypoints[{i}]", f"|x|, |y| must be <= {MAX_POSITION_M:g} m, the "
+                   f"mission wire's range (got {w.x_m:g}, {w.y_m:g})")
         if not w.watch_radius_m > 0:
             t.fail(
                 f"{t.where}.waypoints[{i}]", f"watch radius must be > 0 (got {w.watch_radius_m})"
@@ -266,7 +320,7 @@ def record_from_data(raw: dict[str, Any], file: str | Path) -> RunRecord:
     file = Path(file)
     fname = str(file)
     top = Table(raw, "", fname, ScenarioError)
-    name = top.string("name", file.stem)
+    name = _name(top, file)
     description = top.string("description", "")
     figures = top.strings("figures")
     duration, dt, mode, speed = _timing(top)
@@ -278,13 +332,43 @@ def record_from_data(raw: dict[str, Any], file: str | Path) -> RunRecord:
     task, stop = _task(top, cls, kind, file)
     top.done()
     norm = actuator.limit_rad or DEFAULT_RUDDER_LIMIT_RAD
-    controller = ControllerSpec(kind, params, cls.sensors(params),
-                                _design_summary(kind, params, dt, actuator, norm))
+    try:
+        design = _design_summary(kind, params, dt, actuator, norm)
+    except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+        top.fail("controller", f"{kind}: the design failed: {exc}")
+    _check_step(top, dt, plant, design)
+    controller = ControllerSpec(kind, params, cls.sensors(params), design)
     return RunRecord(
         name=name, description=description, source=fname, dt_s=dt, duration_s=duration,
         plant=plant, actuator=actuator, rudder_norm_rad=norm, controller=controller,
         task=task, stop_on_complete=stop, mode=mode, speed=speed, origin=origin,
         faults=faults, seeds=Seeds(perturb_seed, plant.noise.seed), figures=tuple(figures))
+
+
+def _name(top: Table, file: Path) -> str:
+    """The run name: a folder name under runs/ (the file name, made one, by default)."""
+    if not top.has("name"):
+        return re.sub(r"[^A-Za-z0-9._+-]", "_", file.stem).lstrip(".")[:100] or "run"
+    name = top.string("name")
+    if not NAME_RE.fullmatch(name):
+        top.fail("name", "must be 1-100 of A-Z a-z 0-9 . _ + -, not starting with a dot "
+                 f"(it names the run folder under runs/) (got {name!r})")
+    return name
+
+
+def _check_step(top: Table, dt: float, plant: PlantSpec, design: dict[str, Any]) -> None:
+    """dt_s against the fastest pole of the plant (as perturbed) and of the controller's
+    design (closed loop eq. 3.9, observer eq. 3.24): ``MAX_POLE_DT``."""
+    rates = {"the plant": float(np.abs(np.linalg.eigvals(
+        plant.params.linear_model().to_si().A)).max())}
+    for key in ("closed_loop_poles", "observer_poles"):
+        poles = design.get(key)
+        if isinstance(poles, list) and poles and all(map(is_number, poles)):
+            rates[f"the controller's {key}"] = max(abs(float(p)) for p in poles)
+    for what, rate in rates.items():
+        if rate * dt > MAX_POLE_DT:
+            top.fail("dt_s", f"{dt:g} s is too coarse for {what} (fastest {rate:.3g} rad/s; "
+                     f"dt_s x |pole| must be <= {MAX_POLE_DT:g})")
 
 
 def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:

@@ -38,6 +38,14 @@ from sim.smc import HeadingSmc, SmcGains, design_smc
 
 # ---------------------------------------------------------------- parameters
 
+#: Pole bounds (rad/s): poles faster than this are not a steering design (and the step
+#: bound of docs/scenarios.md would refuse them); closer than POLE_GAP place_poles
+#: cannot separate them for the single rudder input (eq. 3.9, Ackermann).
+MAX_POLE_RADPS = 100.0
+POLE_GAP_RADPS = 1e-3
+#: |gain| bound of the LOS law (eq. 3.45-3.46): finite products in every step.
+MAX_LOS_GAIN = 1000.0
+
 
 @dataclass(frozen=True)
 class ObserverParams:
@@ -75,40 +83,61 @@ class WaypointParams:
     observer: ObserverParams = ObserverParams()
 
 
+def _poles(t: ParamTable, key: str, strict: bool) -> tuple[float, ...] | None:
+    """Three real poles (rad/s), <= 0 (< 0 when ``strict``), distinct; None if absent."""
+    if not t.has(key):
+        return None
+    poles = tuple(t.numbers(key, 3))
+    bad = [p for p in poles if (p >= 0 if strict else p > 0) or p < -MAX_POLE_RADPS]
+    if bad:
+        bound = "< 0" if strict else "<= 0"
+        t.fail_key(key, f"must all be {bound} and >= -{MAX_POLE_RADPS:g} rad/s "
+                   f"(got {list(poles)})")
+    gaps = [abs(a - b) for i, a in enumerate(poles) for b in poles[i + 1:]]
+    if min(gaps) < POLE_GAP_RADPS:
+        t.fail_key(key, f"must be distinct (at least {POLE_GAP_RADPS:g} rad/s apart; a single "
+                   f"rudder cannot place a repeated pole) (got {list(poles)})")
+    return poles
+
+
 def _smc_gains(t: ParamTable) -> SmcGains:
     d = SmcGains()
     return SmcGains(
-        poles=tuple(t.numbers("poles", 3)) if t.has("poles") else d.poles,
+        poles=_poles(t, "poles", strict=False) or d.poles,
         eta=t.number("eta", d.eta, positive=True),
         eps=t.number("eps", d.eps, positive=True),
     )
 
 
 def _observer(t: ParamTable) -> ObserverParams:
-    poles = tuple(t.numbers("observer_poles", 3)) if t.has("observer_poles") else None
-    if poles and any(p >= 0 for p in poles):
-        t.fail_key("observer_poles", f"must all be < 0 (got {list(poles)})")
+    poles = _poles(t, "observer_poles", strict=True)
     initial = None
     if t.has("observer_initial"):
         oi = t.table("observer_initial")
-        initial = (oi.number("v_mps", 0.0), math.radians(oi.number("r_deg_s", 0.0)),
-                   math.radians(oi.number("psi_deg", 0.0)))
+        initial = (oi.number("v_mps", 0.0, minimum=-10.0, maximum=10.0),
+                   math.radians(oi.number("r_deg_s", 0.0, minimum=-360.0, maximum=360.0)),
+                   math.radians(oi.number("psi_deg", 0.0, minimum=-360.0, maximum=360.0)))
         oi.done()
     return ObserverParams(ObserverGains(poles) if poles else ObserverGains(), initial)
 
 
 def _guidance_gains(t: ParamTable) -> tuple[LosGains, CteGains, SwitchGains]:
     lt, d_los = t.table("los"), LosGains()
-    los = LosGains(**{k: lt.number(k, getattr(d_los, k))
+    # eta and phi (the boundary layer, a divisor) > 0; a1..a4 carry their signs
+    los = LosGains(**{k: lt.number(k, getattr(d_los, k), positive=k in ("eta", "phi"),
+                                   minimum=-MAX_LOS_GAIN, maximum=MAX_LOS_GAIN)
                       for k in ("a1", "a2", "a3", "a4", "eta", "phi")})
     lt.done()
     ct, d_cte = t.table("cte"), CteGains()
-    cte = CteGains(**{k: ct.number(k, getattr(d_cte, k), positive=True)
+    cte = CteGains(**{k: ct.number(k, getattr(d_cte, k), positive=True,
+                                   maximum=1.0 if k == "cos_guard" else MAX_LOS_GAIN)
                       for k in ("lambda1", "lambda2", "eta", "phi", "cos_guard")})
     ct.done()
     d_sw = SwitchGains()
-    above = t.number("los_above_deg", math.degrees(d_sw.to_los_rad), positive=True)
-    below = t.number("cte_below_deg", above, positive=True)
+    above = t.number("los_above_deg", math.degrees(d_sw.to_los_rad), positive=True,
+                     maximum=180.0)
+    # below > above would switch back and forth every step
+    below = t.number("cte_below_deg", above, positive=True, maximum=above)
     return los, cte, SwitchGains(math.radians(above), math.radians(below))
 
 
