@@ -21,6 +21,7 @@ from foxglove_schemas_protobuf.Log_pb2 import Log
 
 from auvlog import exitcodes
 from auvlog.addresses import LOOPBACK
+from auvlog.errors import CliError
 from auvlog.faults import FaultSpec
 from auvlog.link import Heartbeat, Link, LinkStats
 from auvlog.mcaplog import McapLog
@@ -103,6 +104,14 @@ class Node:
         flush_s = 0.5
         if record.mode == "realtime":
             flush_s = min(0.5, 0.4 / record.speed)
+        # Bind first: a busy --port is one line and leaves no MCAP file behind.
+        hook = self._on_datagram if (log_enabled and log_mavlink) else None
+        try:
+            self.link = Link(host, port, peer=peer, system_id=system_id,
+                             component_id=component_id, signing_key=key, on_datagram=hook,
+                             faults=faults, spin_s=spin_s)
+        except OSError as exc:
+            raise CliError(f"--port {port}: cannot bind {host}:{port} ({exc.strerror})") from None
         self.log_path = _fresh(run_dir, name)
         metadata = {**manifest_metadata(manifest), RECORD_METADATA: record_metadata(record)}
         self.log = (
@@ -114,9 +123,6 @@ class Node:
         #: Datagrams seen but not yet logged: (t_sim_s, direction, data, wall ns, peer,
         #: accepted). Logged by :meth:`flush_datagrams`, after the step's answer is out.
         self._datagrams: list[tuple[float, int, bytes, int, str, bool]] = []
-        hook = self._on_datagram if (log_enabled and log_mavlink) else None
-        self.link = Link(host, port, peer=peer, system_id=system_id, component_id=component_id,
-                         signing_key=key, on_datagram=hook, faults=faults, spin_s=spin_s)
         self.hb = Heartbeat(self.link, mav_type=mav_type)
         if self.log is not None:
             # What the launcher adds to manifest.json later (ports, pids), from this side.

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import secrets
 import subprocess
 import time
@@ -35,9 +36,23 @@ def git_revision() -> str | None:
     return out.stdout.strip() or None if out.returncode == 0 else None
 
 
+def safe_name(name: str) -> str:
+    """``name`` as one folder name: characters other than A-Z a-z 0-9 . _ + - become
+    ``_``, no leading dot, at most 100 characters (so no path escapes ``runs/``)."""
+    return re.sub(r"[^A-Za-z0-9._+-]", "_", name).lstrip(".")[:100] or "run"
+
+
+def check_out(out: Path) -> None:
+    """Refuse to reuse ``--out``: it must not exist or be an empty folder (one line)."""
+    if out.exists() and not (out.is_dir() and not any(out.iterdir())):
+        raise FileExistsError(f"--out {out}: already exists and is not an empty folder "
+                              "(a run folder is never reused)")
+
+
 def new_run_dir(base: Path, name: str) -> Path:
     """A fresh folder ``base/<name>-<UTC time>-<4 hex>`` (never reuses one)."""
     stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    name = safe_name(name)
     for _ in range(100):
         p = base / f"{name}-{stamp}-{secrets.token_hex(2)}"
         try:

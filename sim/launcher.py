@@ -30,6 +30,7 @@ from auvlog.runfolder import (
     KEY,
     MANIFEST,
     base_manifest,
+    check_out,
     new_run_dir,
     update_manifest,
     write_json,
@@ -185,6 +186,8 @@ def supervise(plant: Side, ctl: Side, peer_timeout_s: float) -> tuple[int, int]:
 def prepare(rec: RunRecord, out: Path | None, runs_base: Path, *,
             signing: bool) -> tuple[Path, bytes | None]:
     """The run folder with its run record, manifest and key (before any process)."""
+    if out is not None:
+        check_out(out)
     run_dir = out if out is not None else new_run_dir(runs_base, rec.name)
     run_dir.mkdir(parents=True, exist_ok=True)
     key = write_key(run_dir) if signing else None

@@ -85,6 +85,13 @@ def cmd_sil(args: argparse.Namespace) -> int:
         except ValueError as exc:
             raise CliError(str(exc)) from None
     rec = load(args.scenario, overrides)  # validated before anything is created
+    if args.out:
+        from auvlog.runfolder import check_out
+
+        try:
+            check_out(Path(args.out))
+        except FileExistsError as exc:
+            raise CliError(str(exc)) from None
     if args.speed is not None and not args.speed > 0:
         raise CliError(f"--speed: must be > 0 (got {args.speed})")
     external = args.controller == "external"
