@@ -346,8 +346,20 @@ def test_truncated_files_recover_a_prefix(chunked_file: tuple[bytes, dict],
     assert last_n == total  # cut inside the summary: all messages are still there
 
 
-def test_corrupted_chunks_recover_a_prefix(chunked_file: tuple[bytes, dict],
-                                           tmp_path: Path) -> None:
+def _check_subset(data: object, full: dict[str, pd.DataFrame]) -> int:
+    """Every recovered row is a row of the full file (a bad chunk is skipped, the rest
+    read): rows whole and in order."""
+    n = 0
+    for topic, df in data.topics.items():  # type: ignore[attr-defined]
+        ref = full[topic]
+        keep = ref["log_time_ns"].isin(df["log_time_ns"]).to_numpy()
+        pd.testing.assert_frame_equal(df, ref[keep])
+        n += len(df)
+    return n
+
+
+def test_corrupted_chunks_are_skipped_the_rest_read(chunked_file: tuple[bytes, dict],
+                                                    tmp_path: Path) -> None:
     raw, full = chunked_file
     p = tmp_path / "bad.mcap"
     rng = random.Random(2)
@@ -359,7 +371,7 @@ def test_corrupted_chunks_recover_a_prefix(chunked_file: tuple[bytes, dict],
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             d = read_file(p)
-        _check_prefix(d, full)
+        _check_subset(d, full)
 
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow,

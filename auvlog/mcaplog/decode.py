@@ -82,7 +82,7 @@ def iter_messages(path: str | os.PathLike[str]) -> Iterator[tuple[str, int, Mess
         except Exception:
             continue
         yield topic, lt, msg
-    if not full.complete:
+    if not full.complete or full.skipped:
         warnings.warn(_recovery_note(full, sum(map(len, full.times.values())),
                                      _run_epoch(full.metadata)),
                       McapRecoveryWarning, stacklevel=2)

@@ -50,6 +50,8 @@ class McapData:
     run_epoch_ns: int | None
     profile: str = ""
     library: str = ""
+    damaged: bool = False
+    """Something was lost: read only up to a break, or bad chunks skipped."""
 
     def __getitem__(self, topic: str) -> pd.DataFrame:
         return self.topics[topic]
@@ -152,16 +154,17 @@ def read_file(path: str | os.PathLike[str], topics: Iterable[str] | None = None)
     Raises :class:`McapFormatError` for an empty or non-MCAP file, ``FileNotFoundError``
     when it does not exist.
     """
-    scan = _scan_file(path)
+    wanted = None if topics is None else list(topics)
+    scan = _scan_file(path, topics=wanted)
     epoch = _run_epoch(scan.metadata)
     notes: list[str] = []
-    frames, schemas, nmsg, problems = _decode_channels(scan, epoch or 0, topics)
+    frames, schemas, nmsg, problems = _decode_channels(scan, epoch or 0, wanted)
     for text in problems:
         _warn(notes, text)
     if epoch is None and nmsg:
         _warn(notes, f"{scan.path}: no {RUN_METADATA} metadata with run_epoch_ns; t_sim_s of "
               "messages without a t_sim_s field is log_time / 1e9")
-    if not scan.complete:
+    if not scan.complete or scan.skipped:
         total = sum(map(len, scan.times.values()))
         _warn(notes, _recovery_note(scan, total, epoch), McapRecoveryWarning)
     meta: dict[str, dict[str, str]] = {}
@@ -171,6 +174,7 @@ def read_file(path: str | os.PathLike[str], topics: Iterable[str] | None = None)
         path=scan.path, topics=frames, schemas=schemas, metadata=meta,
         metadata_records=list(scan.metadata), warnings=notes, complete=scan.complete,
         run_epoch_ns=epoch, profile=scan.profile, library=scan.library,
+        damaged=not scan.complete or bool(scan.skipped),
     )
 
 
