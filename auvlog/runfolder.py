@@ -18,6 +18,7 @@ from typing import Any
 
 from auvlog import __version__
 from auvlog.files import write_json_atomic
+from auvlog.record import RecordError
 
 MANIFEST = "manifest.json"
 SCENARIO = "scenario.json"
@@ -84,6 +85,25 @@ def write_json(path: Path, data: dict[str, Any]) -> None:
 
 def base_manifest(**fields: Any) -> dict[str, Any]:
     return {"auvlog_version": __version__, "git_revision": git_revision(), **fields}
+
+
+class ManifestError(RecordError):
+    """A manifest.json that is not a JSON object (one line; the CLI exits 2)."""
+
+
+def read_manifest(run_dir: Path) -> dict[str, Any]:
+    """``run_dir/manifest.json`` ({} when there is none); :class:`ManifestError` when it is
+    not JSON or not a JSON object."""
+    p = Path(run_dir) / MANIFEST
+    try:
+        data = json.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        return {}
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise ManifestError(f"{p}: not a readable JSON manifest ({exc})") from None
+    if not isinstance(data, dict):
+        raise ManifestError(f"{p}: must be a JSON object (got a JSON {type(data).__name__})")
+    return data
 
 
 def update_manifest(run_dir: Path, **fields: Any) -> dict[str, Any]:

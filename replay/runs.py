@@ -23,6 +23,7 @@ import pandas as pd
 
 from auvlog.mcaplog import McapReadWarning, RunData, read_run
 from auvlog.record import RunRecord, read_record
+from auvlog.runfolder import MANIFEST, read_manifest
 from replay.metrics.inputs import mission_waypoints
 
 __all__ = ["ReplayRun", "check_run_folder", "load_run", "load_runs", "run_labels"]
@@ -73,13 +74,8 @@ class ReplayRun:
 
 def _manifest(run_dir: Path, data: RunData) -> dict[str, Any]:
     """manifest.json, else the ``auvlog.manifest`` metadata record of the MCAP files."""
-    p = run_dir / "manifest.json"
-    try:
-        m = json.loads(p.read_text())
-        if isinstance(m, dict):
-            return m
-    except (OSError, ValueError):
-        pass
+    if (run_dir / MANIFEST).exists():
+        return read_manifest(run_dir)  # one of the wrong shape: ManifestError (exit 2)
     rec = data.plant.metadata.get("auvlog.manifest") or data.controller.metadata.get(
         "auvlog.manifest") or {}
     out: dict[str, Any] = {}

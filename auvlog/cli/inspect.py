@@ -141,6 +141,9 @@ def inspect_paths(path: str | Path) -> list[Path]:
 
     p = Path(path)
     if p.is_dir():
+        from auvlog.runfolder import read_manifest
+
+        read_manifest(p)  # one of the wrong shape: one line, exit 2
         missing = [n for n in RUN_FILES if not (p / n).is_file()]
         if missing:
             raise CliError(f"{p}: run folder lacks {' and '.join(missing)}")

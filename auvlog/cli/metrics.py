@@ -2,7 +2,9 @@
 
 ``metrics`` prints the metrics of one run, or of several side by side (a column per run
 and the differences against the first), as a table, Markdown, JSON or CSV; ``--check`` /
-``--limits`` exit with 1 naming every limit that failed (0 when all hold). ``report``
+``--limits`` exit with 1 naming every limit that failed (0 when all hold). A damaged file
+(cut short, or bad chunks skipped) also exits 1 with a line naming it: its metrics cover
+only what could be read (``--allow-damaged``: exit 0 all the same). ``report``
 writes a Markdown + HTML report with PNG figures mirroring the thesis figures. The
 definitions are in docs/metrics.md.
 """
@@ -33,6 +35,8 @@ def register(subparsers: Any) -> None:
                    help='a limit like "xte_rms_m<0.5" (repeatable); exit 1 if one fails')
     p.add_argument("--limits", metavar="FILE.toml",
                    help="limits file: name = {max = .., min = ..} or name = \"< 0.5\"")
+    p.add_argument("--allow-damaged", action="store_true",
+                   help="exit 0 even when a file was damaged (read only in part)")
     p.set_defaults(func=run_metrics)
 
     r = subparsers.add_parser(
@@ -88,7 +92,12 @@ def run_metrics(args: argparse.Namespace) -> int:
         print(f"auvlog metrics: limit failed: {f}", file=sys.stderr)
     if limits and not fails:
         print(f"auvlog metrics: all {len(limits)} limits hold", file=sys.stderr)
-    return 1 if fails else 0
+    damaged = [f"{r.path / f}" for r in results if r.inputs is not None
+               for f in r.inputs.damaged]
+    if damaged and not args.allow_damaged:
+        print(f"auvlog metrics: damaged: {', '.join(damaged)} (read only in part; the "
+              "metrics cover what was read; --allow-damaged to exit 0)", file=sys.stderr)
+    return 1 if fails or (damaged and not args.allow_damaged) else 0
 
 
 def run_report(args: argparse.Namespace) -> int:

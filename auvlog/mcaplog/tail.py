@@ -11,11 +11,16 @@ from auvlog.mcaplog.format import _OP_DATA_END, _OP_FOOTER, _REC, MAGIC, McapFor
 from auvlog.mcaplog.frames import _decode_channels
 from auvlog.mcaplog.reader import (
     _RECORD_ERRORS,
-    _directory_error,
+    MAX_CHUNK_BYTES,
     _parse_record,
     _run_epoch,
     _Scan,
+    open_regular,
 )
+
+#: Bytes one poll reads at most (more only for a record larger than this): a follower
+#: that starts on a long file catches up in steps, with bounded memory.
+TAIL_READ_BYTES = 16 * 2**20
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -56,6 +61,7 @@ class McapTail:
         self._fh: Any = None
         self._size_seen = -1  # file size at the last read (a torn tail is not re-read
         # until the file grows)
+        self._need = 0  # bytes of the record a poll's window cut
 
     # -- what is known so far ---------------------------------------------------------
 
@@ -92,20 +98,20 @@ class McapTail:
             return {}
         if self._fh is None:
             try:
-                self._fh = open(self.path, "rb")  # noqa: SIM115 (closed in close())
+                self._fh = open_regular(self.path)  # closed in close()
             except FileNotFoundError:
                 return {}
-            except IsADirectoryError:
-                raise _directory_error(self.path) from None
         size = os.fstat(self._fh.fileno()).st_size
         if size < self.offset:
             self.problem = f"file shrank to {size} bytes (below offset {self.offset})"
             return {}
         if size == self.offset or size == self._size_seen:
             return {}
-        self._size_seen = size
+        want = min(size - self.offset, max(TAIL_READ_BYTES, self._need))
+        if self.offset + want == size:
+            self._size_seen = size
         self._fh.seek(self.offset)
-        raw = self._fh.read(size - self.offset)
+        raw = self._fh.read(want)
         self.bytes_read += len(raw)
         buf = memoryview(raw)
         p = 0
@@ -121,7 +127,8 @@ class McapTail:
         while p + 9 <= n:
             op, ln = unpack_rec(buf, p)
             q = p + 9 + ln
-            if q > n:  # torn last record: read it again next time
+            if q > n:  # torn last record (or past this poll's window): again next time
+                self._need = 9 + ln if ln <= MAX_CHUNK_BYTES + 4096 else 0
                 break
             if op in (_OP_DATA_END, _OP_FOOTER):
                 self.finished = True

@@ -7,7 +7,6 @@ Only :data:`TOPICS` are decoded; the raw ``/…/mavlink`` traffic is scanned but
 
 from __future__ import annotations
 
-import json
 import os
 import warnings
 from dataclasses import dataclass, field
@@ -17,6 +16,7 @@ import numpy as np
 import pandas as pd
 
 from auvlog.record import RunRecord, read_record
+from auvlog.runfolder import read_manifest
 
 #: Topics the metrics read (the raw ``/…/mavlink`` traffic and poses are not decoded).
 TOPICS: tuple[str, ...] = (
@@ -38,7 +38,8 @@ class RunInputs:
     ``topics``: topic -> DataFrame (as :func:`auvlog.mcaplog.read_run`, only
     :data:`TOPICS`); ``record``: how the run was set up (:mod:`auvlog.record`; limits,
     reference, mission); ``mode``: how it ran ("lockstep", "realtime", "in-process");
-    ``warnings``: reader notes; ``complete``: file name -> footer found.
+    ``warnings``: reader notes; ``complete``: file name -> footer found; ``damaged``:
+    the files read only in part (cut short, or bad chunks skipped).
     """
 
     path: Path
@@ -47,6 +48,7 @@ class RunInputs:
     mode: str = ""
     warnings: list[str] = field(default_factory=list)
     complete: dict[str, bool] = field(default_factory=dict)
+    damaged: list[str] = field(default_factory=list)
 
     def get(self, topic: str) -> pd.DataFrame | None:
         """The topic's frame, or None when absent or empty."""
@@ -73,26 +75,26 @@ def load_run(run_dir: str | os.PathLike[str]) -> RunInputs:
             plant = read_file(path / "plant.mcap", list(TOPICS))
         rec = read_record(path)
         return RunInputs(path, plant.topics, rec, rec.mode, list(plant.warnings),
-                         {"plant.mcap": plant.complete})
+                         {"plant.mcap": plant.complete},
+                         ["plant.mcap"] if plant.damaged else [])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # they are returned, and reported once by the caller
         data = read_run(run_dir, topics=TOPICS)
     rec = read_record(data.path)
     complete = {"plant.mcap": data.plant.complete, "controller.mcap": data.controller.complete}
-    return RunInputs(data.path, data.topics, rec, rec.mode, list(data.warnings), complete)
+    damaged = [f.path.name for f in (data.plant, data.controller) if f.damaged]
+    return RunInputs(data.path, data.topics, rec, rec.mode, list(data.warnings), complete,
+                     damaged)
 
 
 def external_controller(run_dir: str | os.PathLike[str]) -> bool:
     """True for a run flown by an external controller (``auvlog sil --controller
     external``: the manifest says so and there is no ``controller.mcap``)."""
     run = Path(run_dir)
+    manifest = read_manifest(run) if run.is_dir() else {}  # wrong shape: one line, exit 2
     if (run / "controller.mcap").exists():
         return False
-    try:
-        manifest = json.loads((run / "manifest.json").read_text())
-    except (OSError, ValueError):
-        return False
-    return isinstance(manifest, dict) and manifest.get("controller") == "external"
+    return manifest.get("controller") == "external"
 
 
 def mission_waypoints(record: RunRecord, mission: pd.DataFrame | None) -> np.ndarray | None:
