@@ -395,5 +395,6 @@ def _recovery_note(scan: _Scan, nmsg: int, epoch: int | None) -> str:
         return (f"{scan.path}: damaged: skipped {len(scan.skipped)} bad stretch(es), "
                 f"{scan.skipped_bytes} bytes ({scan.skipped[0]}); recovered {nmsg}{of} "
                 f"messages")
-    lost = f"; skipped {len(scan.skipped)} bad stretch(es) before" if scan.skipped else ""
+    lost = (f"; skipped {len(scan.skipped)} bad stretch(es) before ({scan.skipped[0]})"
+            if scan.skipped else "")
     return f"{scan.path}: {scan.problem}{lost}; recovered {nmsg} messages{upto}"
