@@ -204,27 +204,37 @@ def test_waypoint_bounds_name_their_field(tmp_path: Path, capsys) -> None:
 
 # ------------------------------------------------------------------ through auvlog sil
 
+TINY = {"duration_s": 0.5, "controller": {"type": "smc"},
+        "reference": {"heading": [[0.0, 25.0]]}}
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory) -> Path:
+    """A 0.5 s lockstep SIL run of a file whose name has a space, made in a fresh cwd
+    without ``--out``: its folder is a safe name under runs/."""
+    cwd = tmp_path_factory.mktemp("tiny")
+    good = cwd / "my run.toml"
+    good.write_text(to_toml(TINY) + "\n")
+    p = auvlog_cmd("sil", str(good), "--quiet", cwd=cwd, timeout=120)
+    assert p.returncode == 0, p.stderr
+    (run,) = (cwd / "runs").iterdir()
+    return run
+
+
 @pytest.mark.e2e
-def test_sil_refuses_bad_input_in_one_line_and_leaves_nothing(tmp_path: Path) -> None:
-    """Through ``auvlog sil`` (lockstep): a bad scenario, a path-escaping name, a reused
-    ``--out``: one line, exit 2, nothing created; a file name with a space still runs and
-    its folder is a safe name under runs/."""
+def test_sil_refuses_bad_input_in_one_line_and_leaves_nothing(tmp_path: Path,
+                                                              tiny_run: Path) -> None:
+    """Through ``auvlog sil`` (lockstep): a path-escaping name, a reused ``--out``, a busy
+    ``--port``: one line, exit 2, nothing created or changed."""
     bad = tmp_path / "bad.toml"
-    bad.write_text(to_toml({"duration_s": 1.0, "name": "../../escape",
-                            "controller": {"type": "smc"},
-                            "reference": {"heading": [[0.0, 25.0]]}}) + "\n")
+    bad.write_text(to_toml({**TINY, "name": "../../escape"}) + "\n")
     p = auvlog_cmd("sil", str(bad), "--quiet", cwd=tmp_path, timeout=60)
     assert p.returncode == 2 and p.stderr.count("\n") == 1 and "bad.toml: name:" in p.stderr
     assert not (tmp_path / "runs").exists() and not (tmp_path.parent / "escape").exists()
 
-    good = tmp_path / "my run.toml"
-    good.write_text(to_toml({"duration_s": 0.5, "controller": {"type": "smc"},
-                             "reference": {"heading": [[0.0, 25.0]]}}) + "\n")
-    p = auvlog_cmd("sil", str(good), "--quiet", cwd=tmp_path, timeout=120)
-    assert p.returncode == 0, p.stderr
-    (run,) = (tmp_path / "runs").iterdir()
+    run = tiny_run
     assert run.name.startswith("my_run-") and (run / "plant.mcap").is_file()
-
+    good = run.parent.parent / "my run.toml"
     before = sorted(os.listdir(run))
     p = auvlog_cmd("sil", str(good), "--out", str(run), "--quiet", cwd=tmp_path, timeout=60)
     assert p.returncode == 2 and p.stderr.count("\n") == 1 and "already exists" in p.stderr
@@ -329,29 +339,30 @@ def test_non_regular_and_sparse_files_are_one_line(tmp_path: Path, capsys, recor
         out = capsys.readouterr()
         if target == sparse:  # read to the first non-record and said so, not 2 GB of RAM
             assert rc == 0 and "INCOMPLETE: bad record (opcode 0x0" in out.out
-            record("2 GB sparse file", [ln for ln in out.out.splitlines()
-                                        if "INCOMPLETE" in ln][0].strip())
+            record("2 GB sparse file", next(ln for ln in out.out.splitlines()
+                                        if "INCOMPLETE" in ln).strip())
         else:
             assert rc == 2 and out.err.count("\n") == 1 and "not a regular file" in out.err
             record(f"inspect {target.name}", out.err.strip())
 
 
+@pytest.mark.e2e
 def test_wrong_manifest_and_damaged_file_exit_codes(tmp_path: Path, capsys,
-                                                    sil_run, record) -> None:
+                                                    tiny_run: Path, record) -> None:
     """A manifest.json holding a JSON list: one line, exit 2 from metrics, report,
     inspect and replay; metrics on a run with a damaged file exit 1 naming it."""
     import shutil
 
     run = tmp_path / "run"
-    shutil.copytree(sil_run("fig4-01-constant-heading"), run)
+    shutil.copytree(tiny_run, run)
     raw = bytearray((run / "plant.mcap").read_bytes())
-    raw[_chunk_offsets(bytes(raw))[1] + 80] ^= 0x01
+    raw[_chunk_offsets(bytes(raw))[-1] + 80] ^= 0x01  # the last chunk (a short run: one)
     (run / "plant.mcap").write_bytes(bytes(raw))
     rc = main(["metrics", str(run)])
     err = capsys.readouterr().err
     assert rc == 1 and "auvlog metrics: damaged: " in err and "plant.mcap" in err, err
     assert main(["metrics", str(run), "--allow-damaged"]) == 0
-    record("metrics on a damaged run", [ln for ln in err.splitlines() if "damaged:" in ln][0])
+    record("metrics on a damaged run", next(ln for ln in err.splitlines() if "damaged:" in ln))
     capsys.readouterr()
 
     (run / "manifest.json").write_text("[1, 2]")
