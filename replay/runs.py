@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from auvlog.mcaplog import McapReadWarning, RunData, read_run
+from auvlog.mcaplog import RAW_TOPICS, McapReadWarning, RunData, read_run
 from auvlog.record import RunRecord, read_record
 from auvlog.runfolder import MANIFEST, read_manifest
 from replay.metrics.inputs import mission_waypoints
@@ -123,7 +123,7 @@ def load_run(run_dir: str | os.PathLike[str], label: str | None = None) -> Repla
     path = Path(run_dir)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", McapReadWarning)
-        data = read_run(path)
+        data = read_run(path, exclude=RAW_TOPICS)  # no panel shows the raw datagrams
     return ReplayRun(path, label or _safe_part(path.resolve().name), data, read_record(path),
                      _manifest(path, data))
 

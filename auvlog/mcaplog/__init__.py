@@ -29,7 +29,7 @@ from auvlog.mcaplog.format import (
     file_descriptor_set,
     log_time_ns,
 )
-from auvlog.mcaplog.frames import RUN_FILES, McapData, RunData, read_file, read_run
+from auvlog.mcaplog.frames import RAW_TOPICS, RUN_FILES, McapData, RunData, read_file, read_run
 from auvlog.mcaplog.inspect import ChannelSummary, FileSummary, schema_fields, summarize_file
 from auvlog.mcaplog.tail import McapTail
 from auvlog.mcaplog.writer import McapLog
@@ -37,6 +37,7 @@ from auvlog.mcaplog.writer import McapLog
 __all__ = [
     "LIBRARY",
     "MAGIC",
+    "RAW_TOPICS",
     "RUN_FILES",
     "RUN_METADATA",
     "ChannelSummary",

@@ -109,7 +109,7 @@ def _decode_channels(
     nmsg = 0
     wanted = None if only is None else set(only)
     for cid, ch in scan.channels.items():
-        if wanted is not None and ch.topic not in wanted:
+        if (wanted is not None and ch.topic not in wanted) or ch.topic in scan.unwanted:
             continue
         schema = scan.schemas.get(ch.schema_id)
         datas = scan.datas[cid]
@@ -145,9 +145,11 @@ def _decode_channels(
     return topics, schemas, nmsg, problems
 
 
-def read_file(path: str | os.PathLike[str], topics: Iterable[str] | None = None) -> McapData:
+def read_file(path: str | os.PathLike[str], topics: Iterable[str] | None = None,
+              exclude: Iterable[str] = ()) -> McapData:
     """Read one MCAP file into per-topic DataFrames (see :class:`McapData`); with
-    ``topics``, decode only those (the rest of the file is scanned, not decoded).
+    ``topics``, decode only those, and never those in ``exclude`` (the rest of the file is
+    scanned, not kept or decoded).
 
     A file cut short (writer killed, torn chunk, bad CRC) is read up to the break and a
     warning says how much was recovered (also issued as :class:`McapRecoveryWarning`).
@@ -155,7 +157,7 @@ def read_file(path: str | os.PathLike[str], topics: Iterable[str] | None = None)
     when it does not exist.
     """
     wanted = None if topics is None else list(topics)
-    scan = _scan_file(path, topics=wanted)
+    scan = _scan_file(path, topics=wanted, exclude=exclude)
     epoch = _run_epoch(scan.metadata)
     notes: list[str] = []
     frames, schemas, nmsg, problems = _decode_channels(scan, epoch or 0, wanted)
@@ -179,11 +181,15 @@ def read_file(path: str | os.PathLike[str], topics: Iterable[str] | None = None)
 
 
 RUN_FILES: tuple[str, ...] = ("plant.mcap", "controller.mcap")
+#: The raw datagram topics: most of a run's bytes, used by no reader but ``inspect``.
+RAW_TOPICS: tuple[str, ...] = ("/plant/mavlink", "/controller/mavlink")
 
 
-def read_run(run_dir: str | os.PathLike[str], topics: Iterable[str] | None = None) -> RunData:
+def read_run(run_dir: str | os.PathLike[str], topics: Iterable[str] | None = None,
+             exclude: Iterable[str] = ()) -> RunData:
     """Read ``plant.mcap`` and ``controller.mcap`` of a run folder (see :class:`RunData`);
-    ``topics`` limits what is decoded, as for :func:`read_file`.
+    ``topics`` and ``exclude`` limit what is decoded, as for :func:`read_file`
+    (``exclude=RAW_TOPICS``: all but the raw MAVLink datagrams).
 
     Raises :class:`RunFileMissingError` (a ``FileNotFoundError``) naming a missing file.
     """
@@ -194,7 +200,7 @@ def read_run(run_dir: str | os.PathLike[str], topics: Iterable[str] | None = Non
         if not (run / name).is_file():
             raise RunFileMissingError(f"{run}: run folder lacks {name}")
     wanted = None if topics is None else list(topics)
-    plant = read_file(run / "plant.mcap", wanted)
-    controller = read_file(run / "controller.mcap", wanted)
+    plant = read_file(run / "plant.mcap", wanted, exclude)
+    controller = read_file(run / "controller.mcap", wanted, exclude)
     merged = {**plant.topics, **controller.topics}
     return RunData(run, plant, controller, merged, [*plant.warnings, *controller.warnings])

@@ -122,6 +122,8 @@ class _Scan:
     compressions: set[str] = field(default_factory=set)
     wanted: set[str] | None = None
     """Topics whose message bytes are kept (None: all); the others are counted only."""
+    unwanted: frozenset[str] = frozenset()
+    """Topics whose bytes are never kept (the raw datagrams a reader does not use)."""
     skipped: list[str] = field(default_factory=list)
     """What was stepped over: one line per bad chunk or broken stretch."""
     skipped_bytes: int = 0
@@ -131,7 +133,9 @@ class _Scan:
     def keeps(self, cid: int) -> bool:
         """Whether the bytes of channel ``cid``'s messages are kept."""
         ch = self.channels.get(cid)
-        return self.wanted is None or (ch is not None and ch.topic in self.wanted)
+        if ch is None or ch.topic in self.unwanted:
+            return False
+        return self.wanted is None or ch.topic in self.wanted
 
 
 def _parse_schema(scan: _Scan, body: bytes) -> None:
@@ -169,7 +173,7 @@ def _parse_block(scan: _Scan, block: bytes, p: int, end: int, keep_data: bool) -
             if q > end or ln < _MSG_FIXED:
                 raise ValueError("message runs past its chunk")
             times[cid].append(lt)
-            if keep_data and (scan.wanted is None or cid in keep):
+            if keep_data and cid in keep:
                 datas[cid].append(block[p + 31 : q])
             p = q
             continue
@@ -250,9 +254,9 @@ def _parse_record(scan: _Scan, op: int, buf: memoryview, p: int, q: int,
 
 
 def _scan_file(path: str | os.PathLike[str], keep_data: bool = True,
-               topics: Iterable[str] | None = None) -> _Scan:
+               topics: Iterable[str] | None = None, exclude: Iterable[str] = ()) -> _Scan:
     """Scan the data section of ``path`` record by record (see the module docstring);
-    ``topics``: keep the message bytes of those topics only."""
+    ``topics``: keep the message bytes of those topics only; ``exclude``: never those."""
     path = Path(path)
     with open_regular(path) as fh:
         n = os.fstat(fh.fileno()).st_size
@@ -262,7 +266,8 @@ def _scan_file(path: str | os.PathLike[str], keep_data: bool = True,
         if not head.startswith(MAGIC):
             what = "text" if _looks_like_text(head) else "data"
             raise McapFormatError(f"{path}: not an MCAP file (no MCAP magic; looks like {what})")
-        scan = _Scan(path, wanted=None if topics is None else set(topics))
+        scan = _Scan(path, wanted=None if topics is None else set(topics),
+                     unwanted=frozenset(exclude))
         _scan_records(scan, fh, n, keep_data)
     return scan
 
