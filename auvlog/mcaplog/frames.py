@@ -124,25 +124,48 @@ def _decode_channels(
                             "skipped")
             continue
         times = scan.times[cid]
-        try:
-            msgs = list(map(cls.FromString, datas))
-        except Exception:
-            msgs, keep = [], []
-            for i, d in enumerate(datas):
-                try:
-                    msgs.append(cls.FromString(d))
-                    keep.append(i)
-                except Exception:
-                    continue
-            problems.append(f"{scan.path}: {ch.topic}: {len(datas) - len(msgs)} messages "
-                            "failed to decode, skipped")
-            times = [times[i] for i in keep]
-        nmsg += len(msgs)
-        df = _frame(cls, msgs, times, run_epoch_ns)
+        parts, failed = [], 0
+        # In batches: only one batch of decoded messages (and of their per-field lists)
+        # is alive at a time, the columns are what stays (docs/replay.md, long runs).
+        for i in range(0, max(len(datas), 1), DECODE_BATCH):
+            msgs, ts = _decode(cls, datas[i : i + DECODE_BATCH], times[i : i + DECODE_BATCH])
+            failed += min(len(datas), i + DECODE_BATCH) - i - len(msgs)
+            nmsg += len(msgs)
+            parts.append(_frame(cls, msgs, ts, run_epoch_ns))
+        scan.datas[cid] = []  # the bytes are no longer needed
+        if failed:
+            problems.append(f"{scan.path}: {ch.topic}: {failed} messages failed to decode, "
+                            "skipped")
+        df = parts[0] if len(parts) == 1 else _concat(parts)
         if not df.index.is_monotonic_increasing:
             df = df.sort_index(kind="stable")
         topics[ch.topic] = df
     return topics, schemas, nmsg, problems
+
+
+#: Messages decoded at a time (see :func:`_decode_channels`).
+DECODE_BATCH = 32768
+
+
+def _decode(cls: type, datas: list[bytes], times: list[int]) -> tuple[list, list[int]]:
+    """Decoded messages and their times; undecodable ones are left out."""
+    try:
+        return list(map(cls.FromString, datas)), times
+    except Exception:
+        msgs, keep = [], []
+        for d, t in zip(datas, times, strict=True):
+            try:
+                msgs.append(cls.FromString(d))
+                keep.append(t)
+            except Exception:
+                continue
+        return msgs, keep
+
+
+def _concat(parts: list[pd.DataFrame]) -> pd.DataFrame:
+    import pandas as pd
+
+    return pd.concat(parts, copy=False)
 
 
 def read_file(path: str | os.PathLike[str], topics: Iterable[str] | None = None,
