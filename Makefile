@@ -41,5 +41,6 @@ reliability-doc: $(STAMP)
 	rm -f .reliability.jsonl
 	AUVLOG_RECORD=$(CURDIR)/.reliability.jsonl $(BIN)/python -m pytest -q \
 	  tests/test_reliability.py tests/test_sil.py -k "reliability or kill or loss or fuzz or attacker or restarted"
+	AUVLOG_RECORD=$(CURDIR)/.reliability.jsonl $(BIN)/python -m pytest -q tests/test_hostile_inputs.py
 	$(BIN)/python bench/reliability_doc.py .reliability.jsonl > docs/reliability.md
 	rm -f .reliability.jsonl

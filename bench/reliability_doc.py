@@ -40,6 +40,36 @@ TESTS = [
      ""),
 ]
 
+#: tests/test_hostile_inputs.py: what each hostile scenario or file gave (one section).
+HOSTILE = [
+    ("test_each_bound_names_its_field",
+     "Scenario fields past their bounds (in process through `auvlog simulate`): the line "
+     "each gave, exit 2"),
+    ("test_a_bad_chunk_is_skipped_and_the_rest_read", "A damaged MCAP file, skipped around"),
+    ("test_a_zstd_bomb_is_refused_without_expanding", "zstd bombs (256 MiB of zeros in "
+     "about 10 kB)"),
+    ("test_non_regular_and_sparse_files_are_one_line", "A FIFO, /dev/zero, a 2 GB sparse "
+     "file with MCAP magic"),
+    ("test_wrong_manifest_and_damaged_file_exit_codes", "A damaged run and a manifest.json "
+     "holding a JSON list"),
+]
+
+
+def hostile_section(rec: dict[str, dict[str, object]]) -> list[str]:
+    """The hostile-inputs section: every record of those tests (parametrised ones merged)."""
+    out = ["## Hostile scenarios and files (`tests/test_hostile_inputs.py`)", "",
+           "Besides these cases a hypothesis test draws 40 scenarios over the whole schema "
+           "(valid values and values past every bound) and runs each through the CLI's "
+           "`main`: each is a run or one line with exit 2, none a traceback, none over "
+           "30 s (an alarm, not a wait). Bounds: docs/scenarios.md.", ""]
+    for name, title in HOSTILE:
+        got = {k: v for t, r in rec.items() if t.split("[")[0] == name for k, v in r.items()}
+        out += [f"### {title}", ""]
+        out += [f"- `{k}`: {v}" for k, v in got.items()] or ["(not run in this regeneration)"]
+        out.append("")
+    return out
+
+
 BAD_INPUTS = """\
 ## Bad input tried (each: one line naming the file and field, exit 2, nothing lost)
 
@@ -91,6 +121,7 @@ def main(path: str) -> None:
             else:
                 out.append(f"- `{k}`: {json.dumps(v) if not isinstance(v, str) else v}")
         out.append("")
+    out += hostile_section(rec)
     out.append(BAD_INPUTS)
     print("\n".join(out))
 

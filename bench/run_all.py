@@ -25,6 +25,7 @@ BENCHES: dict[str, list[str]] = {
     "bench_campaign.py": ["--runs", "4", "--duration", "5"],
     "bench_metrics.py": ["--repeat", "1"],
     "bench_replay.py": ["--repeat", "1"],
+    "bench_longrun.py": ["--repeat", "1"],
 }
 
 

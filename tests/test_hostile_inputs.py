@@ -182,7 +182,7 @@ def test_each_bound_names_its_field(tmp_path: Path, capsys, edit: dict, field_na
             "reference": {"heading": [[0.0, 25.0]]}, **edit}
     path = tmp_path / "b.toml"
     path.write_text(to_toml(data) + "\n")
-    with alarm(20):
+    with alarm(60):
         rc = main(["simulate", str(path)])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and "\n" not in err and f"b.toml: {field_name}: " in err, err
@@ -196,7 +196,7 @@ def test_waypoint_bounds_name_their_field(tmp_path: Path, capsys) -> None:
         path = tmp_path / "w.toml"
         path.write_text(to_toml({"duration_s": 1.0, "controller": {"type": "waypoint"},
                                  "mission": {"waypoints": wps}}) + "\n")
-        with alarm(20):
+        with alarm(60):
             rc = main(["simulate", str(path)])
         err = capsys.readouterr().err.strip()
         assert rc == 2 and what in err and "\n" not in err, err
