@@ -343,7 +343,7 @@ def test_non_regular_and_sparse_files_are_one_line(tmp_path: Path, capsys, recor
                                         if "INCOMPLETE" in ln).strip())
         else:
             assert rc == 2 and out.err.count("\n") == 1 and "not a regular file" in out.err
-            record(f"inspect {target.name}", out.err.strip())
+            record(f"inspect {target.name}", out.err.strip().replace(f"{tmp_path}/", ""))
 
 
 @pytest.mark.e2e
@@ -362,7 +362,9 @@ def test_wrong_manifest_and_damaged_file_exit_codes(tmp_path: Path, capsys,
     err = capsys.readouterr().err
     assert rc == 1 and "auvlog metrics: damaged: " in err and "plant.mcap" in err, err
     assert main(["metrics", str(run), "--allow-damaged"]) == 0
-    record("metrics on a damaged run", next(ln for ln in err.splitlines() if "damaged:" in ln))
+    record("metrics on a damaged run", next(ln for ln in err.splitlines()
+                                            if "auvlog metrics: damaged:" in ln
+                                            ).replace(f"{tmp_path}/", ""))
     capsys.readouterr()
 
     (run / "manifest.json").write_text("[1, 2]")
@@ -373,4 +375,5 @@ def test_wrong_manifest_and_damaged_file_exit_codes(tmp_path: Path, capsys,
         err = capsys.readouterr().err.strip()
         assert rc == 2 and "\n" not in err and "manifest.json: must be a JSON object" in err, \
             (argv, err)
-    record("manifest.json holding a list", err)
+        assert "Error:" not in err  # the line, not an exception's name
+    record("manifest.json holding a list", err.replace(f"{tmp_path}/", ""))

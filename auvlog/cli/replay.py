@@ -122,6 +122,7 @@ def run(args: argparse.Namespace) -> int:
         return _follow(args, runs)
     streaming = bool(args.spawn or args.serve_web or args.connect)
     from auvlog.mcaplog import McapFormatError, RunFileMissingError
+    from auvlog.record import RecordError
     from replay.rerun_export import default_rrd_path, replay
 
     rrd = args.rrd if args.rrd is not None else (None if streaming else default_rrd_path(runs))
@@ -140,7 +141,7 @@ def run(args: argparse.Namespace) -> int:
                      grpc_port=args.grpc_port, bind=args.bind, on_loaded=loaded)
     except RunFileMissingError as exc:
         raise CliError(str(exc)) from None
-    except McapFormatError as exc:
+    except (McapFormatError, RecordError) as exc:  # RecordError: a run record or manifest
         raise CliError(str(exc)) from None
     except (OSError, ValueError) as exc:
         raise CliError(f"{exc.__class__.__name__}: {exc}") from None
