@@ -446,9 +446,12 @@ def test_truncated_plant_file_still_gives_metrics(sil, tmp_path, cli_main, capsy
     assert 0 < r.values["wp_reached"] < full["wp_reached"]
     assert r.values["duration_s"] < 0.75 * full["duration_s"]
     assert math.isfinite(r.values["xte_rms_m"]) and math.isfinite(r.values["rudder_rms_deg"])
-    assert cli_main(["metrics", str(run), "--format", "csv"]) == 0
+    # a damaged file: the metrics of what was read, and exit 1 naming it (#17)
+    assert cli_main(["metrics", str(run), "--format", "csv"]) == 1
     cap = capsys.readouterr()
     assert "warning: cut:" in cap.err and "xte_rms_m" in cap.out
+    assert "auvlog metrics: damaged: " in cap.err and "plant.mcap" in cap.err
+    assert cli_main(["metrics", str(run), "--format", "csv", "--allow-damaged"]) == 0
 
 
 def test_side_by_side_and_report_of_sil_runs(sil, tmp_path, cli_main, capsys):
