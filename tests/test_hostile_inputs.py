@@ -279,7 +279,7 @@ def _read(path: Path):
         return read_file(path)
 
 
-def test_a_bad_chunk_is_skipped_and_the_rest_read(tmp_path: Path, record) -> None:
+def test_a_bad_chunk_is_skipped_and_the_rest_read(tmp_path: Path, capsys, record) -> None:
     p = tmp_path / "f.mcap"
     n = _log(p)
     raw = bytearray(p.read_bytes())
@@ -292,6 +292,8 @@ def test_a_bad_chunk_is_skipped_and_the_rest_read(tmp_path: Path, record) -> Non
     assert d.damaged and n - got < n / len(offs) * 2  # at most ~one chunk lost
     assert any(f"recovered {got} of {n} messages" in w for w in d.warnings), d.warnings
     record("one flipped bit", f"{got} of {n} messages recovered from {len(offs)} chunks")
+    assert main(["inspect", str(p)]) == 0
+    assert "complete but DAMAGED: skipped 1 bad stretch(es)" in capsys.readouterr().out
 
     raw = bytearray(p.read_bytes())
     raw[offs[2] + 1: offs[2] + 9] = struct.pack("<Q", 2**40)  # a chunk's length broken

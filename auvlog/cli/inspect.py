@@ -51,7 +51,8 @@ def print_summary(summary: Any, out: TextIO, fields: bool = False) -> None:
     from auvlog.mcaplog import schema_fields
 
     s = summary
-    state = "complete" if s.complete else f"INCOMPLETE: {s.problem}"
+    state = (("complete" if not s.problem else f"complete but DAMAGED: {s.problem}")
+             if s.complete else f"INCOMPLETE: {s.problem}")
     comp = "/".join(c or "none" for c in s.compressions) or "-"
     out.write(f"{s.path}\n")
     out.write(f"  {_fmt_size(s.size_bytes)}, profile {s.profile or '-'!s}, library "

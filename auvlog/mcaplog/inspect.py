@@ -79,7 +79,10 @@ def summarize_file(path: str | os.PathLike[str]) -> FileSummary:
         )
     return FileSummary(
         path=scan.path, profile=scan.profile, library=scan.library, channels=chans,
-        metadata=scan.metadata, complete=scan.complete, problem=scan.problem,
+        metadata=scan.metadata, complete=scan.complete,
+        problem=scan.problem or (f"skipped {len(scan.skipped)} bad stretch(es), "
+                                 f"{scan.skipped_bytes} bytes ({scan.skipped[0]})"
+                                 if scan.skipped else ""),
         run_epoch_ns=epoch, chunks=scan.chunks, compressions=sorted(scan.compressions),
         size_bytes=scan.path.stat().st_size,
     )
