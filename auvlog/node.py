@@ -29,6 +29,7 @@ from foxglove_schemas_protobuf.Log_pb2 import Log
 
 from auvlog import exitcodes
 from auvlog.addresses import LOOPBACK
+from auvlog.errors import CliError
 from auvlog.faults import FaultSpec
 from auvlog.link import Heartbeat, Link, LinkStats, Rejected
 from auvlog.mcaplog import LogWriteError, McapLog
@@ -151,6 +152,16 @@ class Node:
         flush_s = 0.5
         if record.mode == "realtime":
             flush_s = min(0.5, 0.4 / record.speed)
+        # Bind first: a busy --port is one line and leaves no MCAP file behind.
+        hook = self._on_datagram if (log_enabled and log_mavlink) else None
+        try:
+            self.link = Link(host, port, peer=peer, system_id=system_id,
+                             component_id=component_id, signing_key=key, on_datagram=hook,
+                             faults=faults, spin_s=spin_s,
+                             on_rejected=self._on_rejected if log_enabled else None,
+                             peer_ids=peer_ids, peer_types=peer_types)
+        except OSError as exc:
+            raise CliError(f"--port {port}: cannot bind {host}:{port} ({exc.strerror})") from None
         self.log_path = _fresh(run_dir, name)
         metadata = {**manifest_metadata(manifest), RECORD_METADATA: record_metadata(record)}
         self.log = (
@@ -163,16 +174,11 @@ class Node:
         #: Datagrams seen but not yet logged: (t_sim_s, direction, data, wall ns, peer,
         #: accepted). Logged by :meth:`flush_datagrams`, after the step's answer is out.
         self._datagrams: list[tuple[float, int, bytes, int, str, bool]] = []
-        hook = self._on_datagram if (log_enabled and log_mavlink) else None
         self._rej = pb.RejectedDatagram()
         self._rej_second = -1  # the wall second (int) of the last logged summary
         self._rej_in_second = 0
         self.rejected_unlogged = 0
         """Rejected datagrams over the per-second cap, not yet in a logged summary."""
-        self.link = Link(host, port, peer=peer, system_id=system_id, component_id=component_id,
-                         signing_key=key, on_datagram=hook, faults=faults, spin_s=spin_s,
-                         on_rejected=self._on_rejected if log_enabled else None,
-                         peer_ids=peer_ids, peer_types=peer_types)
         self.hb = Heartbeat(self.link, mav_type=mav_type)
         if self.log is not None:
             # What the launcher adds to manifest.json later (ports, pids), from this side.

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import secrets
 import subprocess
 import time
@@ -23,6 +24,7 @@ from typing import Any
 
 from auvlog import __version__
 from auvlog.files import write_json_atomic
+from auvlog.record import RecordError
 
 MANIFEST = "manifest.json"
 SCENARIO = "scenario.json"
@@ -55,9 +57,23 @@ def private_dir(p: Path) -> None:
     os.chmod(p, RUN_DIR_MODE)
 
 
+def safe_name(name: str) -> str:
+    """``name`` as one folder name: characters other than A-Z a-z 0-9 . _ + - become
+    ``_``, no leading dot, at most 100 characters (so no path escapes ``runs/``)."""
+    return re.sub(r"[^A-Za-z0-9._+-]", "_", name).lstrip(".")[:100] or "run"
+
+
+def check_out(out: Path) -> None:
+    """Refuse to reuse ``--out``: it must not exist or be an empty folder (one line)."""
+    if out.exists() and not (out.is_dir() and not any(out.iterdir())):
+        raise FileExistsError(f"--out {out}: already exists and is not an empty folder "
+                              "(a run folder is never reused)")
+
+
 def new_run_dir(base: Path, name: str) -> Path:
     """A fresh folder ``base/<name>-<UTC time>-<4 hex>``, mode 0700 (never reuses one)."""
     stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    name = safe_name(name)
     base.mkdir(parents=True, exist_ok=True)
     for _ in range(100):
         p = base / f"{name}-{stamp}-{secrets.token_hex(2)}"
@@ -124,6 +140,25 @@ def write_json(path: Path, data: dict[str, Any]) -> None:
 
 def base_manifest(**fields: Any) -> dict[str, Any]:
     return {"auvlog_version": __version__, "git_revision": git_revision(), **fields}
+
+
+class ManifestError(RecordError):
+    """A manifest.json that is not a JSON object (one line; the CLI exits 2)."""
+
+
+def read_manifest(run_dir: Path) -> dict[str, Any]:
+    """``run_dir/manifest.json`` ({} when there is none); :class:`ManifestError` when it is
+    not JSON or not a JSON object."""
+    p = Path(run_dir) / MANIFEST
+    try:
+        data = json.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        return {}
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise ManifestError(f"{p}: not a readable JSON manifest ({exc})") from None
+    if not isinstance(data, dict):
+        raise ManifestError(f"{p}: must be a JSON object (got a JSON {type(data).__name__})")
+    return data
 
 
 def update_manifest(run_dir: Path, **fields: Any) -> dict[str, Any]:

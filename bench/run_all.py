@@ -27,6 +27,7 @@ BENCHES: dict[str, list[str]] = {
     "bench_metrics.py": ["--repeat", "1"],
     "bench_replay.py": ["--repeat", "1"],
     "bench_kill.py": ["--kills", "1"],
+    "bench_longrun.py": ["--repeat", "1"],
 }
 
 

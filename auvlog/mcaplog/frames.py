@@ -50,6 +50,8 @@ class McapData:
     run_epoch_ns: int | None
     profile: str = ""
     library: str = ""
+    damaged: bool = False
+    """Something was lost: read only up to a break, or bad chunks skipped."""
 
     def __getitem__(self, topic: str) -> pd.DataFrame:
         return self.topics[topic]
@@ -107,7 +109,7 @@ def _decode_channels(
     nmsg = 0
     wanted = None if only is None else set(only)
     for cid, ch in scan.channels.items():
-        if wanted is not None and ch.topic not in wanted:
+        if (wanted is not None and ch.topic not in wanted) or ch.topic in scan.unwanted:
             continue
         schema = scan.schemas.get(ch.schema_id)
         datas = scan.datas[cid]
@@ -122,46 +124,72 @@ def _decode_channels(
                             "skipped")
             continue
         times = scan.times[cid]
-        try:
-            msgs = list(map(cls.FromString, datas))
-        except Exception:
-            msgs, keep = [], []
-            for i, d in enumerate(datas):
-                try:
-                    msgs.append(cls.FromString(d))
-                    keep.append(i)
-                except Exception:
-                    continue
-            problems.append(f"{scan.path}: {ch.topic}: {len(datas) - len(msgs)} messages "
-                            "failed to decode, skipped")
-            times = [times[i] for i in keep]
-        nmsg += len(msgs)
-        df = _frame(cls, msgs, times, run_epoch_ns)
+        parts, failed = [], 0
+        # In batches: only one batch of decoded messages (and of their per-field lists)
+        # is alive at a time, the columns are what stays (docs/replay.md, long runs).
+        for i in range(0, max(len(datas), 1), DECODE_BATCH):
+            msgs, ts = _decode(cls, datas[i : i + DECODE_BATCH], times[i : i + DECODE_BATCH])
+            failed += min(len(datas), i + DECODE_BATCH) - i - len(msgs)
+            nmsg += len(msgs)
+            parts.append(_frame(cls, msgs, ts, run_epoch_ns))
+        scan.datas[cid] = []  # the bytes are no longer needed
+        if failed:
+            problems.append(f"{scan.path}: {ch.topic}: {failed} messages failed to decode, "
+                            "skipped")
+        df = parts[0] if len(parts) == 1 else _concat(parts)
         if not df.index.is_monotonic_increasing:
             df = df.sort_index(kind="stable")
         topics[ch.topic] = df
     return topics, schemas, nmsg, problems
 
 
-def read_file(path: str | os.PathLike[str], topics: Iterable[str] | None = None) -> McapData:
+#: Messages decoded at a time (see :func:`_decode_channels`).
+DECODE_BATCH = 32768
+
+
+def _decode(cls: type, datas: list[bytes], times: list[int]) -> tuple[list, list[int]]:
+    """Decoded messages and their times; undecodable ones are left out."""
+    try:
+        return list(map(cls.FromString, datas)), times
+    except Exception:
+        msgs, keep = [], []
+        for d, t in zip(datas, times, strict=True):
+            try:
+                msgs.append(cls.FromString(d))
+                keep.append(t)
+            except Exception:
+                continue
+        return msgs, keep
+
+
+def _concat(parts: list[pd.DataFrame]) -> pd.DataFrame:
+    import pandas as pd
+
+    return pd.concat(parts, copy=False)
+
+
+def read_file(path: str | os.PathLike[str], topics: Iterable[str] | None = None,
+              exclude: Iterable[str] = ()) -> McapData:
     """Read one MCAP file into per-topic DataFrames (see :class:`McapData`); with
-    ``topics``, decode only those (the rest of the file is scanned, not decoded).
+    ``topics``, decode only those, and never those in ``exclude`` (the rest of the file is
+    scanned, not kept or decoded).
 
     A file cut short (writer killed, torn chunk, bad CRC) is read up to the break and a
     warning says how much was recovered (also issued as :class:`McapRecoveryWarning`).
     Raises :class:`McapFormatError` for an empty or non-MCAP file, ``FileNotFoundError``
     when it does not exist.
     """
-    scan = _scan_file(path)
+    wanted = None if topics is None else list(topics)
+    scan = _scan_file(path, topics=wanted, exclude=exclude)
     epoch = _run_epoch(scan.metadata)
     notes: list[str] = []
-    frames, schemas, nmsg, problems = _decode_channels(scan, epoch or 0, topics)
+    frames, schemas, nmsg, problems = _decode_channels(scan, epoch or 0, wanted)
     for text in problems:
         _warn(notes, text)
     if epoch is None and nmsg:
         _warn(notes, f"{scan.path}: no {RUN_METADATA} metadata with run_epoch_ns; t_sim_s of "
               "messages without a t_sim_s field is log_time / 1e9")
-    if not scan.complete:
+    if not scan.complete or scan.skipped:
         total = sum(map(len, scan.times.values()))
         _warn(notes, _recovery_note(scan, total, epoch), McapRecoveryWarning)
     meta: dict[str, dict[str, str]] = {}
@@ -171,15 +199,20 @@ def read_file(path: str | os.PathLike[str], topics: Iterable[str] | None = None)
         path=scan.path, topics=frames, schemas=schemas, metadata=meta,
         metadata_records=list(scan.metadata), warnings=notes, complete=scan.complete,
         run_epoch_ns=epoch, profile=scan.profile, library=scan.library,
+        damaged=not scan.complete or bool(scan.skipped),
     )
 
 
 RUN_FILES: tuple[str, ...] = ("plant.mcap", "controller.mcap")
+#: The raw datagram topics: most of a run's bytes, used by no reader but ``inspect``.
+RAW_TOPICS: tuple[str, ...] = ("/plant/mavlink", "/controller/mavlink")
 
 
-def read_run(run_dir: str | os.PathLike[str], topics: Iterable[str] | None = None) -> RunData:
+def read_run(run_dir: str | os.PathLike[str], topics: Iterable[str] | None = None,
+             exclude: Iterable[str] = ()) -> RunData:
     """Read ``plant.mcap`` and ``controller.mcap`` of a run folder (see :class:`RunData`);
-    ``topics`` limits what is decoded, as for :func:`read_file`.
+    ``topics`` and ``exclude`` limit what is decoded, as for :func:`read_file`
+    (``exclude=RAW_TOPICS``: all but the raw MAVLink datagrams).
 
     Raises :class:`RunFileMissingError` (a ``FileNotFoundError``) naming a missing file.
     """
@@ -190,7 +223,7 @@ def read_run(run_dir: str | os.PathLike[str], topics: Iterable[str] | None = Non
         if not (run / name).is_file():
             raise RunFileMissingError(f"{run}: run folder lacks {name}")
     wanted = None if topics is None else list(topics)
-    plant = read_file(run / "plant.mcap", wanted)
-    controller = read_file(run / "controller.mcap", wanted)
+    plant = read_file(run / "plant.mcap", wanted, exclude)
+    controller = read_file(run / "controller.mcap", wanted, exclude)
     merged = {**plant.topics, **controller.topics}
     return RunData(run, plant, controller, merged, [*plant.warnings, *controller.warnings])
