@@ -15,9 +15,11 @@ import sys
 from dataclasses import dataclass
 from typing import Literal
 
+from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.LocationFix_pb2 import LocationFix
 from foxglove_schemas_protobuf.Log_pb2 import Log
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
+from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from google.protobuf.message import Message
 
 from auvlog.internals import TOPIC as INTERNALS_TOPIC
@@ -110,7 +112,8 @@ _LINK_FIELDS = (
 )
 
 _EVENT_FIELDS = (
-    _f("timestamp", "google.protobuf.Timestamp (wall clock)", "wall time of the event"),
+    _f("timestamp", "google.protobuf.Timestamp (sim time since run epoch)",
+       "run_epoch + t_sim of the event (as the message's log_time; not the wall clock)"),
     _f("level", "enum foxglove.Log.Level", "UNKNOWN=0 DEBUG=1 INFO=2 WARNING=3 ERROR=4 FATAL=5"),
     _f("message", "text", "the event: waypoint reached, mode switch, failsafe, peer lost, "
        "start, stop"),
@@ -161,14 +164,33 @@ _SPECS: tuple[ChannelSpec, ...] = (
         ),
     ),
     ChannelSpec(
-        "/plant/location", LocationFix, PLANT, "10 Hz of sim time, only with a geodetic origin",
-        "Geodetic position from the NED position and the scenario's origin (map panels).",
+        "/plant/location", LocationFix, PLANT, "10 Hz of sim time",
+        "Geodetic position from the NED position and the scenario's [origin], else the "
+        "ground station link's default origin (36.6, -121.9), for map panels.",
         (
-            _f("timestamp", "google.protobuf.Timestamp", "run_epoch + t_sim"),
+            _f("timestamp", "google.protobuf.Timestamp (sim time since run epoch)",
+               "run_epoch + t_sim"),
             _f("frame_id", "text", '"ned"'),
             _f("latitude", "deg", "WGS 84 latitude"),
             _f("longitude", "deg", "WGS 84 longitude"),
-            _f("altitude", "m", "altitude (0)"),
+            _f("altitude", "m", "the origin's altitude (0 unless set)"),
+        ),
+    ),
+    ChannelSpec(
+        "/plant/tf", FrameTransforms, PLANT, "10 Hz of sim time (with /plant/pose)",
+        "The frame chain map -> ned -> base_link for 3D panels: map is z up (x east, "
+        "y north), ned the vehicle frame of every position, base_link the vehicle "
+        "(auvlog/foxglove.py, docs/foxglove.md).",
+        (
+            _f("transforms", "repeated foxglove.FrameTransform",
+               "[0] map -> ned (constant), [1] ned -> base_link (the pose)"),
+            _f("transforms.timestamp", "google.protobuf.Timestamp (sim time since run epoch)",
+               "run_epoch + t_sim"),
+            _f("transforms.parent_frame_id", "text", '"map", "ned"'),
+            _f("transforms.child_frame_id", "text", '"ned", "base_link"'),
+            _f("transforms.translation", "m", "[0] 0; [1] (north, east, 0)"),
+            _f("transforms.rotation", "-", "[0] (sqrt 1/2, sqrt 1/2, 0, 0): x<->y, z flipped; "
+               "[1] (0, 0, sin(psi/2), cos(psi/2))"),
         ),
     ),
     ChannelSpec(
@@ -270,6 +292,23 @@ _SPECS: tuple[ChannelSpec, ...] = (
             _f("waypoints.y_m", "m", "east"),
             _f("waypoints.watch_radius_m", "m", "acceptance (watch) radius"),
             _f("source", "text", "where the mission came from (scenario file, MAVLink upload)"),
+        ),
+    ),
+    ChannelSpec(
+        "/controller/scene", SceneUpdate, CONTROLLER,
+        "when the mission is received, and when the target waypoint changes",
+        "The mission for 3D panels, frame ned: entity \"mission\" (planned path, numbered "
+        "waypoints, watch circles) and entity \"active_waypoint\" (the target, replaced "
+        "on each change).",
+        (
+            _f("entities", "repeated foxglove.SceneEntity", '"mission" or "active_waypoint"'),
+            _f("entities.timestamp", "google.protobuf.Timestamp (sim time since run epoch)",
+               "run_epoch + t_sim"),
+            _f("entities.frame_id", "text", '"ned"'),
+            _f("entities.lines", "m (points: north, east, 0)",
+               "path (LINE_STRIP), watch circles (LINE_LOOP)"),
+            _f("entities.spheres", "m", "waypoints (2 m), active waypoint (3 m)"),
+            _f("entities.texts", "text", "waypoint numbers"),
         ),
     ),
     ChannelSpec(

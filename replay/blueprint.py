@@ -1,11 +1,13 @@
 """The default Rerun blueprint of a replay: a map, the thesis' time series and the event log.
 
 Layout (left to right): the map of each run (side by side for several runs) above the event
-log; a grid of time series on the right, two columns. A time series panel shows up only
-when some run has data for it (heading scenarios have no guidance panels, only observer
-runs have the estimation error, the latency panel needs a realtime run or measured link
-latency). With several runs each time series panel overlays the runs (one colour shade per
-run) so nominal vs perturbed, or SMC vs observer-SMC, compare on one plot.
+log; the time series on the right in tabs (Steering, Motion, Guidance, Link), one
+full-width column per tab so the sim-time axis is labelled every minute. A time series
+panel shows up only when some run has data for it (heading scenarios have no guidance
+panels, only observer runs have the estimation error, the latency panel needs a realtime
+run or measured link latency). With several runs each time series panel overlays the
+runs (one colour shade per run) so nominal vs perturbed, or SMC vs observer-SMC, compare
+on one plot.
 
 Each panel mirrors a figure of the thesis (chapter 4):
 
@@ -45,6 +47,12 @@ __all__ = ["MAP", "TIME_SERIES", "MapBounds", "RunPanels", "build_blueprint"]
 MAP = "map"
 EVENTS = "events"
 
+# The time series tabs. One column of plots per tab, as wide as the right-hand pane: the
+# viewer labels a duration axis only every 10 min on a plot narrower than about 600 px
+# (one "+0s" tick for a 9 min run in a 2-column grid), every minute on a wider one.
+STEERING, MOTION, GUIDANCE, LINK = "Steering", "Motion", "Guidance", "Link"
+TABS = (STEERING, MOTION, GUIDANCE, LINK)
+
 
 @dataclass(frozen=True)
 class Series:
@@ -53,22 +61,23 @@ class Series:
     key: str
     title: str
     y_range: tuple[float, float] | None = None
+    tab: str = ""
 
 
 TIME_SERIES: tuple[Series, ...] = (
-    Series("heading", "Heading psi vs command [deg] (fig 4-1/4-4/4-14)"),
-    Series("rudder_parts", "Rudder: total = linear + switching [deg] (fig 4-3)"),
-    Series("sway", "Sway velocity v [m/s] (fig 4-2/4-14)"),
-    Series("yaw_rate", "Yaw rate r [deg/s] (fig 4-2/4-14)"),
-    Series("rudder", "Rudder actual vs commanded, limit [deg] (fig 4-19)"),
-    Series("sigma", "Sliding surface sigma [rad/s] (fig 4-3/4-15)"),
-    Series("xte", "Cross-track error [m] (fig 4-15/4-18)"),
-    Series("mode", "Guidance mode 2=LOS 3=CTE 4=DONE (fig 4-15/4-18)", (0.5, 4.5)),
-    Series("waypoint", "Active waypoint index (fig 4-17)"),
-    Series("observer", "Observer error psi - psi_hat [deg] (fig 4-12)"),
-    Series("internals", "Controller internals [the controller's units]"),
-    Series("latency", "Link latency [ms]"),
-    Series("loss", "Link loss: lost / dropped packets [count]"),
+    Series("heading", "Heading psi vs command [deg] (fig 4-1/4-4/4-14)", tab=STEERING),
+    Series("rudder_parts", "Rudder: total = linear + switching [deg] (fig 4-3)", tab=STEERING),
+    Series("rudder", "Rudder actual vs commanded, limit [deg] (fig 4-19)", tab=STEERING),
+    Series("sigma", "Sliding surface sigma [rad/s] (fig 4-3/4-15)", tab=STEERING),
+    Series("sway", "Sway velocity v [m/s] (fig 4-2/4-14)", tab=MOTION),
+    Series("yaw_rate", "Yaw rate r [deg/s] (fig 4-2/4-14)", tab=MOTION),
+    Series("observer", "Observer error psi - psi_hat [deg] (fig 4-12)", tab=MOTION),
+    Series("internals", "Controller internals [the controller's units]", tab=MOTION),
+    Series("xte", "Cross-track error [m] (fig 4-15/4-18)", tab=GUIDANCE),
+    Series("mode", "Guidance mode 2=LOS 3=CTE 4=DONE (fig 4-15/4-18)", (0.5, 4.5), GUIDANCE),
+    Series("waypoint", "Active waypoint index (fig 4-17)", tab=GUIDANCE),
+    Series("latency", "Link latency [ms]", tab=LINK),
+    Series("loss", "Link loss: lost / dropped packets [count]", tab=LINK),
 )
 
 
@@ -123,14 +132,23 @@ def panel_keys(runs: Sequence[RunPanels]) -> list[str]:
     return [s.key for s in TIME_SERIES if s.key in have]
 
 
+def _tabs(runs: Sequence[RunPanels]) -> rrb.Tabs:
+    """The time series, one tab per group that has data, one full-width column each."""
+    keys = panel_keys(runs)
+    tabs = []
+    for tab in TABS:
+        views = [_series_view(s, [p for r in runs for p in r.panels.get(s.key, [])])
+                 for s in TIME_SERIES if s.tab == tab and s.key in keys]
+        if views:
+            tabs.append(rrb.Vertical(*views, name=tab))
+    return rrb.Tabs(*tabs, active_tab=0)
+
+
 def build_blueprint(runs: Sequence[RunPanels]) -> rrb.Blueprint:
     """The default blueprint for one run, or several side by side."""
     multi = len(runs) > 1
     maps = [_map_view(r, multi) for r in runs if r.panels.get(MAP)]
-    series = [
-        _series_view(s, [p for r in runs for p in r.panels.get(s.key, [])])
-        for s in TIME_SERIES if s.key in panel_keys(runs)
-    ]
+    series = panel_keys(runs)
     event_paths = [f"{r.root}/{EVENTS}/**" for r in runs if r.panels.get(EVENTS)]
     left: list[rrb.Container | rrb.View] = []
     if maps:
@@ -142,7 +160,7 @@ def build_blueprint(runs: Sequence[RunPanels]) -> rrb.Blueprint:
         shares = [3.0, 1.0] if len(left) == 2 else [1.0]
         columns.append(rrb.Vertical(*left, row_shares=shares))
     if series:
-        columns.append(rrb.Grid(*series, grid_columns=2))
+        columns.append(_tabs(runs))
     if not columns:  # nothing known: let the viewer pick
         return rrb.Blueprint(auto_layout=True, auto_views=True)
     shares = [2.0, 3.0] if len(columns) == 2 else [1.0]

@@ -16,13 +16,20 @@ from auvlog.channels import MODE_VALUES
 from replay.batches import RGB, BatchWriter, _cat, _t, _wall
 from replay.blueprint import MAP, MapBounds
 
-__all__ = ["HEADING_TRAJ_COLOR", "MODE_COLORS", "MapPanel"]
+__all__ = ["HEADING_TRAJ_COLOR", "MODE_COLORS", "MapPanel", "grid_step_m"]
 
 # Guidance modes (auvlog.Guidance.Mode values, by name): colours of the trajectory.
 MODE_COLORS: dict[int, RGB] = {0: (150, 150, 150), **{MODE_VALUES[n]: rgb for n, rgb in (
     ("HEADING", (44, 200, 90)), ("LOS", (255, 140, 20)), ("CTE", (40, 170, 255)),
     ("DONE", (170, 170, 170)))}}
 HEADING_TRAJ_COLOR: RGB = (40, 170, 255)
+
+
+def grid_step_m(extent_m: float) -> float:
+    """Spacing of the map grid (m): 1, 2 or 5 x 10^k, about six lines across ``extent_m``."""
+    raw = max(extent_m, 1e-9) / 6.0
+    mag = 10.0 ** math.floor(math.log10(raw))
+    return next(f * mag for f in (1.0, 2.0, 5.0, 10.0) if f * mag >= raw)
 
 
 class MapPanel:
@@ -94,6 +101,7 @@ class MapPanel:
             margin = 0.06 * extent
             self.bounds = MapBounds(x_range=(float(lo[0] - margin), float(hi[0] + margin)),
                                         y_range=(float(lo[1] - margin), float(hi[1] + margin)))
+            self._grid(lo - margin, hi + margin, grid_step_m(extent))
             return
         self._map_rows(state, gui)
 
@@ -102,6 +110,24 @@ class MapPanel:
             self._vehicle(state, self._extent)
         if gui is not None and self._wps is not None:
             self._active_waypoint(gui, self._wps)
+
+    def _grid(self, lo: np.ndarray, hi: np.ndarray, step: float) -> None:
+        """The map's scale (static): grid lines every ``step`` m through the origin, labelled
+        in metres east (bottom edge) and north (left edge)."""
+        xs = np.arange(math.ceil(lo[0] / step), math.floor(hi[0] / step) + 1) * step
+        ys = np.arange(math.ceil(lo[1] / step), math.floor(hi[1] / step) + 1) * step
+        lines = ([np.array([[x, lo[1]], [x, hi[1]]]) for x in xs]
+                 + [np.array([[lo[0], y], [hi[0], y]]) for y in ys])
+        if not lines:
+            return
+        self.out.static("grid", rr.LineStrips2D(lines, colors=[(70, 78, 92)], radii=[0.08],
+                                             draw_order=[1.0]))
+        inset = 0.03 * float(max(hi - lo))  # labels inside the visible edges
+        pos = [[x, hi[1] - inset] for x in xs] + [[lo[0] + inset, y] for y in ys]
+        labels = [f"{x + 0.0:g} m E" for x in xs] + [f"{0.0 - y:g} m N" for y in ys]
+        self.out.static("grid_labels", rr.Points2D(
+            pos, labels=labels, colors=[(150, 158, 172)], radii=[0.01], show_labels=True,
+            draw_order=[2.0]))
 
     def _furniture(self, wps: np.ndarray) -> None:
         """Track lines, watch circles and labelled waypoints (static)."""

@@ -52,6 +52,14 @@ def _rerun_executable() -> str | None:
     return str(cand) if cand.exists() else shutil.which("rerun")
 
 
+def _check_display() -> None:
+    """The native viewer needs a display on Linux: say so now, not in a dead viewer's log."""
+    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY")
+                                                 or os.environ.get("WAYLAND_DISPLAY")):
+        raise ValueError("--spawn: no display (DISPLAY/WAYLAND_DISPLAY unset) for the native "
+                         "Rerun viewer; use --serve-web, --connect URL or --rrd instead")
+
+
 def new_recording() -> rr.RecordingStream:
     """A fresh recording of the replay application (not the global one)."""
     return rr.RecordingStream(APP_ID, recording_id=uuid.uuid4(), send_properties=True)
@@ -62,6 +70,8 @@ def open_sinks(rec: rr.RecordingStream, *, rrd: str | os.PathLike[str] | None = 
                serve_web: bool = False, bind: str = LOOPBACK) -> Sinks:
     """Point ``rec`` at every target asked for (see the module docstring); ``spawn`` starts
     the native viewer on ``grpc_port``, ``serve_web`` a gRPC server on ``bind:grpc_port``."""
+    if spawn:
+        _check_display()
     out = Sinks()
     sinks: list[Any] = []
     if rrd is not None:
@@ -70,7 +80,10 @@ def open_sinks(rec: rr.RecordingStream, *, rrd: str | os.PathLike[str] | None = 
         out.tmp = temp_path(out.out)
         sinks.append(rr.FileSink(str(out.tmp)))
     if spawn:
-        rec.spawn(port=grpc_port, connect=False, executable_path=_rerun_executable())
+        # rr.spawn, not rec.spawn: only the module function takes executable_path in
+        # rerun-sdk 0.41 (and it must be given the recording, or it counts as disabled)
+        rr.spawn(port=grpc_port, connect=False, hide_welcome_screen=True,
+                 executable_path=_rerun_executable(), recording=rec)
         sinks.append(rr.GrpcSink(f"rerun+http://127.0.0.1:{grpc_port}/proxy"))
     if connect:
         sinks.append(rr.GrpcSink(connect))

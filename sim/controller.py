@@ -18,10 +18,12 @@ from typing import NoReturn
 from auvlog import exitcodes
 from auvlog.addresses import LOOPBACK
 from auvlog.channels import MODE_VALUES
+from auvlog.foxglove import active_waypoint_scene, mission_scene
 from auvlog.internals import TOPIC as INTERNALS_TOPIC
 from auvlog.internals import InternalsError, InternalsLog
 from auvlog.link import mavlink2
 from auvlog.mission import MissionServer
+from auvlog.mission.geodesy import DEFAULT_ORIGIN
 from auvlog.node import Failed, Node, PeerLost
 from auvlog.plugins import resolve_controller
 from auvlog.proto import auvlog_pb2 as pb
@@ -41,11 +43,6 @@ from sim.wire import SENSOR_SETS, SensorPacket, packet_fields, rudder_to_wire
 #: Plausible magnitudes of received fields (rad, m): beyond them a bundle is rejected.
 MAX_ABS = {"yaw": math.pi + 1e-3, "yawspeed": 10.0, "x": 1e7, "y": 1e7, "vx": 100.0,
            "vy": 100.0}
-
-
-#: Origin used for GLOBAL_POSITION_INT when the scenario sets none: Monterey Bay, where
-#: the Naval Postgraduate School ran ARIES (lat deg, lon deg).
-DEFAULT_ORIGIN = (36.6, -121.9)
 
 
 class GroundStation:
@@ -139,6 +136,9 @@ class ControllerProcess:
             return Waypoint(x, y, radius)
         return Waypoint(h.x, h.y, radius)
 
+    def _ts_ns(self) -> int:
+        return self.node.run_epoch_ns + round(self.node.t_sim_s * 1e9)
+
     def start_mission(self) -> None:
         wps = [self.home(), *self.mission.waypoints]
         self.ap = self.design.reset(Task(waypoints=tuple(wps)))
@@ -147,6 +147,9 @@ class ControllerProcess:
         for w in wps:
             m.waypoints.add(x_m=w.x_m, y_m=w.y_m, watch_radius_m=w.watch_radius_m)
         self.node.write("/controller/mission", m)
+        self._wps = wps
+        self.node.write("/controller/scene", mission_scene(
+            self._ts_ns(), [(w.x_m, w.y_m, w.watch_radius_m) for w in wps]), self.node.t_sim_s)
         self.node.event(f"mission received: {len(wps)} waypoints")
 
     # ---------------------------------------------------------------- logging
@@ -243,6 +246,9 @@ class ControllerProcess:
             mission_msgs.append(self.mission.set_current(wp_index + 1))
             self.last_wp = wp_index
             reply += mission_msgs
+            w = self._wps[min(wp_index, len(self._wps) - 1)]
+            self.node.write("/controller/scene", active_waypoint_scene(
+                self._ts_ns(), w.x_m, w.y_m, w.watch_radius_m), p.t_s)
             if self.gcs is not None:
                 self.gcs.send(mission_msgs)
         if cmd.done and self.gcs is not None and self.last_wp >= 0 and not self._done_sent:

@@ -22,12 +22,11 @@ import math
 import time
 from pathlib import Path
 
-from foxglove_schemas_protobuf.LocationFix_pb2 import LocationFix
-from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
-
 from auvlog.addresses import LOOPBACK
+from auvlog.foxglove import pose_messages
 from auvlog.link import mavlink2
-from auvlog.mission import GeoOrigin, local_to_global
+from auvlog.mission import GeoOrigin
+from auvlog.mission.geodesy import DEFAULT_ORIGIN
 from auvlog.node import Node, PeerLost
 from auvlog.proto import auvlog_pb2 as pb
 from auvlog.record import RunRecord
@@ -55,7 +54,7 @@ class PlantProcess:
         self.progress = progress
         self._state = pb.PlantState(u0_mps=self.veh.plant.model.u0)
         self._pose_every = max(1, round(0.1 / rec.dt_s))  # foxglove pose at 10 Hz sim
-        self._origin = GeoOrigin(*rec.origin) if rec.origin is not None else None
+        self._origin = GeoOrigin(*(rec.origin or DEFAULT_ORIGIN))
         self._stats_every = max(1, round(1.0 / rec.dt_s))  # link stats at 1 Hz sim
         self.latencies: list[float] = []
         self.complete = False
@@ -76,18 +75,13 @@ class PlantProcess:
             node.log_stats(self.latency_summary())
 
     def log_pose(self) -> None:
-        s, node = self.veh.state, self.node
-        p = PoseInFrame(frame_id="ned")
+        """Foxglove's views of the vehicle (auvlog.foxglove): pose, geodetic fix, frames."""
+        s, node, t = self.veh.state, self.node, self.veh.t_ms / 1000.0
         ts = node.run_epoch_ns + self.veh.t_ms * 1_000_000
-        p.timestamp.seconds, p.timestamp.nanos = divmod(ts, 1_000_000_000)
-        p.pose.position.x, p.pose.position.y = s.x, s.y
-        p.pose.orientation.z, p.pose.orientation.w = math.sin(s.psi / 2), math.cos(s.psi / 2)
-        node.write("/plant/pose", p, self.veh.t_ms / 1000.0)
-        if self._origin is not None:
-            lat, lon = local_to_global(s.x, s.y, self._origin)
-            fix = LocationFix(frame_id="ned", latitude=lat, longitude=lon, altitude=0.0)
-            fix.timestamp.CopyFrom(p.timestamp)
-            node.write("/plant/location", fix, self.veh.t_ms / 1000.0)
+        pose, fix, tfs = pose_messages(ts, s.x, s.y, s.psi, self._origin)
+        node.write("/plant/pose", pose, t)
+        node.write("/plant/location", fix, t)
+        node.write("/plant/tf", tfs, t)
 
     def latency_summary(self) -> tuple[float, float, float] | None:
         if not self.latencies:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["GeoOrigin", "global_to_local", "local_to_global"]
+__all__ = ["DEFAULT_ORIGIN", "GeoOrigin", "global_to_local", "local_to_global"]
 
 # WGS84
 _WGS84_A = 6378137.0
@@ -25,6 +25,12 @@ class GeoOrigin:
     lat_deg: float
     lon_deg: float
     alt_m: float = 0.0
+
+
+#: Origin of a run whose scenario sets none (GLOBAL_POSITION_INT to a ground station,
+#: /plant/location for Foxglove's Map): Monterey Bay, where the Naval Postgraduate School
+#: ran ARIES (lat deg, lon deg).
+DEFAULT_ORIGIN = (36.6, -121.9)
 
 
 def _radii(lat0_deg: float) -> tuple[float, float]:
