@@ -103,6 +103,9 @@ class PlantProgress:
     def __call__(self, line: str) -> None:
         if line.startswith("done "):
             self.done = line.split()[1:]
+            if self.done[:1] == ["completed"]:  # mission complete or duration reached: 100 %
+                self.display.update(f"sim {float(self.done[1]):8.2f} s  (100.0 %)  completed",
+                                    1.0)
         if not line.startswith("progress "):
             return
         t, total, rate = (float(x) for x in line.split()[1:4])

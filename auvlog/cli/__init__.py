@@ -22,6 +22,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "auvlog.cli.inspect",
     "auvlog.cli.metrics",
     "auvlog.cli.replay",
+    "auvlog.cli.export",
     "auvlog.cli.demo",
     "auvlog.cli.campaign",
 )
@@ -32,6 +33,9 @@ def build_parser() -> argparse.ArgumentParser:
         prog="auvlog",
         description="SIL steering control for the ARIES AUV, logged to MCAP, replayed in Rerun.",
     )
+    from auvlog import __version__
+
+    parser.add_argument("--version", action="version", version=f"auvlog {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in COMMAND_MODULES:
         importlib.import_module(name).register(sub)
