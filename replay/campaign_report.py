@@ -1,7 +1,8 @@
 """The report of a campaign folder (``auvlog campaign-report DIR``).
 
 Reads ``results.parquet`` (or, when it is missing, the per-run rows in ``rows/``) and
-``campaign.json``, and writes ``report/campaign.md`` with PNG histograms under
+``campaign.json``, and writes ``report/campaign.md`` and ``report/campaign.html`` (the
+same content, through the run report's HTML writer) with PNG histograms under
 ``report/figures/``:
 
 * success rate per case (controller), with a 95 % Wilson interval, and how often each
@@ -29,6 +30,7 @@ import numpy as np
 import pandas as pd
 
 from replay.campaign_table import META, ROWS, TABLE, assemble_table, worst_order
+from replay.report import html_page, markdown_blocks
 
 __all__ = ["CampaignReport", "CampaignReportError", "failure_correlation", "load_table",
            "success_rates", "wilson", "write_campaign_report"]
@@ -264,7 +266,9 @@ def write_campaign_report(campaign_dir: Path, out: Path | None = None, worst: in
         correlations[str(case)] = sec.corr
         summary += _case_summary(case, rates, sec)
     path = out / "campaign.md"
-    path.write_text("\n".join(md) + "\n")
+    text = "\n".join(md) + "\n"
+    path.write_text(text)
+    path.with_suffix(".html").write_text(html_page(markdown_blocks(text), f"Campaign {name}"))
     return CampaignReport(path, figures, "\n".join(summary), rates, correlations)
 
 

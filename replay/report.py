@@ -318,7 +318,57 @@ def _markdown(blocks: list[tuple[Any, ...]]) -> str:
     return "\n".join(out)
 
 
-def _html(blocks: list[tuple[Any, ...]]) -> str:
+def markdown_blocks(md: str) -> list[tuple[Any, ...]]:
+    """The report blocks of Markdown as the reports write it (headings, paragraphs, ``- ``
+    lists, pipe tables, one image per line), so one HTML writer serves both the run and
+    the campaign report."""
+    blocks: list[tuple[Any, ...]] = []
+    lines = md.splitlines()
+    i = 0
+
+    def cells(line: str) -> list[str]:
+        parts = re.split(r"(?<!\\)\|", line.strip().strip("|"))
+        return [c.strip().replace("\\|", "|") for c in parts]
+
+    while i < len(lines):
+        line = lines[i]
+        head = re.match(r"(#{1,3}) (.*)", line)
+        img = re.fullmatch(r"!\[(.*?)\]\((.*?)\)", line.strip())
+        run = i
+        while run < len(lines) and lines[run].strip() and lines[run][:1] == line[:1]:
+            run += 1
+        if not line.strip():
+            i += 1
+            continue
+        if head:
+            blocks.append((f"h{len(head.group(1))}", head.group(2)))
+            i += 1
+        elif img:
+            blocks.append(("img", img.group(2), img.group(1)))
+            i += 1
+        elif line.startswith("|"):
+            rows = [cells(x) for x in lines[i:run] if not re.fullmatch(r"[|\s:-]+", x)]
+            blocks.append(("table", rows[0], rows[1:]))
+            i = run
+        elif line.startswith("- "):
+            blocks.append(("ul", [x[2:] for x in lines[i:run]]))
+            i = run
+        else:
+            end = i
+            while end < len(lines) and lines[end].strip() and not re.match(
+                    r"#|\||- |!\[", lines[end]):
+                end += 1
+            blocks.append(("p", " ".join(lines[i:max(end, i + 1)])))
+            i = max(end, i + 1)
+    return blocks
+
+
+def html_page(blocks: list[tuple[Any, ...]], title: str = "auvlog run report") -> str:
+    """The blocks as one HTML page (the run report's and the campaign report's)."""
+    return _html(blocks, title)
+
+
+def _html(blocks: list[tuple[Any, ...]], title: str = "auvlog run report") -> str:
     e = html.escape
     body = []
     for blk in blocks:
@@ -341,8 +391,8 @@ def _html(blocks: list[tuple[Any, ...]]) -> str:
              "table{border-collapse:collapse;font-size:13px;margin:1em 0}"
              "td,th{border:1px solid #ccc;padding:2px 6px;text-align:right}"
              "td:first-child,th:first-child{text-align:left}img{max-width:100%}")
-    return ("<!doctype html>\n<html><head><meta charset=\"utf-8\"><title>auvlog run report"
-            f"</title><style>{style}</style></head><body>\n" + "\n".join(body)
+    return ("<!doctype html>\n<html><head><meta charset=\"utf-8\"><title>" + e(title)
+            + f"</title><style>{style}</style></head><body>\n" + "\n".join(body)
             + "\n</body></html>\n")
 
 

@@ -47,7 +47,8 @@ def register(subparsers: Any) -> None:
     r = subparsers.add_parser(
         "campaign-report", help="Markdown report of a campaign: success rates, metric "
         "distributions, inputs that correlate with failure, worst runs",
-        description="Write DIR/report/campaign.md with PNG histograms and print a summary.",
+        description="Write DIR/report/campaign.md and campaign.html with PNG histograms and "
+        "print a summary.",
     )
     r.add_argument("dir", metavar="DIR", help="campaign folder")
     r.add_argument("--out", metavar="OUT", default=None,
@@ -128,7 +129,7 @@ def cmd_campaign_report(args: argparse.Namespace) -> int:
     except CampaignReportError as exc:
         raise CliError(str(exc)) from None
     print(rep.summary)
-    print(f"report: {rep.path}")
+    print(f"report: {rep.path} and {rep.path.with_suffix('.html')}")
     return 0
 
 
