@@ -20,11 +20,11 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")  # files only, no display needed
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from auvlog import read_run  # noqa: E402
-from replay.metrics import compute  # noqa: E402
+from auvlog import read_run
+from replay.metrics import compute
 
 DONE = 4  # auvlog.channels.MODE_VALUES["DONE"]
 
