@@ -64,6 +64,7 @@ from replay.runs import (  # noqa: F401  (re-exported)
 from replay.sinks import (  # noqa: F401  (re-exported)
     APP_ID,
     _rerun_executable,
+    check_display,
     new_recording,
     open_sinks,
     send_header,
@@ -154,6 +155,8 @@ def replay(run_dirs: Sequence[str | os.PathLike[str]], *, rrd: str | os.PathLike
     """
     if not run_dirs:
         raise ValueError("no run folders given")
+    if spawn:
+        check_display()  # before reading anything
     t_start = time.perf_counter()
     size = sum(check_run_folder(p) for p in run_dirs)
     prog = Progress(size >= LONG_REPLAY_BYTES if progress is None else progress,

@@ -25,7 +25,8 @@ import rerun as rr
 from auvlog.addresses import LOOPBACK
 from auvlog.files import temp_path
 
-__all__ = ["APP_ID", "Sinks", "new_recording", "open_sinks", "send_header", "serve_web_viewer"]
+__all__ = ["APP_ID", "Sinks", "check_display", "new_recording", "open_sinks", "send_header",
+           "serve_web_viewer"]
 
 APP_ID = "auvlog_replay"
 
@@ -52,7 +53,7 @@ def _rerun_executable() -> str | None:
     return str(cand) if cand.exists() else shutil.which("rerun")
 
 
-def _check_display() -> None:
+def check_display() -> None:
     """The native viewer needs a display on Linux: say so now, not in a dead viewer's log."""
     if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY")
                                                  or os.environ.get("WAYLAND_DISPLAY")):
@@ -71,7 +72,7 @@ def open_sinks(rec: rr.RecordingStream, *, rrd: str | os.PathLike[str] | None = 
     """Point ``rec`` at every target asked for (see the module docstring); ``spawn`` starts
     the native viewer on ``grpc_port``, ``serve_web`` a gRPC server on ``bind:grpc_port``."""
     if spawn:
-        _check_display()
+        check_display()
     out = Sinks()
     sinks: list[Any] = []
     if rrd is not None:
