@@ -256,5 +256,8 @@ def test_report_ranks_the_decisive_input_first(tmp_path, capsys):
     pngs = list((out / "report" / "figures").glob("*.png"))
     assert pngs and all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)
     assert "![smc heading_overshoot_deg](figures/smc-heading_overshoot_deg.png)" in md
+    page = (out / "report" / "campaign.html").read_text()  # the same, as HTML
+    assert page.count("<img ") == md.count("![") == len(pngs)
+    assert '<img src="figures/smc-heading_overshoot_deg.png"' in page
     rep = write_campaign_report(out, tmp_path / "r2", worst=2)
     assert rep.path.is_file() and rep.rates["runs"].tolist() == [40]
