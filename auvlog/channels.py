@@ -22,6 +22,7 @@ from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from google.protobuf.message import Message
 
+from auvlog.foxglove import FOXGLOVE_DOC
 from auvlog.internals import TOPIC as INTERNALS_TOPIC
 from auvlog.internals import internals_class
 from auvlog.proto import auvlog_pb2 as pb
@@ -424,13 +425,16 @@ def render_markdown() -> str:
         "",
         "## Reading",
         "",
-        "`auvlog.mcaplog.read_run(run_dir)` gives one pandas DataFrame per topic, indexed by",
+        "`auvlog.read_run(run_dir)` (also `auvlog.mcaplog.read_run`) gives one pandas",
+        "DataFrame per topic, indexed by",
         "`t_sim_s` (float s), columns named as the proto fields (nested fields dotted, e.g.",
         "`pose.position.x`; enums as ints plus a categorical `<field>_name`; `Timestamp`",
         "fields as int ns; bytes as Python bytes), plus `log_time_ns`. A file whose writer",
         "was killed is read up to the break with a warning. `auvlog inspect RUN` prints a",
-        "summary.",
+        "summary; `auvlog export RUN --format csv|parquet` writes one file per topic, with",
+        "`<name>_unwrapped` (continuous, rad) after each heading column `psi*_rad`.",
         "",
+        *FOXGLOVE_DOC,
         "## Topics",
         "",
     ]

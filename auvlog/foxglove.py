@@ -45,6 +45,7 @@ from auvlog.mission.geodesy import GeoOrigin, local_to_global
 
 __all__ = [
     "BODY_FRAME",
+    "FOXGLOVE_DOC",
     "MAP_FRAME",
     "MAP_TO_NED",
     "NED_FRAME",
@@ -65,6 +66,35 @@ _CIRCLE_POINTS = 48
 _PATH = Color(r=0.6, g=0.6, b=0.6, a=1.0)
 _WAYPOINT = Color(r=1.0, g=0.85, b=0.1, a=1.0)
 _ACTIVE = Color(r=0.1, g=0.9, b=0.3, a=1.0)
+
+
+#: The "Foxglove" section of docs/channels.md (rendered by auvlog.channels).
+FOXGLOVE_DOC: tuple[str, ...] = (
+        "## Foxglove",
+        "",
+        "Open `plant.mcap` and `controller.mcap` together in Foxglove and import the layout",
+        "`docs/foxglove-layout.json`: 3D (display frame `map`, following `base_link`, a 10 m",
+        "grid), Map (`/plant/location`), two Plots (heading and command; cross-track error",
+        "and rudder; x axis: receive time = sim time), Log (both `events` topics) and Raw",
+        "Messages (`/controller/guidance`). What each panel reads (auvlog/foxglove.py):",
+        "",
+        "- Map: `/plant/location` (`foxglove.LocationFix`) on every run: from the",
+        "  scenario's `[origin]`, else the ground station link's default origin (36.6 N,",
+        "  121.9 W, Monterey Bay).",
+        "- 3D: `/plant/tf` (`foxglove.FrameTransforms`: `map -> ned -> base_link`),",
+        "  `/plant/pose` (`foxglove.PoseInFrame` in `ned`) and `/controller/scene`",
+        "  (`foxglove.SceneUpdate`: planned path, numbered waypoints, watch circles, the",
+        "  active waypoint). Frames: `ned` is the vehicle frame of every position (x north,",
+        "  y east, z down); `map` has the same origin with z up, x east, y north (ENU), the",
+        "  frame Foxglove shows without mirroring; `map -> ned` is the constant rotation of",
+        "  180 deg about (1, 1, 0)/sqrt 2, quaternion (sqrt 1/2, sqrt 1/2, 0, 0); `base_link`",
+        "  is the vehicle, `ned -> base_link` its position and yaw psi.",
+        "- Plot and Raw Messages: every auvlog channel (protobuf, schema in the file).",
+        "- Log: `/plant/events`, `/controller/events` (`foxglove.Log`, stamped in sim time).",
+        "",
+        "Every message's stamp is sim time (`run_epoch + t_sim`), equal to its `log_time`.",
+        "",
+)
 
 
 def _stamp(ts: Timestamp, t_ns: int) -> None:
