@@ -49,6 +49,7 @@ __all__ = [
     "MAP_FRAME",
     "MAP_TO_NED",
     "NED_FRAME",
+    "VehicleViews",
     "active_waypoint_scene",
     "mission_scene",
     "pose_messages",
@@ -101,28 +102,45 @@ def _stamp(ts: Timestamp, t_ns: int) -> None:
     ts.seconds, ts.nanos = divmod(int(t_ns), 1_000_000_000)
 
 
+class VehicleViews:
+    """The vehicle's Foxglove messages, built once and updated in place per pose (the
+    plant writes them at 10 Hz of sim time; the writer serialises at once, so reuse is
+    safe and keeps the per-step cost of the plant loop low)."""
+
+    def __init__(self, origin: GeoOrigin) -> None:
+        self.origin = origin
+        self.pose = PoseInFrame(frame_id=NED_FRAME)
+        self.fix = LocationFix(frame_id=NED_FRAME, altitude=origin.alt_m)
+        self.tfs = FrameTransforms()
+        static = self.tfs.transforms.add(parent_frame_id=MAP_FRAME, child_frame_id=NED_FRAME)
+        static.rotation.x, static.rotation.y, static.rotation.z, static.rotation.w = MAP_TO_NED
+        self._body = self.tfs.transforms.add(parent_frame_id=NED_FRAME,
+                                             child_frame_id=BODY_FRAME)
+        self._stamps = (self.pose.timestamp, self.fix.timestamp, static.timestamp,
+                        self._body.timestamp)
+
+    def update(self, t_ns: int, x_m: float, y_m: float, psi_rad: float
+               ) -> tuple[PoseInFrame, LocationFix, FrameTransforms]:
+        """The vehicle at north ``x_m``, east ``y_m``, heading ``psi_rad`` at ``t_ns`` (ns
+        since the Unix epoch: run_epoch + t_sim): its pose in ``ned``, its geodetic fix
+        and the transforms ``map -> ned -> base_link`` (module docstring)."""
+        qz, qw = math.sin(psi_rad / 2), math.cos(psi_rad / 2)
+        sec, nanos = divmod(int(t_ns), 1_000_000_000)
+        for ts in self._stamps:
+            ts.seconds, ts.nanos = sec, nanos
+        pos, rot = self.pose.pose.position, self.pose.pose.orientation
+        pos.x, pos.y, rot.z, rot.w = x_m, y_m, qz, qw
+        self.fix.latitude, self.fix.longitude = local_to_global(x_m, y_m, self.origin)
+        body = self._body
+        body.translation.x, body.translation.y, body.rotation.z, body.rotation.w = (
+            x_m, y_m, qz, qw)
+        return self.pose, self.fix, self.tfs
+
+
 def pose_messages(t_ns: int, x_m: float, y_m: float, psi_rad: float, origin: GeoOrigin
                   ) -> tuple[PoseInFrame, LocationFix, FrameTransforms]:
-    """The vehicle at north ``x_m``, east ``y_m``, heading ``psi_rad`` at ``t_ns`` (ns since
-    the Unix epoch: run_epoch + t_sim): its pose in ``ned``, its geodetic fix from
-    ``origin`` and the transforms ``map -> ned -> base_link`` (module docstring)."""
-    qz, qw = math.sin(psi_rad / 2), math.cos(psi_rad / 2)
-    pose = PoseInFrame(frame_id=NED_FRAME)
-    _stamp(pose.timestamp, t_ns)
-    pose.pose.position.x, pose.pose.position.y = x_m, y_m
-    pose.pose.orientation.z, pose.pose.orientation.w = qz, qw
-    lat, lon = local_to_global(x_m, y_m, origin)
-    fix = LocationFix(frame_id=NED_FRAME, latitude=lat, longitude=lon, altitude=origin.alt_m)
-    fix.timestamp.CopyFrom(pose.timestamp)
-    tfs = FrameTransforms()
-    static = tfs.transforms.add(parent_frame_id=MAP_FRAME, child_frame_id=NED_FRAME)
-    static.rotation.x, static.rotation.y, static.rotation.z, static.rotation.w = MAP_TO_NED
-    body = tfs.transforms.add(parent_frame_id=NED_FRAME, child_frame_id=BODY_FRAME)
-    body.translation.x, body.translation.y = x_m, y_m
-    body.rotation.z, body.rotation.w = qz, qw
-    for tf in tfs.transforms:
-        tf.timestamp.CopyFrom(pose.timestamp)
-    return pose, fix, tfs
+    """:meth:`VehicleViews.update` on fresh messages (for one-off use)."""
+    return VehicleViews(origin).update(t_ns, x_m, y_m, psi_rad)
 
 
 def _circle(line: LinePrimitive, x_m: float, y_m: float, radius_m: float) -> None:

@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 
 from auvlog.addresses import LOOPBACK
-from auvlog.foxglove import pose_messages
+from auvlog.foxglove import VehicleViews
 from auvlog.link import mavlink2
 from auvlog.mission import GeoOrigin
 from auvlog.mission.geodesy import DEFAULT_ORIGIN
@@ -54,7 +54,7 @@ class PlantProcess:
         self.progress = progress
         self._state = pb.PlantState(u0_mps=self.veh.plant.model.u0)
         self._pose_every = max(1, round(0.1 / rec.dt_s))  # foxglove pose at 10 Hz sim
-        self._origin = GeoOrigin(*(rec.origin or DEFAULT_ORIGIN))
+        self._views = VehicleViews(GeoOrigin(*(rec.origin or DEFAULT_ORIGIN)))
         self._stats_every = max(1, round(1.0 / rec.dt_s))  # link stats at 1 Hz sim
         self.latencies: list[float] = []
         self.complete = False
@@ -78,7 +78,7 @@ class PlantProcess:
         """Foxglove's views of the vehicle (auvlog.foxglove): pose, geodetic fix, frames."""
         s, node, t = self.veh.state, self.node, self.veh.t_ms / 1000.0
         ts = node.run_epoch_ns + self.veh.t_ms * 1_000_000
-        pose, fix, tfs = pose_messages(ts, s.x, s.y, s.psi, self._origin)
+        pose, fix, tfs = self._views.update(ts, s.x, s.y, s.psi)
         node.write("/plant/pose", pose, t)
         node.write("/plant/location", fix, t)
         node.write("/plant/tf", tfs, t)

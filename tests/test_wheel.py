@@ -1,6 +1,7 @@
 """The wheel: built from the source tree, installed into a fresh venv, and run from there
 (``auvlog --version``, ``python -m auvlog``, the built-in scenarios it ships, a short
-lockstep ``auvlog sil`` whose progress ends at 100 %).
+lockstep ``auvlog sil`` whose plant and controller processes are the wheel's, and whose
+progress ends at 100 %).
 
 Offline and fast: the wheel is built without build isolation (``--no-deps``), and the
 fresh venv reaches the test venv's installed dependencies through one ``.pth`` line (a
@@ -54,14 +55,15 @@ def test_wheel_installs_into_a_fresh_venv_and_flies(tmp_path: Path) -> None:
     _run(sys.executable, "-m", "pip", "--python", py, "install", "-q", "--no-deps",
          "--no-index", wheel, env=env)
 
-    where = _run(py, "-c", "import auvlog, sim, replay; print(auvlog.__file__, "
-                 "sim.__file__, replay.__file__)", env=env).stdout.split()
+    where = _run(py, "-c", "import auvlog, sim; print(auvlog.__file__, sim.__file__)",
+                 env=env).stdout.split()
     assert all(Path(w).is_relative_to(purelib) for w in where), where
+    assert (purelib / "replay" / "rerun_export.py").is_file()
+    shipped = {p.stem for p in (purelib / "sim" / "scenarios").glob("*.toml")}
+    assert "fig4-17-waypoints-rectangle" in shipped  # package data
     version = _run(venv / "bin" / "auvlog", "--version", env=env).stdout.strip()
     assert version == _run(py, "-m", "auvlog", "--version", env=env).stdout.strip()
     assert version.startswith("auvlog ")
-    scenarios = _run(venv / "bin" / "auvlog", "scenarios", env=env).stdout
-    assert "fig4-17-waypoints-rectangle" in scenarios  # package data shipped
 
     run_dir = tmp_path / "run"
     sil = _run(venv / "bin" / "auvlog", "sil", SCENARIO, "--out", run_dir, env=env)
