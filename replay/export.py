@@ -3,9 +3,9 @@
 
 Each file holds the topic's DataFrame as :func:`auvlog.mcaplog.read_run` gives it: the
 ``t_sim_s`` index (s) as the first column, then the fields (dotted names for nested
-ones). Every heading column (``psi*_rad``: logged wrapped to (-pi, pi]) is followed by
-``<name>_unwrapped``: the same angle made continuous (no 2 pi jumps), for plots and
-integrals over turns. Nested lists (mission waypoints, transforms, scene entities) become
+ones). Every heading column (``psi*_rad`` but the error ``psi_err_rad``; logged wrapped
+to (-pi, pi]) is followed by ``<name>_unwrapped``: the same angle made continuous (no
+2 pi jumps), for plots and integrals over turns. Nested lists (mission waypoints, transforms, scene entities) become
 JSON text; bytes (raw MAVLink datagrams) become hex in CSV and stay bytes in Parquet.
 File names: the topic without its leading slash, ``/`` -> ``_`` (``plant_state.csv``).
 """
@@ -30,8 +30,9 @@ UNWRAPPED = "_unwrapped"
 
 
 def is_heading_column(name: str) -> bool:
-    """A logged heading angle (wrapped): ``psi_rad``, ``psi_ref_rad``, ``psi_hat_rad`` ..."""
-    return name.startswith("psi") and name.endswith("_rad")
+    """A logged heading angle (wrapped): ``psi_rad``, ``psi_ref_rad``, ``psi_hat_rad`` ...;
+    not ``psi_err_rad``, a difference that stays wrapped on purpose."""
+    return name.startswith("psi") and name.endswith("_rad") and "_err" not in name
 
 
 def with_unwrapped_headings(df: pd.DataFrame) -> pd.DataFrame:
