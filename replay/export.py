@@ -6,7 +6,8 @@ Each file holds the topic's DataFrame as :func:`auvlog.mcaplog.read_run` gives i
 ones). Every heading column (``psi*_rad`` but the error ``psi_err_rad``; logged wrapped
 to (-pi, pi]) is followed by ``<name>_unwrapped``: the same angle made continuous (no
 2 pi jumps), for plots and integrals over turns. Nested lists (mission waypoints,
-transforms, scene entities) become JSON text; bytes (raw MAVLink datagrams) become hex in CSV and stay bytes in Parquet.
+transforms, scene entities) become JSON text; bytes (raw MAVLink datagrams) become hex
+in CSV and stay bytes in Parquet.
 File names: the topic without its leading slash, ``/`` -> ``_`` (``plant_state.csv``).
 """
 
