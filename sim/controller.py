@@ -21,12 +21,14 @@ from typing import NoReturn
 from auvlog import exitcodes
 from auvlog.addresses import LOOPBACK
 from auvlog.channels import MODE_VALUES
+from auvlog.foxglove import active_waypoint_scene, mission_scene
 from auvlog.internals import TOPIC as INTERNALS_TOPIC
 from auvlog.internals import InternalsError, InternalsLog
 from auvlog.link import mavlink2
 from auvlog.mission import GeoOrigin, MissionServer
 from auvlog.mission.commands import statustext
 from auvlog.mission.gcslink import GcsAddress
+from auvlog.mission.geodesy import DEFAULT_ORIGIN
 from auvlog.mission.params import ParamScript
 from auvlog.node import Failed, Node, PeerLost
 from auvlog.plugins import resolve_controller
@@ -51,9 +53,6 @@ MAX_ABS = {"yaw": math.pi + 1e-3, "yawspeed": 10.0, "x": 1e7, "y": 1e7, "vx": 10
            "vy": 100.0}
 
 
-#: Geodetic origin of the local frame when the scenario sets none: Monterey Bay, where
-#: the Naval Postgraduate School ran ARIES (lat deg, lon deg). One per run, never moved.
-DEFAULT_ORIGIN = (36.6, -121.9)
 #: What proves the plant lives (Link peer_types): its heartbeat and its sensor messages.
 PLANT_LIFE = frozenset({"HEARTBEAT", "ATTITUDE", "LOCAL_POSITION_NED"})
 #: How long (wall s) a controller waits for the plant's first packet by default.
@@ -96,6 +95,8 @@ class ControllerProcess:
         self.last_step = -1
         self.last_reply: list = []
         self.last_wp = -1
+        #: the guidance's waypoints (start first), for the scene's active waypoint
+        self._wps: list[Waypoint] = []
         self.finished = False
         self.heard_plant = False
         self._done_sent = False
@@ -117,6 +118,9 @@ class ControllerProcess:
             return Waypoint(*global_to_local(h.x, h.y, self.origin), radius)
         return Waypoint(h.x, h.y, radius)
 
+    def _ts_ns(self) -> int:
+        return self.node.run_epoch_ns + round(self.node.t_sim_s * 1e9)
+
     def fly_from(self, seq: int) -> None:
         """Track toward mission item ``seq`` (>= 1) and on: from home before the run
         starts, from where the vehicle is once it runs (a mid-run upload, a new current
@@ -136,6 +140,10 @@ class ControllerProcess:
         for w in (start, *wps):
             m.waypoints.add(x_m=w.x_m, y_m=w.y_m, watch_radius_m=w.watch_radius_m)
         self.node.write("/controller/mission", m)
+        self._wps = [start, *wps]
+        self.node.write("/controller/scene", mission_scene(
+            self._ts_ns(), [(w.x_m, w.y_m, w.watch_radius_m) for w in self._wps]),
+            self.node.t_sim_s)
         self.node.event(f"mission: tracking item {seq} of {len(self.mission.items) - 1} from "
                         f"({start.x_m:.1f}, {start.y_m:.1f}) m")
 
@@ -261,6 +269,10 @@ class ControllerProcess:
             mission_msgs.append(self.mission.set_current(wp_index + self.seq_offset))
             self.last_wp = wp_index
             reply += mission_msgs
+            if self._wps:
+                w = self._wps[min(wp_index, len(self._wps) - 1)]
+                self.node.write("/controller/scene", active_waypoint_scene(
+                    self._ts_ns(), w.x_m, w.y_m, w.watch_radius_m), p.t_s)
             if self.gcs is not None:
                 self.gcs.send(mission_msgs[:-1] + self.gcs.mission_current())
         if cmd.done and self.gcs is not None and self.last_wp >= 1 and not self._done_sent:
