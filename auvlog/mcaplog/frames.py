@@ -165,7 +165,7 @@ def _decode(cls: type, datas: list[bytes], times: list[int]) -> tuple[list, list
 def _concat(parts: list[pd.DataFrame]) -> pd.DataFrame:
     import pandas as pd
 
-    return pd.concat(parts, copy=False)
+    return pd.concat(parts)
 
 
 def read_file(path: str | os.PathLike[str], topics: Iterable[str] | None = None,
