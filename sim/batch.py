@@ -26,6 +26,7 @@ import itertools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -94,6 +95,11 @@ class BatchPlant:
     def n(self) -> int:
         return len(self.coef[0])
 
+    @cached_property
+    def still(self) -> bool:
+        """No run has a current."""
+        return not (self.current_ne_mps[0].any() or self.current_ne_mps[1].any())
+
     def derivative(self, v, r, psi, delta, kinematics: bool = True):
         """eq. 2.40-2.42 and 2.29-2.30, the operations of ``Plant.derivative``; without
         ``kinematics`` x_dot and y_dot are None (they never feed back into v, r, psi)."""
@@ -102,6 +108,8 @@ class BatchPlant:
         if not kinematics:
             return dv, dr, r, None, None
         c, s = np.cos(psi), np.sin(psi)
+        if self.still:  # + 0.0 changes nothing (a -0.0 only, which the sums absorb)
+            return dv, dr, r, u0 * c - v * s, u0 * s + v * c
         return (dv, dr, r, u0 * c - v * s + self.current_ne_mps[0],
                 u0 * s + v * c + self.current_ne_mps[1])
 
@@ -287,19 +295,18 @@ class _Guidance:
         idx, mode = self.index, self.mode
         assert idx is not None and mode is not None
         along, xte, dist, los = self._geometry(idx, x, y)
-        todo = np.nonzero(mode != DONE)[0]
+        hit = (dist <= self.radius[idx]) | (along <= 0.0)
+        todo = np.nonzero(hit & (mode != DONE))[0] if hit.any() else hit[:0].nonzero()[0]
         while len(todo):
             i = idx[todo]
-            hit = (dist[todo] <= self.radius[i]) | (along[todo] <= 0.0)
-            todo, i = todo[hit], i[hit]
-            if not len(todo):
-                break
             end = i == self.last
             mode[todo[end]] = DONE
             todo = todo[~end]
             idx[todo] += 1
             a, e, d, ll = self._geometry(idx[todo], x[todo], y[todo])
             along[todo], xte[todo], dist[todo], los[todo] = a, e, d, ll
+            hit = (d <= self.radius[idx[todo]]) | (a <= 0.0)
+            todo = todo[hit]
         return xte, los
 
     def step(self, x, y, psi, r) -> Out:
@@ -314,17 +321,22 @@ class _Guidance:
         psi_t = self.psi_t[idx]
         err = np.abs(wrap(psi - psi_t))
         sw = self.g.switch
-        mode[(mode == CTE) & (err > sw.to_los_rad)] = -1  # marked, then LOS
-        mode[(mode == LOS) & (err < sw.to_cte_rad)] = CTE
-        mode[mode == -1] = LOS
-        psi_cmd = np.where(mode == LOS, psi_los, psi_t)
-        lg = self.g.los
-        sigma = lg.a1 * r + lg.a2 * wrap(psi_cmd - psi)
-        los_nom, los_sw = lg.a3 * r, -lg.a4 * lg.eta * np.tanh(sigma / lg.phi)
-        cte_nom, cte_sw = self._cte(r, psi, psi_t, xte)
+        to_los = (mode == CTE) & (err > sw.to_los_rad)
+        to_cte = (mode == LOS) & (err < sw.to_cte_rad)
+        if to_los.any() or to_cte.any():
+            mode[to_los], mode[to_cte] = LOS, CTE
         cte = mode == CTE
-        nominal = np.where(cte, cte_nom, los_nom)
-        switching = np.where(cte, cte_sw, los_sw)
+        if cte.all():  # every run on its track: the CTE law only
+            psi_cmd = psi_t
+            nominal, switching = self._cte(r, psi, psi_t, xte)
+        else:
+            psi_cmd = np.where(mode == LOS, psi_los, psi_t)
+            lg = self.g.los
+            sigma = lg.a1 * r + lg.a2 * wrap(psi_cmd - psi)
+            los_nom, los_sw = lg.a3 * r, -lg.a4 * lg.eta * np.tanh(sigma / lg.phi)
+            cte_nom, cte_sw = self._cte(r, psi, psi_t, xte)
+            nominal = np.where(cte, cte_nom, los_nom)
+            switching = np.where(cte, cte_sw, los_sw)
         return Out(nominal + switching, nominal, switching, psi_cmd, mode == DONE,
                    idx.copy(), xte)
 

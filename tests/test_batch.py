@@ -18,7 +18,7 @@ from auvlog.campaign import generate, parse_spec, run_campaign
 from auvlog.campaign.batch import case_fallback, run_group
 from auvlog.campaign.worker import _judge, frame_inputs
 from auvlog.scenario import load_scenario
-from replay.metrics import compute_inputs
+from replay.metrics import METRICS, compute_inputs
 from replay.metrics.batch import BATCH_METRICS
 from sim.angles import wrap_angles
 from sim.batch import wrap
@@ -120,10 +120,13 @@ limits = ["rudder_max_deg<40"]
     cols = [c for c in a.columns if c not in skip]
     assert set(cols) <= set(b.columns)
     assert {"heading_settle_s", "obs_converge_s", "xte_rms_m", "wp_reached"} <= set(cols)
+    batch_rows = (a["mode"] == "batch").to_numpy()
     for c in cols:
         x, y = a[c].to_numpy(), b[c].to_numpy()
         if x.dtype.kind == "f":
-            assert (np.isnan(x) == np.isnan(y)).all(), c
+            # a metric outside the batch set is only in the fallback case's row
+            rows = ~batch_rows if c in METRICS and c not in BATCH_METRICS else slice(None)
+            assert (np.isnan(x[rows]) == np.isnan(y[rows])).all(), c
             ok = ~np.isnan(x)
             assert np.all(np.abs(x[ok] - y[ok]) <= 1e-9 * np.maximum(1.0, np.abs(y[ok]))), c
         else:
