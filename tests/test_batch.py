@@ -94,7 +94,8 @@ def test_batch_equals_the_scalar_loop_run_by_run(case):
 def test_a_small_batch_campaign_gives_the_in_process_table(tmp_path):
     """``run_campaign(batch=True)`` against ``in_process=True``: the same rows, inputs,
     pass/fail and metric values (the batch table has the batch metrics); a case limited
-    on a metric the batch does not compute falls back to the in-process loop."""
+    on a metric the batch does not compute falls back to the in-process loop, and so
+    does a run with sensor noise."""
     text = SPEC.replace("runs = 3", "runs = 2").replace("duration_s = 20.0",
                                                         "duration_s = 18.0")
     text += """
@@ -104,15 +105,21 @@ scenario = "fig4-01-constant-heading"
 runs = 1
 overrides = { duration_s = 10.0 }
 limits = ["rudder_max_deg<40"]
+[[case]]
+name = "noisy"
+scenario = "fig4-01-constant-heading"
+runs = 1
+overrides = { duration_s = 10.0, sensors = { heading_noise_deg = 0.05 } }
+limits = ["heading_overshoot_deg<20"]
 """
     spec = parse_spec(text, "t.toml")
-    fb = spec.cases[-1]
+    fb = spec.cases[-2]
     assert "rudder_max_deg" in case_fallback(fb, load_scenario(fb.scenario, fb.overrides))
     a = run_campaign(spec, tmp_path / "batch", workers=1, batch=True, progress=False).table
     b = run_campaign(spec, tmp_path / "scalar", workers=1, in_process=True,
                      progress=False).table
     assert list(a["run_id"]) == list(b["run_id"])
-    assert list(a["mode"]) == ["batch"] * 6 + ["in-process"]
+    assert list(a["mode"]) == ["batch"] * 6 + ["in-process"] * 2
     assert list(a["passed"]) == list(b["passed"])
     assert list(a["failed_limits"]) == list(b["failed_limits"])
     assert 0 < int(a["passed"].sum()) < len(a)  # both outcomes are compared

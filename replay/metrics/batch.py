@@ -157,6 +157,7 @@ class _Mission:
         self.arrival = np.full((n, len(w)), np.nan)
         self.done = np.zeros(n, bool)
         self.rows = np.arange(n)
+        self.targets = np.column_stack([w[:, 0], w[:, 1], w[:, 2], self.dx, self.dy, self.Lt])
 
     def add(self, t: float, on: np.ndarray, x: np.ndarray, y: np.ndarray, psi: np.ndarray,
             wp_index: np.ndarray, done: np.ndarray) -> None:
@@ -224,17 +225,16 @@ class _Mission:
                  wi: np.ndarray) -> None:
         """Targets wi-1 and wi are in their window (``_target_row``): the first sample
         inside the watch radius or past the target along the track is the arrival."""
-        w = self.wp
-        for c in (wi - 1, wi):
-            valid = on & (c >= 1) & (c < len(w))
-            c = np.where(valid, c, 1)
-            valid &= np.isnan(self.arrival[self.rows, c])
-            if not valid.any():
+        for c, first in ((wi - 1, 2), (wi, 1)):  # wi is within 1..M-1
+            k = np.nonzero(on & (wi >= first) & np.isnan(self.arrival[self.rows, c]))[0]
+            if not len(k):
                 continue
-            d = np.hypot(x - w[c, 0], y - w[c, 1])
-            to_go = ((w[c, 0] - x) * self.dx[c] + (w[c, 1] - y) * self.dy[c]) / self.Lt[c]
-            hit = valid & ((d <= w[c, 2]) | (to_go <= 0.0))
-            self.arrival[self.rows[hit], c[hit]] = t
+            ck, xk, yk = c[k], x[k], y[k]
+            g = self.targets[ck]  # x, y, watch radius, dx, dy, L of each one's target
+            d = np.hypot(xk - g[:, 0], yk - g[:, 1])
+            to_go = ((g[:, 0] - xk) * g[:, 3] + (g[:, 1] - yk) * g[:, 4]) / g[:, 5]
+            hit = (d <= g[:, 2]) | (to_go <= 0.0)
+            self.arrival[k[hit], ck[hit]] = t
 
     def result(self) -> dict[str, np.ndarray]:
         n_ok = self.n_ok
