@@ -380,8 +380,8 @@ class BatchResult:
     completed: np.ndarray
     """The waypoint mission finished (with ``stop_on_complete``)."""
     final: tuple[np.ndarray, ...]
-    """State after the last step (of the loop; a finished run's after its own last step
-    is not kept)."""
+    """State after the loop's last step. A run that finished earlier was stepped on
+    past its end (masked out), so its scalar final state is not this."""
 
 
 def run_batch(plant: BatchPlant, ctl: BatchController, actuator: Actuator, dt_ms: int,
