@@ -31,18 +31,18 @@ seed = 20
 [[case]]
 name = "smc"
 scenario = "fig4-01-constant-heading"
-overrides = { duration_s = 20.0 }
-limits = ["heading_settle_s<17", "heading_overshoot_deg<20", "heading_ss_err_deg<0.5",
+overrides = { duration_s = 15.0 }
+limits = ["heading_settle_s<14", "heading_overshoot_deg<20", "heading_ss_err_deg<0.5",
           "heading_ss_err_deg>-0.5"]
 [[case]]
 name = "observer_smc"
 scenario = "fig4-12-observer-estimation-error"
-overrides = { duration_s = 20.0 }
-limits = ["heading_settle_s<18", "obs_converge_s<15"]
+overrides = { duration_s = 15.0 }
+limits = ["heading_settle_s<14", "obs_converge_s<12"]
 [[case]]
 name = "waypoint"
 scenario = "fig4-17-waypoints-rectangle"
-overrides = { dt_s = 0.05, duration_s = 120.0 }
+overrides = { dt_s = 0.05, duration_s = 100.0 }
 limits = ["wp_reached>1.5", "xte_rms_m<5", "orbit_legs<0.5"]
 keep_by = "xte_rms_m"
 [vary.perturb]
@@ -96,8 +96,8 @@ def test_a_small_batch_campaign_gives_the_in_process_table(tmp_path):
     pass/fail and metric values (the batch table has the batch metrics); a case limited
     on a metric the batch does not compute falls back to the in-process loop, and so
     does a run with sensor noise."""
-    text = SPEC.replace("runs = 3", "runs = 2").replace("duration_s = 20.0",
-                                                        "duration_s = 18.0")
+    text = SPEC.replace("runs = 3", "runs = 2").replace("duration_s = 15.0",
+                                                        "duration_s = 12.0")
     text += """
 [[case]]
 name = "fallback"
