@@ -18,7 +18,7 @@ from auvlog.campaign import generate, parse_spec, run_campaign
 from auvlog.campaign.batch import case_fallback, run_group
 from auvlog.campaign.worker import _judge, frame_inputs
 from auvlog.scenario import load_scenario
-from replay.metrics import compute_inputs
+from replay.metrics import METRICS, compute_inputs
 from replay.metrics.batch import BATCH_METRICS
 from sim.angles import wrap_angles
 from sim.batch import wrap
@@ -31,18 +31,18 @@ seed = 20
 [[case]]
 name = "smc"
 scenario = "fig4-01-constant-heading"
-overrides = { duration_s = 20.0 }
-limits = ["heading_settle_s<17", "heading_overshoot_deg<20", "heading_ss_err_deg<0.5",
+overrides = { duration_s = 15.0 }
+limits = ["heading_settle_s<14", "heading_overshoot_deg<20", "heading_ss_err_deg<0.5",
           "heading_ss_err_deg>-0.5"]
 [[case]]
 name = "observer_smc"
 scenario = "fig4-12-observer-estimation-error"
-overrides = { duration_s = 20.0 }
-limits = ["heading_settle_s<18", "obs_converge_s<15"]
+overrides = { duration_s = 15.0 }
+limits = ["heading_settle_s<14", "obs_converge_s<12"]
 [[case]]
 name = "waypoint"
 scenario = "fig4-17-waypoints-rectangle"
-overrides = { dt_s = 0.05, duration_s = 120.0 }
+overrides = { dt_s = 0.05, duration_s = 100.0 }
 limits = ["wp_reached>1.5", "xte_rms_m<5", "orbit_legs<0.5"]
 keep_by = "xte_rms_m"
 [vary.perturb]
@@ -94,9 +94,10 @@ def test_batch_equals_the_scalar_loop_run_by_run(case):
 def test_a_small_batch_campaign_gives_the_in_process_table(tmp_path):
     """``run_campaign(batch=True)`` against ``in_process=True``: the same rows, inputs,
     pass/fail and metric values (the batch table has the batch metrics); a case limited
-    on a metric the batch does not compute falls back to the in-process loop."""
-    text = SPEC.replace("runs = 3", "runs = 2").replace("duration_s = 20.0",
-                                                        "duration_s = 18.0")
+    on a metric the batch does not compute falls back to the in-process loop, and so
+    does a run with sensor noise."""
+    text = SPEC.replace("runs = 3", "runs = 2").replace("duration_s = 15.0",
+                                                        "duration_s = 12.0")
     text += """
 [[case]]
 name = "fallback"
@@ -104,15 +105,21 @@ scenario = "fig4-01-constant-heading"
 runs = 1
 overrides = { duration_s = 10.0 }
 limits = ["rudder_max_deg<40"]
+[[case]]
+name = "noisy"
+scenario = "fig4-01-constant-heading"
+runs = 1
+overrides = { duration_s = 10.0, sensors = { heading_noise_deg = 0.05 } }
+limits = ["heading_overshoot_deg<20"]
 """
     spec = parse_spec(text, "t.toml")
-    fb = spec.cases[-1]
+    fb = spec.cases[-2]
     assert "rudder_max_deg" in case_fallback(fb, load_scenario(fb.scenario, fb.overrides))
     a = run_campaign(spec, tmp_path / "batch", workers=1, batch=True, progress=False).table
     b = run_campaign(spec, tmp_path / "scalar", workers=1, in_process=True,
                      progress=False).table
     assert list(a["run_id"]) == list(b["run_id"])
-    assert list(a["mode"]) == ["batch"] * 6 + ["in-process"]
+    assert list(a["mode"]) == ["batch"] * 6 + ["in-process"] * 2
     assert list(a["passed"]) == list(b["passed"])
     assert list(a["failed_limits"]) == list(b["failed_limits"])
     assert 0 < int(a["passed"].sum()) < len(a)  # both outcomes are compared
@@ -120,10 +127,13 @@ limits = ["rudder_max_deg<40"]
     cols = [c for c in a.columns if c not in skip]
     assert set(cols) <= set(b.columns)
     assert {"heading_settle_s", "obs_converge_s", "xte_rms_m", "wp_reached"} <= set(cols)
+    batch_rows = (a["mode"] == "batch").to_numpy()
     for c in cols:
         x, y = a[c].to_numpy(), b[c].to_numpy()
         if x.dtype.kind == "f":
-            assert (np.isnan(x) == np.isnan(y)).all(), c
+            # a metric outside the batch set is only in the fallback case's row
+            rows = ~batch_rows if c in METRICS and c not in BATCH_METRICS else slice(None)
+            assert (np.isnan(x[rows]) == np.isnan(y[rows])).all(), c
             ok = ~np.isnan(x)
             assert np.all(np.abs(x[ok] - y[ok]) <= 1e-9 * np.maximum(1.0, np.abs(y[ok]))), c
         else:
