@@ -184,8 +184,13 @@ def box_plants(percent: float = 20.0, n_random: int = RANDOM_DRAWS,
 def equivalent_gain(nominal: AriesParams = AriesParams(), smc: SmcGains = SmcGains()
                     ) -> np.ndarray:
     """K_eq (SI) of the SMC law linearised on its boundary layer (see above)."""
+    return np.array(_equivalent_gain(nominal, smc))
+
+
+@functools.lru_cache(maxsize=16)
+def _equivalent_gain(nominal: AriesParams, smc: SmcGains) -> tuple[float, ...]:
     d = design_smc(nominal.linear_model(), smc).to_si()
-    return d.K + (smc.eta**2 / smc.eps) / d.StB * d.S
+    return tuple(d.K + (smc.eta**2 / smc.eps) / d.StB * d.S)
 
 
 def _loop(plant: AriesParams, nominal: AriesParams, Keq: np.ndarray,

@@ -1,4 +1,4 @@
-"""Observer-based SMC (section 3.1.2): the appendix L is unstable; the designed one works."""
+"""Observer-based SMC (section 3.1.2): the appendix L is unstable; the designed ones work."""
 
 from __future__ import annotations
 
@@ -80,18 +80,23 @@ def test_observer_smc_receives_heading_only():
     assert SENSOR_SETS[rec.controller.sensors] == ("heading",)
 
 
-def test_observer_smc_is_not_robust_to_a_20_percent_weaker_rudder():
-    """A finding of the thesis-robustness campaign (docs/campaigns.md): with the designed
-    observer the observer-based SMC loses the heading when N_delta is 20 % low, where the
-    state-feedback SMC on the same plant settles. The thesis' claim holds for the latter."""
+def test_pole_placement_observer_loses_a_20_percent_weaker_rudder_the_robust_one_not():
+    """Was ``test_observer_smc_is_not_robust_to_a_20_percent_weaker_rudder``: with the old
+    default L (poles -0.9, -1.0, -1.1) the observer-based SMC loses the heading when
+    N_delta is 20 % low. That was a property of those poles, not of observer-based SMC
+    (issue 15): the robust default (sim.design, stable over the whole +/-20 % box)
+    settles on the same plant like the state-feedback SMC. Both halves are kept."""
     import math
 
     from auvlog.scenario import load_scenario
     from sim.closedloop import run_in_process
 
     weak = {"vehicle": {"perturb": {"factors": {"N_delta": 0.8}}}}
+    poles = {**weak, "controller": {"observer_design": "poles"}}
     obs = run_in_process(load_scenario("fig4-12-observer-estimation-error", weak)).frame
+    old = run_in_process(load_scenario("fig4-12-observer-estimation-error", poles)).frame
     sf = run_in_process(load_scenario("fig4-01-constant-heading", weak)).frame
     err = lambda f: abs(math.degrees(f.psi_rad.iloc[-1]) - 25.0)  # noqa: E731
     assert err(sf) < 0.05
-    assert err(obs) > 10.0
+    assert err(obs) < 0.05
+    assert err(old) > 10.0

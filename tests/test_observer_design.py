@@ -1,0 +1,166 @@
+"""Observer design (issue 15): the robust L is stable over the +/-20 % box where pole
+placement is not; the Kalman gain; the design key in the scenario and the record; the
+fig 4-18 mission; a 50-draw observer campaign."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+from auvlog.scenario import ScenarioError, load_scenario
+from sim.design import (
+    ROBUST_POLES_20,
+    design_observer,
+    loop_matrix,
+    search_robust_poles,
+    worst_case_margin,
+)
+from sim.observer import C, KalmanNoise, ObserverGains, kalman_gain
+from sim.params import PERTURBABLE, AriesParams
+
+
+def _corner_margins(L_si):
+    """Spectral abscissa of the 6-state loop on each of the 2^8 box corners, by eigvals
+    (independent of the Routh bisection the search uses)."""
+    out = []
+    for c in itertools.product((0.8, 1.2), repeat=len(PERTURBABLE)):
+        plant = AriesParams().scaled(dict(zip(PERTURBABLE, c, strict=True)))
+        out.append(np.linalg.eigvals(loop_matrix(plant, L_si)).real.max())
+    return np.array(out)
+
+
+def test_robust_L_is_stable_on_every_box_corner_and_pole_placement_is_not():
+    robust = design_observer(AriesParams(), ObserverGains())
+    z = _corner_margins(robust)
+    assert z.max() < -0.1  # -0.107 1/s: every corner decays at least that fast
+    placed = design_observer(AriesParams(), ObserverGains("poles"))
+    zp = _corner_margins(placed)
+    assert zp.max() > 0.3 and (zp > 0).sum() == 64  # why the old default fails 1 in 5
+    # the fast path of the search agrees with eigvals to its 2e-5 resolution
+    assert worst_case_margin(robust)["corners_worst"] == pytest.approx(z.max(), abs=5e-5)
+
+
+def test_stored_robust_poles_are_the_search_result():
+    assert search_robust_poles() == ROBUST_POLES_20
+
+
+def test_kalman_gain_against_an_independent_riccati_solution():
+    m = AriesParams().linear_model().to_si()
+    noise, dt = KalmanNoise(), 0.01
+    L = kalman_gain(m, noise, dt)
+    # the stable invariant subspace of the filter Hamiltonian, by scipy.linalg.eig
+    Q = np.diag([noise.sway_accel_mps2**2, noise.yaw_accel_radps2**2, 0.0])
+    R = noise.heading_rad**2 * dt
+    H = np.block([[m.A.T, -np.outer(C, C) / R], [-Q, -m.A]])
+    w, V = scipy.linalg.eig(H)
+    Vs = V[:, w.real < 0]
+    P = np.real(Vs[3:] @ np.linalg.inv(Vs[:3]))
+    assert pytest.approx(P @ C / R, rel=1e-6) == L
+    assert np.real(np.linalg.eigvals(m.A - np.outer(L, C))).max() < 0
+    # and the Kalman L of the scenario default is robust over the box too
+    assert worst_case_margin(L)["worst"] < -0.05
+
+
+@pytest.mark.parametrize(("table", "field", "why"), [
+    ({"observer_design": "lqg"}, "controller.observer_design", "must be one of"),
+    ({"observer_design": "robust", "observer_poles": [-1.0, -2.0, -3.0]},
+     "controller.observer_poles", 'only to observer_design = "poles"'),
+    ({"observer_design": "poles", "observer_noise": {"heading_deg": 1.0}},
+     "controller.observer_noise", 'only to observer_design = "kalman"'),
+    ({"observer_design": "kalman", "observer_noise": {"heading_deg": -1.0}},
+     "controller.observer_noise.heading_deg", "must be > 0"),
+    ({"observer_box_percent": 120.0}, "controller.observer_box_percent", "must be < 100"),
+])
+def test_bad_observer_design_keys_name_the_field(table, field, why):
+    with pytest.raises(ScenarioError) as ei:
+        load_scenario("fig4-12-observer-estimation-error", {"controller": table})
+    msg = str(ei.value)
+    assert "\n" not in msg and f": {field}" in msg and why in msg
+
+
+def test_the_design_choice_lands_in_the_run_record():
+    from auvlog.record import RunRecord
+
+    rec = load_scenario("fig4-12-observer-estimation-error")
+    assert rec.controller.params.observer.gains.design == "robust"
+    d = rec.controller.design
+    assert d["observer_design"] == "robust" and d["observer_poles"] == list(ROBUST_POLES_20)
+    assert d["observer_worst_margin"]["worst"] < -0.1
+    kal = load_scenario("fig4-12-observer-estimation-error", {"controller": {
+        "observer_design": "kalman", "observer_noise": {"heading_deg": 0.2}}})
+    back = RunRecord.from_json(kal.to_json())
+    assert back == kal
+    g = back.controller.params.observer.gains
+    assert g.design == "kalman" and g.kalman.heading_rad == pytest.approx(math.radians(0.2))
+    assert back.controller.design["L_si"] == pytest.approx(
+        design_observer(AriesParams(), g, dt_s=kal.dt_s).tolist())
+
+
+def test_observer_poles_alone_still_mean_pole_placement():
+    rec = load_scenario("heading-noisy-observer", {"controller": {
+        "observer_poles": [-0.9, -1.0, -1.1]}})
+    assert rec.controller.params.observer.gains.design == "poles"
+    assert rec.controller.design["observer_poles"] == [-0.9, -1.0, -1.1]
+
+
+def _mode_switches(frame):
+    m = frame["mode"].to_numpy()
+    i = np.flatnonzero(m[1:] != m[:-1]) + 1
+    return i, m
+
+
+def test_fig4_18_los_flies_each_turn_and_cte_the_straight_legs(run_of):
+    """Through the thesis' own waypoints LOS takes over at each of the four turns and
+    hands back to CTE on the next leg (fig 4-18); the 20 m fillets of fig4-17 keep the
+    heading error under the 40 deg switch, so CTE flies all of it after the start."""
+    r = run_of("fig4-18-waypoints-rectangle-corners")
+    f, wps = r.frame, r.record.task.waypoints
+    i, m = _mode_switches(f)
+    seq = [str(m[k]) for k in i]
+    assert seq == ["CTE"] + ["LOS", "CTE"] * 4 + ["DONE"]  # 10 switches, 4 LOS turns
+    x, y, wp = f.x_m.to_numpy(), f.y_m.to_numpy(), f.wp_index.to_numpy()
+    for n, corner in enumerate(range(1, 5)):
+        to_los, to_cte = i[1 + 2 * n], i[2 + 2 * n]
+        w = wps[corner]
+        # LOS starts on reaching the corner's watch circle and ends within 15 m of it
+        assert math.hypot(x[to_los] - w.x_m, y[to_los] - w.y_m) < 4.5
+        assert math.hypot(x[to_cte] - w.x_m, y[to_cte] - w.y_m) < 15.0
+        assert wp[to_los] == corner + 1 == wp[to_cte]
+    assert (m == "LOS").mean() < 0.1 and r.completed
+    fr, _ = _mode_switches(run_of("fig4-17-waypoints-rectangle").frame)
+    assert len(fr) == 2  # LOS -> CTE after 4.3 s, then CTE until DONE
+
+
+def test_observer_campaign_of_50_draws_all_pass(tmp_path):
+    """The thesis-robustness observer case (its limits, its +/-20 % draws) at dt 0.05 s:
+    every run passes and every linearised loop is stable."""
+    from auvlog.campaign import load_spec, parse_spec, run_campaign
+    from auvlog.scenario import builtin_dir
+
+    shipped = load_spec(builtin_dir().parent / "campaigns" / "thesis-robustness.toml")
+    limits = next(c for c in shipped.cases if c.name == "observer_smc").limits
+    text = f"""name = "observer-accept"
+runs = 50
+seed = 20
+[defaults]
+dt_s = 0.05
+[[case]]
+name = "observer_smc"
+scenario = "fig4-12-observer-estimation-error"
+limits = {list(limits)!r}
+[vary.perturb]
+percent = 20
+[keep]
+worst = 0
+failed = false
+sil_rerun = false
+""".replace("'", '"')
+    spec = parse_spec(text, tmp_path / "accept.toml")
+    t = run_campaign(spec, tmp_path / "c", workers=2, in_process=True, progress=False).table
+    assert len(t) == 50 and t["passed"].all(), t.loc[~t["passed"], "failed_limits"].tolist()
+    assert (t["in.lin_margin"] < -0.1).all()
+    assert t["heading_overshoot_deg"].max() < 20 and t["heading_settle_s"].max() < 30
