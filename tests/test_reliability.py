@@ -316,9 +316,7 @@ def test_realtime_with_20_percent_loss_and_50_ms_delay_still_completes(tmp_path,
 
 
 def test_restarted_controller_picks_the_link_up_again(tmp_path, record):
-    # speed 8: 25 s of wall time; the reference is back at 0 deg at 170 s of sim (21 s of
-    # wall), which leaves the restarted controller (up at about 5 s + its start-up) ample time
-    p, out = start_sil(tmp_path, "fig4-04-varying-heading", "--mode", "realtime", "--speed", "8",
+    p, out = start_sil(tmp_path, "fig4-04-varying-heading", "--mode", "realtime", "--speed", "5",
                   "--peer-timeout", "1")
     ports = manifest_entry(out, "ports")
     pids = manifest_entry(out, "pids")

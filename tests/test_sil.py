@@ -116,15 +116,10 @@ def test_no_signing_runs_unsigned(sil_run):
     assert all(d[2] & mav.MAVLINK_IFLAG_SIGNED == 0 for d in pkts.data.iloc[:50])
 
 
-#: The real-time rectangle at 40x (its [run] says 20x): the same ticking plant, 14 s of wall
-#: time instead of 27 (its steps stay 20 ms: 2,000 a second; lockstep runs 8,000 or more)
-REALTIME_RECT = ("fig4-17-waypoints-rectangle-realtime", "--speed", "40")
-
-
 @pytest.mark.parametrize("name", ["fig4-17-waypoints-rectangle",
                                   "fig4-17-waypoints-rectangle-realtime"])
 def test_heartbeats_both_ways(sil_run, name):
-    run = _traffic(sil_run(*REALTIME_RECT) if name.endswith("realtime") else sil_run(name))
+    run = _traffic(sil_run(name))
     for topic in ("/plant/mavlink", "/controller/mavlink"):
         pkts = run.topics[topic]
         tx = pkts[pkts.direction == 1]
@@ -135,16 +130,16 @@ def test_heartbeats_both_ways(sil_run, name):
         span_s = (tx.wall_time_ns.iloc[-1] - tx.wall_time_ns.iloc[0]) / 1e9
         gaps = np.diff(np.array(hb)) / 1e9
         # 1 Hz of wall time all through the run, however fast the run went (the real-time
-        # one lasts about 14 s, the lockstep one a few seconds); a loaded machine may let
+        # one lasts about 27 s, the lockstep one a few seconds); a loaded machine may let
         # a beat slip by a poll, hence the 5 % allowance below
         assert span_s / 1.05 - 1 <= len(hb) <= math.ceil(span_s) + 1
-        assert len(hb) >= (10 if name.endswith("realtime") else 2)
+        assert len(hb) >= (20 if name.endswith("realtime") else 2)
         assert gaps.max() <= 1.5
         assert np.median(gaps) == pytest.approx(1.0, abs=0.05)
 
 
 def test_realtime_rectangle_reaches_every_waypoint_and_measures_latency(sil_run):
-    run_dir = sil_run(*REALTIME_RECT)
+    run_dir = sil_run("fig4-17-waypoints-rectangle-realtime")  # [run] realtime, 20x
     run = read_run(run_dir, topics=["/controller/guidance", "/plant/latency", "/plant/state"])
     rec = read_record(run_dir)
     assert rec.mode == "realtime"
