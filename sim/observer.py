@@ -25,6 +25,7 @@ matrix exponential; exact for held inputs, and one 3x3 product per step.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -95,6 +96,10 @@ class KalmanNoise:
 @dataclass(frozen=True)
 class ObserverGains:
     """How L is designed: ``design`` one of ``OBSERVER_DESIGNS`` (see the module doc)."""
+
+    #: Design inputs, not live tunables: L is designed from them before the run, so a
+    #: ground station's PARAM_SET of one would need a redesign (auvlog.mission.params).
+    TUNABLE: ClassVar[bool] = False
 
     design: str = "robust"
     poles: tuple[float, float, float] = DEFAULT_OBSERVER_POLES

@@ -193,8 +193,15 @@ def _session(g: Gcs, out: SimpleNamespace) -> None:
             intruder.send_raw(raw, peer=g.vehicle)
         out.intruder_heard = intruder.recv(0.5)
     out.flood_sent = 3005
-    g.send([M.MAVLink_mission_clear_all_message(1, 1, M.MAV_MISSION_TYPE_MISSION)])
-    out.clear_ack = g.wait(lambda m: m.get_type() == "MISSION_ACK").type
+    # The flood fills the vehicle's socket buffer, where the kernel drops what does not
+    # fit (a ground station's packet too): resend as a ground station does until acked.
+    for _ in range(30):
+        g.send([M.MAVLink_mission_clear_all_message(1, 1, M.MAV_MISSION_TYPE_MISSION)])
+        try:
+            out.clear_ack = g.wait(lambda m: m.get_type() == "MISSION_ACK", 1.0).type
+            break
+        except AssertionError:
+            continue
 
 
 @pytest.fixture(scope="module")
@@ -287,8 +294,17 @@ def test_a_parameter_set_changes_the_command_at_the_next_step(session):
 
 def test_a_disarmed_or_holding_vehicle_centres_the_rudder(session):
     cmd = session.log.topics["/controller/command"]
+    ev = session.log.topics["/controller/events"].message
+    # every step from HOLD to the next mode, and from disarm to re-arm: rudder 0, the law
+    # not run (how many steps that is depends on the wall clock; that each one is, not)
+    for start, end in (("mode HOLD: rudder centred", "mode HEADING"),
+                       ("disarmed: rudder centred", "armed")):
+        t0 = ev.index[ev == start][0]
+        t1 = ev.index[(ev == end) & (ev.index >= t0)][0]
+        inside = cmd[(cmd.index > t0) & (cmd.index < t1)]
+        assert (inside.total_rad == 0.0).all() and inside.nominal_rad.isna().all(), start
     centred = cmd[(cmd.total_rad == 0.0) & cmd.nominal_rad.isna()]
-    assert len(centred) > 10  # HOLD and disarmed steps: rudder 0, the law not run
+    assert len(centred) >= 1
 
 
 def test_a_second_sender_on_the_gcs_port_is_ignored_and_counted(session):

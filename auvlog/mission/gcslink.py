@@ -9,7 +9,7 @@ ground station whose packet it accepts. HOST is a numeric IPv4 address or ``loca
 Everything another sender sends is read, counted (``foreign``) and dropped; the bound
 station gets at most ``rate_hz`` datagrams per wall second (burst ``burst``), the rest are
 counted (``rate_limited``) and dropped, and each poll reads at most ``per_poll``
-datagrams, so a flood on this port cannot starve the control loop (the kernel drops what
+of its datagrams and ``FOREIGN_PER_POLL`` of the others', so a flood on this port cannot starve the control loop (the kernel drops what
 does not fit its buffer). The counts are logged on ``/controller/gcs_link``.
 """
 
@@ -23,6 +23,10 @@ from auvlog.gcs_stats import GCS_LINK_TOPIC, GcsLinkStats, GcsLinkStatsMessage
 from auvlog.link import Datagram, Link
 
 __all__ = ["GCS_LINK_TOPIC", "GcsAddress", "GcsLink", "GcsLinkStats", "parse_gcs", "read_gcs_key"]
+
+#: At most this many datagrams of other senders are read (and dropped) per poll.
+FOREIGN_PER_POLL = 256
+
 
 @dataclass(frozen=True)
 class GcsAddress:
@@ -110,7 +114,11 @@ class GcsLink:
         self._tokens = min(self.burst, self._tokens + (now - self._t) * self.rate_hz)
         self._t = now
         st = self.stats
-        for _ in range(self.per_poll):
+        # the bound station's datagrams are bounded by per_poll, other senders' (checked and
+        # dropped) by FOREIGN_PER_POLL: a flood drains fast, so the buffer it fills (where
+        # the kernel drops the station's packets too) frees soon
+        own = foreign = 0
+        while own < self.per_poll and foreign < FOREIGN_PER_POLL:
             dg = self.link.recv(0)
             if dg is None:
                 break
@@ -119,6 +127,7 @@ class GcsLink:
                 self.bound = dg.peer
                 self.link.peer = dg.peer
             if dg.peer != self.bound:
+                foreign += 1
                 st.foreign += 1
                 if dg.peer not in self._senders and len(self._senders) < 64:
                     self._senders.add(dg.peer)
@@ -126,6 +135,7 @@ class GcsLink:
                     self.events.append(f"ground-station port: ignoring {dg.peer[0]}:"
                                        f"{dg.peer[1]} (not the bound ground station)")
                 continue
+            own += 1
             if self._tokens < 1.0:
                 st.rate_limited += 1
                 continue

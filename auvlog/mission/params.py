@@ -1,7 +1,8 @@
 """The controller's tunables as MAVLink parameters (PARAM_REQUEST_LIST / READ / SET).
 
 A controller's ``Params`` (a frozen dataclass, maybe nested) gives one parameter per
-float field: its id is the field path upper-cased and joined with ``_`` (``los.a4`` ->
+float field (but for nested parts whose class sets ``TUNABLE = False``: design inputs
+such as ``sim.observer.ObserverGains``): its id is the field path upper-cased and joined with ``_`` (``los.a4`` ->
 ``LOS_A4``; a path longer than the 16 characters of ``param_id`` shortens its leading
 parts to three letters: ``switch.to_los_rad`` -> ``SWI_TO_LOS_DEG``). Angles (fields
 ending ``_rad``) are degrees on the wire (``_DEG``), SI inside. Bounds: the sign of the
@@ -65,7 +66,9 @@ def _walk(obj: Any, path: tuple[str, ...]) -> list[tuple[tuple[str, ...], float]
     for f in dataclasses.fields(obj):
         v = getattr(obj, f.name)
         if dataclasses.is_dataclass(v):
-            out += _walk(v, (*path, f.name))
+            # a part whose class says TUNABLE = False holds design inputs (observer design)
+            if getattr(type(v), "TUNABLE", True):
+                out += _walk(v, (*path, f.name))
         elif hints.get(f.name) is float and isinstance(v, float | int):
             out.append(((*path, f.name), float(v)))
     return out
