@@ -70,7 +70,7 @@ def cli(*args: str) -> int:
     ('runs = 0\n[[case]]\nscenario = "fig4-01-constant-heading"', "runs", "must be >= 1"),
     ('[[case]]\nscenario = "nope"', "case[0].scenario", "no such scenario"),
     ('[[case]]\nscenario = "fig4-01-constant-heading"\noverrides = { dt_s = -1 }',
-     "case[0].scenario", "dt_s: must be > 0"),
+     "case[0].scenario", "dt_s: must be >= 0.001 (got -1)"),
     ('limits = ["bogus_metric<1"]\n[[case]]\nscenario = "fig4-01-constant-heading"',
      "limits[0]", "unknown metric"),
     ('[[case]]\nscenario = "fig4-01-constant-heading"\n[vary.perturb]\npercent = 120',

@@ -16,9 +16,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.LocationFix_pb2 import LocationFix
 from foxglove_schemas_protobuf.Log_pb2 import Log
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
+from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from google.protobuf.descriptor import FieldDescriptor
 from google.protobuf.message import Message
 from hypothesis import HealthCheck, given, settings
@@ -28,6 +30,7 @@ from mcap.stream_reader import StreamReader
 from mcap_protobuf.decoder import DecoderFactory
 
 from auvlog import channels, cli
+from auvlog.foxglove import mission_scene, pose_messages
 from auvlog.mcaplog import (
     MAGIC,
     McapFormatError,
@@ -39,6 +42,7 @@ from auvlog.mcaplog import (
     read_file,
     read_run,
 )
+from auvlog.mission import GeoOrigin
 from auvlog.proto import auvlog_pb2 as pb
 
 EPOCH = 1_765_000_000_123_456_789
@@ -74,6 +78,10 @@ def _messages() -> dict[str, list[tuple[Message, float]]]:
                         message=["start", "waypoint 1 reached ✓", "failsafe"][j],
                         name=spec.writer, line=j)
                 m.timestamp.FromNanoseconds(1_765_000_000_000_000_000 + j)
+            elif cls is FrameTransforms:
+                m = pose_messages(EPOCH + j, 1.0 + j, -2.0 * j, 0.3 * j, GeoOrigin(51.0, -1.5))[2]
+            elif cls is SceneUpdate:
+                m = mission_scene(EPOCH + j, [(0.0, 0.0, 2.0), (10.0 + j, -3.5, 2.5)])
             elif cls is pb.Mission:
                 m = pb.Mission(t_sim_s=t, wall_time_ns=-5, source=f"scenario-{j}.toml")
                 for k in range(j + 1):

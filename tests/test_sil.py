@@ -77,7 +77,7 @@ def test_waypoint_missions_complete_over_sil(sil_run):
         gd = run.topics["/controller/guidance"]
         assert sorted(set(gd.wp_index)) == list(range(1, n_wp))
         events = " | ".join(run.topics["/controller/events"].message)
-        assert "mission complete" in events and "mission received" in events
+        assert "mission complete" in events and "mission: tracking item 1 of" in events
         assert manifest["exit_status"] == {"plant": 0, "controller": 0}
 
 
