@@ -4,7 +4,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: venv run test test-fast lint clean bench reliability-doc
+.PHONY: venv run test test-fast lint clean bench reliability-doc viewer-deps
 
 $(STAMP): pyproject.toml
 	@command -v $(PY) >/dev/null || { echo "error: $(PY) not found (need Python >= 3.11; set PY=...)"; exit 2; }
@@ -21,9 +21,16 @@ venv: $(STAMP)
 run: $(STAMP)
 	$(BIN)/auvlog demo
 
-test: $(STAMP)
+test: $(STAMP) viewer-deps
 	$(BIN)/ruff check .
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2 --dist loadscope
+
+# The native Rerun viewer of tests/test_rerun_spawn.py needs a virtual display and Mesa's
+# Vulkan software driver: installed where this runs as root with apt (a fresh CI machine);
+# elsewhere that test skips and says why.
+viewer-deps:
+	@if ! command -v Xvfb >/dev/null && [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	  apt-get update -qq && apt-get install -y -qq xvfb mesa-vulkan-drivers >/dev/null; fi
 
 # The unit tests only: every test not marked e2e (no SIL processes), in about a minute.
 test-fast: $(STAMP)
