@@ -9,8 +9,9 @@ ground station whose packet it accepts. HOST is a numeric IPv4 address or ``loca
 Everything another sender sends is read, counted (``foreign``) and dropped; the bound
 station gets at most ``rate_hz`` datagrams per wall second (burst ``burst``), the rest are
 counted (``rate_limited``) and dropped, and each poll reads at most ``per_poll``
-of its datagrams and ``FOREIGN_PER_POLL`` of the others', so a flood on this port cannot starve the control loop (the kernel drops what
-does not fit its buffer). The counts are logged on ``/controller/gcs_link``.
+of its datagrams and ``FOREIGN_PER_POLL`` of the others', so a flood on this port
+cannot starve the control loop (the kernel drops what does not fit its buffer). The
+counts are logged on ``/controller/gcs_link``.
 """
 
 from __future__ import annotations
