@@ -7,8 +7,9 @@ joined with ``_`` (``los.a4`` -> ``LOS_A4``; a path longer than the 16 character
 ``param_id`` shortens its leading parts to three letters: ``switch.to_los_rad`` ->
 ``SWI_TO_LOS_DEG``). Angles (fields ending ``_rad``) are degrees on the wire (``_DEG``),
 SI inside. Bounds: the sign of the scenario's value is kept (the thesis' gains have one
-convergent sign reading), magnitude <= 1e6, and the special ranges of ``SPECIAL_BOUNDS``; then ``Params.validate()`` if it
-exists, and the controller's own ``set_params`` may still refuse (docs/mavlink.md).
+convergent sign reading), magnitude <= 1e6, and the special ranges of ``SPECIAL_BOUNDS``;
+then ``Params.validate()`` if it exists, and the controller's own ``set_params`` may
+still refuse (docs/mavlink.md).
 
 ``ParamServer`` answers the protocol; a change is a new ``Params`` handed to ``apply``
 (which calls ``Controller.set_params`` from the next step) and logged by the caller.
