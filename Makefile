@@ -30,7 +30,8 @@ test: $(STAMP) viewer-deps
 # elsewhere that test skips and says why.
 viewer-deps:
 	@if ! command -v Xvfb >/dev/null && [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
-	  apt-get update -qq && apt-get install -y -qq xvfb mesa-vulkan-drivers >/dev/null; fi
+	  apt-get update -qq && apt-get install -y -qq xvfb mesa-vulkan-drivers >/dev/null \
+	  || echo "viewer-deps: apt-get failed; tests/test_rerun_spawn.py will skip, saying why"; fi
 
 # The unit tests only: every test not marked e2e (no SIL processes), in about a minute.
 test-fast: $(STAMP)
