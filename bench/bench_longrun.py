@@ -5,12 +5,12 @@ Each measurement runs in a fresh interpreter (so its peak RSS is its own), inter
 over ``--repeat`` rounds; the best time and the largest peak are kept:
 
 - ``bare``: ``mcap.reader.make_reader(f).iter_messages(topics=...)`` over both files, the
-  metric topics (:data:`replay.metrics.inputs.TOPICS`), messages counted, not decoded;
+  metric topics (:data:`auvlog.replay.metrics.inputs.TOPICS`), messages counted, not decoded;
 - ``bare_all``: the same over every channel;
 - ``metrics_read``: :func:`auvlog.mcaplog.read_run` of the metric topics (what
   ``auvlog metrics`` reads);
-- ``metrics``: :func:`replay.metrics.compute` (read + every metric);
-- ``replay_read``: :func:`replay.runs.load_run` (what ``auvlog replay`` reads: every
+- ``metrics``: :func:`auvlog.replay.metrics.compute` (read + every metric);
+- ``replay_read``: :func:`auvlog.replay.runs.load_run` (what ``auvlog replay`` reads: every
   channel but the raw MAVLink datagrams);
 - ``imports``: the imports alone (the RSS baseline).
 
@@ -35,8 +35,8 @@ CHILD = r"""
 import json, resource, sys, time, warnings
 warnings.simplefilter("ignore")
 what, run = sys.argv[1], sys.argv[2]
-from replay.metrics.inputs import TOPICS
-import auvlog.mcaplog, replay.metrics, replay.runs, mcap.reader  # the imports, all cases
+from auvlog.replay.metrics.inputs import TOPICS
+import auvlog.mcaplog, auvlog.replay.metrics, auvlog.replay.runs, mcap.reader  # all cases' imports
 t0 = time.perf_counter()
 n = 0
 if what in ("bare", "bare_all"):
@@ -50,10 +50,10 @@ elif what == "metrics_read":
     d = auvlog.mcaplog.read_run(run, topics=TOPICS)
     n = sum(len(df) for df in d.topics.values())
 elif what == "metrics":
-    m = replay.metrics.compute(run)
+    m = auvlog.replay.metrics.compute(run)
     n = len(m.values)
 elif what == "replay_read":
-    d = replay.runs.load_run(run)
+    d = auvlog.replay.runs.load_run(run)
     n = sum(len(df) for df in d.data.topics.values())
 dt = time.perf_counter() - t0
 print(json.dumps({"s": dt, "n": n,

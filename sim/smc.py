@@ -23,9 +23,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-
-from sim.angles import wrap_angle
-from sim.params import FT_TO_M, LinearModel
+from auvlog.sim.angles import wrap_angle
+from auvlog.sim.params import FT_TO_M, LinearModel
 
 APPENDIX_POLES = (0.0, -0.3, -0.5)
 
@@ -101,7 +100,7 @@ class RudderParts:
     4-3/4-5/4-7 plot it, and the sliding variable.
 
     For the heading SMC nominal = -K x and switching = (S^T B)^-1 [S^T xd_dot -
-    eta^2 tanh(sigma/eps)]; for LOS and CTE (sim.guidance) their linear and tanh parts.
+    eta^2 tanh(sigma/eps)]; for LOS and CTE (auvlog.sim.guidance) their linear and tanh parts.
     """
 
     nominal: float

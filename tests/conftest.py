@@ -13,9 +13,9 @@ import sys
 from pathlib import Path
 
 import pytest
+from auvlog.sim.closedloop import Result, run_in_process
 
 from auvlog.scenario import load_scenario
-from sim.closedloop import Result, run_in_process
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:

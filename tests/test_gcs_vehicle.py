@@ -19,6 +19,7 @@ from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
+from auvlog.sim.guidance import LosGains, los_rudder
 
 from auvlog.link import Link, mavlink2
 from auvlog.mcaplog import read_run
@@ -33,7 +34,6 @@ from auvlog.mission import (
 )
 from auvlog.mission.gcslink import GcsAddress, parse_gcs
 from auvlog.scenario import load_scenario
-from sim.guidance import LosGains, los_rudder
 
 pytestmark = pytest.mark.e2e  # real SIL processes over UDP
 

@@ -16,23 +16,27 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-PACKAGES = ("auvlog", "sim", "replay")
+#: Package -> its folder: the design card's top-level folders sim/ and replay/ are the
+#: subpackages auvlog.sim and auvlog.replay (pyproject.toml ``package-dir``).
+FOLDERS = {"auvlog": "auvlog", "auvlog.sim": "sim", "auvlog.replay": "replay"}
+#: The folders' own names, which nothing may import as top-level packages.
+BARE = ("sim", "replay")
 
 #: (module or package, layer), most specific first.
 LAYERS: tuple[tuple[str, int], ...] = (
     ("auvlog.cli", 5),
     ("auvlog.__main__", 5),
     ("auvlog.campaign", 5),
+    ("auvlog.sim.plant", 3),
+    ("auvlog.sim.controller", 3),
+    ("auvlog.sim.gcs", 3),
+    ("auvlog.sim.launcher", 3),
+    ("auvlog.sim.closedloop", 3),
+    ("auvlog.sim.messages", 3),
+    ("auvlog.sim.batch", 1),
+    ("auvlog.sim", 1),
+    ("auvlog.replay", 4),
     ("auvlog", 2),
-    ("sim.plant", 3),
-    ("sim.controller", 3),
-    ("sim.gcs", 3),
-    ("sim.launcher", 3),
-    ("sim.closedloop", 3),
-    ("sim.messages", 3),
-    ("sim.batch", 1),
-    ("sim", 1),
-    ("replay", 4),
 )
 NAMES = {1: "control maths", 2: "run record/channels/link", 3: "processes", 4: "readers",
          5: "applications"}
@@ -49,15 +53,25 @@ def layer_of(module: str) -> int | None:
     return None
 
 
+def path_of(module: str) -> Path:
+    """The file a module name would be, through FOLDERS (without the .py suffix)."""
+    for pkg, folder in sorted(FOLDERS.items(), key=lambda kv: -len(kv[0])):
+        if module == pkg or module.startswith(pkg + "."):
+            return ROOT / folder / Path(*module[len(pkg) + 1:].split(".") or ["."])
+    return ROOT / Path(*module.split("."))
+
+
 def modules() -> dict[str, Path]:
     out = {}
-    for pkg in PACKAGES:
-        for path in sorted((ROOT / pkg).rglob("*.py")):
+    for pkg, folder in FOLDERS.items():
+        for path in sorted((ROOT / folder).rglob("*.py")):
             if "proto" in path.parts and path.name.endswith("_pb2.py"):
                 continue
-            rel = path.relative_to(ROOT).with_suffix("")
+            rel = path.relative_to(ROOT / folder).with_suffix("")
             parts = rel.parts[:-1] if rel.name == "__init__" else rel.parts
-            out[".".join(parts)] = path
+            if pkg == "auvlog" and parts and parts[0] in BARE:
+                continue
+            out[".".join((pkg, *parts))] = path
     return out
 
 
@@ -78,7 +92,7 @@ def imports(path: Path, module: str) -> list[tuple[int, str]]:
             # ``from pkg import module`` imports the module too
             out += [(node.lineno, f"{base}.{a.name}") for a in node.names
                     if layer_of(f"{base}.{a.name}") is not None
-                    and (ROOT / Path(*f"{base}.{a.name}".split("."))).with_suffix(".py").exists()]
+                    and path_of(f"{base}.{a.name}").with_suffix(".py").exists()]
     return out
 
 
@@ -92,14 +106,17 @@ def violations() -> list[str]:
         for line, target in imports(path, module):
             top = target.partition(".")[0]
             where = f"{path.relative_to(ROOT)}:{line}"
-            if top in PACKAGES:
+            if top in BARE:
+                found.append(f"{where}: {module} imports {target}: the package is "
+                             f"auvlog.{target}")
+            elif top == "auvlog":
                 theirs = layer_of(target)
                 if theirs is None:
                     continue
                 if theirs > mine:
                     found.append(f"{where}: {module} (layer {mine}, {NAMES[mine]}) imports "
                                  f"{target} (layer {theirs}, {NAMES[theirs]}): upward")
-                elif mine == 4 and top == "sim":
+                elif mine == 4 and (target + ".").startswith("auvlog.sim."):
                     found.append(f"{where}: {module} (a reader) imports {target}: replay "
                                  "reads runs through the run record, never sim")
             elif mine == 1 and top not in MATHS_THIRD_PARTY \
@@ -114,19 +131,22 @@ def test_imports_only_go_down_the_layers():
 
 
 def test_the_layer_check_catches_an_upward_import(tmp_path, monkeypatch):
-    """The check itself: a maths module importing the link, and a reader importing sim."""
+    """The check itself: a maths module importing the link, a reader importing sim, and
+    a folder's bare name imported as a top-level package."""
     fake = tmp_path / "sim"
     fake.mkdir()
     (fake / "model.py").write_text("def f():\n    from auvlog.link import Link\n")
     (fake / "smc.py").write_text("import pymavlink\n")
     rep = tmp_path / "replay"
     rep.mkdir()
-    (rep / "metrics.py").write_text("from sim.model import Plant\n")
+    (rep / "metrics.py").write_text("from auvlog.sim.model import Plant\n")
+    (rep / "runs.py").write_text("import replay.metrics\n")
     monkeypatch.setattr(sys.modules[__name__], "ROOT", tmp_path)
     got = violations()
-    assert any("sim.model (layer 1" in v and "auvlog.link" in v for v in got)
-    assert any("sim.smc (control maths) imports pymavlink" in v for v in got)
-    assert any("replay.metrics (a reader) imports sim.model" in v for v in got)
+    assert any("auvlog.sim.model (layer 1" in v and "auvlog.link" in v for v in got)
+    assert any("auvlog.sim.smc (control maths) imports pymavlink" in v for v in got)
+    assert any("auvlog.replay.metrics (a reader) imports auvlog.sim.model" in v for v in got)
+    assert any("imports replay.metrics: the package is auvlog.replay.metrics" in v for v in got)
 
 
 def _long_functions(path: Path) -> list[str]:
@@ -137,10 +157,26 @@ def _long_functions(path: Path) -> list[str]:
             and n.end_lineno - n.lineno + 1 > MAX_FUNCTION_LINES]
 
 
-@pytest.mark.parametrize("package", PACKAGES)
+def package_of(module: str) -> str:
+    return max((p for p in FOLDERS if (module + ".").startswith(p + ".")), key=len)
+
+
+@pytest.mark.parametrize("package", FOLDERS)
 def test_no_god_modules_and_no_long_functions(package):
-    paths = [p for m, p in modules().items() if m.partition(".")[0] == package]
+    paths = [p for m, p in modules().items() if package_of(m) == package]
     big = [f"{p.relative_to(ROOT)} ({n})" for p in paths
            if (n := len(p.read_text(encoding="utf-8").splitlines())) > MAX_MODULE_LINES]
     long = [f for p in paths for f in _long_functions(p)]
     assert big == [] and long == []
+
+
+def test_the_wheel_lists_every_package_and_claims_no_bare_names():
+    """pyproject.toml's explicit package list: every folder with an ``__init__.py``, under
+    its ``auvlog.`` name, and never ``sim`` or ``replay`` at the top of site-packages."""
+    import tomllib
+
+    cfg = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["tool"]
+    listed = set(cfg["setuptools"]["packages"])
+    found = {m for m, p in modules().items() if p.name == "__init__.py"}
+    assert listed == found
+    assert cfg["setuptools"]["package-dir"] == {k: v for k, v in FOLDERS.items() if k != v}

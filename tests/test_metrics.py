@@ -1,4 +1,4 @@
-"""Metrics (replay.metrics), the metrics/report commands and the report (issue 6).
+"""Metrics (auvlog.replay.metrics), the metrics/report commands and the report (issue 6).
 
 Pure functions on constructed DataFrames with hand-computed answers, one tiny real run
 folder written with McapLog (the file path), and end to end on real SIL runs (the
@@ -16,13 +16,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from auvlog.replay import metrics as rm
+from auvlog.replay.report import write_report
 
 import auvlog.cli as cli
 from auvlog.mcaplog import McapLog
 from auvlog.proto import auvlog_pb2 as pb
 from auvlog.record import read_record
-from replay import metrics as rm
-from replay.report import write_report
 from tests.conftest import cached_run
 
 D = math.pi / 180.0

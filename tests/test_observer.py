@@ -6,9 +6,8 @@ import math
 
 import numpy as np
 import pytest
-
-from sim.observer import C, LuenbergerObserver, observer_gain, observer_poles
-from sim.params import APPENDIX_K, APPENDIX_L, AriesParams
+from auvlog.sim.observer import C, LuenbergerObserver, observer_gain, observer_poles
+from auvlog.sim.params import APPENDIX_K, APPENDIX_L, AriesParams
 
 
 def test_appendix_observer_gain_is_ten_K_and_unstable():
@@ -73,8 +72,9 @@ def test_observer_smc_tracks_within_2x_of_state_feedback(run_of):
 
 
 def test_observer_smc_receives_heading_only():
+    from auvlog.sim.wire import SENSOR_SETS
+
     from auvlog.scenario import load_scenario
-    from sim.wire import SENSOR_SETS
 
     rec = load_scenario("fig4-12-observer-estimation-error")
     assert SENSOR_SETS[rec.controller.sensors] == ("heading",)
@@ -84,12 +84,13 @@ def test_pole_placement_observer_loses_a_20_percent_weaker_rudder_the_robust_one
     """Was ``test_observer_smc_is_not_robust_to_a_20_percent_weaker_rudder``: with the old
     default L (poles -0.9, -1.0, -1.1) the observer-based SMC loses the heading when
     N_delta is 20 % low. That was a property of those poles, not of observer-based SMC
-    (issue 15): the robust default (sim.design, stable over the whole +/-20 % box)
+    (issue 15): the robust default (auvlog.sim.design, stable over the whole +/-20 % box)
     settles on the same plant like the state-feedback SMC. Both halves are kept."""
     import math
 
+    from auvlog.sim.closedloop import run_in_process
+
     from auvlog.scenario import load_scenario
-    from sim.closedloop import run_in_process
 
     weak = {"vehicle": {"perturb": {"factors": {"N_delta": 0.8}}}}
     poles = {**weak, "controller": {"observer_design": "poles"}}

@@ -55,11 +55,13 @@ def test_wheel_installs_into_a_fresh_venv_and_flies(tmp_path: Path) -> None:
     _run(sys.executable, "-m", "pip", "--python", py, "install", "-q", "--no-deps",
          "--no-index", wheel, env=env)
 
-    where = _run(py, "-c", "import auvlog, sim; print(auvlog.__file__, sim.__file__)",
+    where = _run(py, "-c", "import auvlog, auvlog.sim as s; print(auvlog.__file__, s.__file__)",
                  env=env).stdout.split()
     assert all(Path(w).is_relative_to(purelib) for w in where), where
-    assert (purelib / "replay" / "rerun_export.py").is_file()
-    shipped = {p.stem for p in (purelib / "sim" / "scenarios").glob("*.toml")}
+    assert (purelib / "auvlog" / "replay" / "rerun_export.py").is_file()
+    # no generic top-level names claimed in site-packages
+    assert not (purelib / "sim").exists() and not (purelib / "replay").exists()
+    shipped = {p.stem for p in (purelib / "auvlog" / "sim" / "scenarios").glob("*.toml")}
     assert "fig4-17-waypoints-rectangle" in shipped  # package data
     version = _run(venv / "bin" / "auvlog", "--version", env=env).stdout.strip()
     assert version == _run(py, "-m", "auvlog", "--version", env=env).stdout.strip()
