@@ -266,8 +266,7 @@ _SPECS: tuple[ChannelSpec, ...] = (
         "auvlog.internals.Internals<digest> is made per run from the names of the first "
         "step, one double field per name after these (auvlog/internals.py).",
         (
-            _f("t_sim_s", "s", "sim time of the step"),
-            _f("wall_time_ns", "ns", "wall clock when logged (Unix epoch)"),
+            *_T,
             _f("step", "-", "step index"),
         ),
     ),
@@ -345,8 +344,7 @@ _SPECS: tuple[ChannelSpec, ...] = (
         "The ground-station link's datagram counters, cumulative since start "
         "(auvlog/mission/gcslink.py).",
         (
-            _f("t_sim_s", "s", "sim time"),
-            _f("wall_time_ns", "ns", "wall clock when logged (Unix epoch)"),
+            *_T,
             _f("rx_datagrams", "-", "datagrams read from the ground-station port"),
             _f("accepted", "-", "from the bound ground station, within the rate limit"),
             _f("foreign", "-", "from another sender: ignored"),

@@ -161,6 +161,23 @@ def read_manifest(run_dir: Path) -> dict[str, Any]:
     return data
 
 
+def wait_manifest_entry(run_dir: Path, key: str, timeout_s: float = 30.0) -> Any:
+    """``manifest[key]`` once a launcher running beside this process has written it (ports,
+    pids); ``TimeoutError`` after ``timeout_s`` of wall time. A manifest caught half written
+    (it is replaced atomically, but it may not exist yet) is read again."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        try:
+            m = read_manifest(run_dir)
+        except ManifestError:
+            m = {}
+        if key in m:
+            return m[key]
+        time.sleep(0.02)
+    raise TimeoutError(f"the launcher did not record {key!r} in {run_dir}/{MANIFEST} "
+                       f"within {timeout_s:g} s")
+
+
 def update_manifest(run_dir: Path, **fields: Any) -> dict[str, Any]:
     p = run_dir / MANIFEST
     data = json.loads(p.read_text()) if p.exists() else {}

@@ -30,24 +30,12 @@ import warnings
 from pathlib import Path
 
 from auvlog.mcaplog import read_file
+from auvlog.runfolder import wait_manifest_entry
 from auvlog.scenario import builtin_scenarios
 
 SCENARIO = "fig4-01-constant-heading"
 TOPIC = {"plant": "/plant/state", "controller": "/controller/command"}
 BOUND_S = 1.0
-
-
-def _manifest(run_dir: Path, key: str, timeout_s: float = 120.0) -> dict:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        try:
-            m = json.loads((run_dir / "manifest.json").read_text())
-            if key in m:
-                return m[key]
-        except (OSError, ValueError):
-            pass
-        time.sleep(0.02)
-    raise RuntimeError(f"{run_dir}: the launcher never recorded {key}")
 
 
 def _last_t(path: Path, topic: str) -> float:
@@ -63,7 +51,7 @@ def one_kill(tmp: Path, scenario: Path, victim: str, after_s: float) -> float:
                           str(out), "--quiet", "--peer-timeout", "1"],
                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
-        pids = _manifest(out, "pids")
+        pids = wait_manifest_entry(out, "pids", timeout_s=120.0)
         time.sleep(after_s)
         os.kill(pids[victim], signal.SIGKILL)
         p.communicate(timeout=120)

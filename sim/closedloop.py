@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from auvlog.sim.angles import wrap_angle
-from auvlog.sim.control import Autopilot, ControlStep, Task
+from auvlog.sim.control import Autopilot, ControlStep, Task, design
 from auvlog.sim.guidance import HEADING as HEADING_MODE
 from auvlog.sim.model import Plant, PlantState
 from auvlog.sim.sensors import Sensors
@@ -106,8 +106,8 @@ def wire_task(task: Task) -> Task:
 
 def autopilot_for(rec: RunRecord) -> Autopilot:
     """The run's controller, designed on the nominal model (not yet given its task)."""
-    ctx = rec.design_context()
-    return Autopilot(resolve_controller(rec.controller.type)(ctx, rec.controller.params), ctx)
+    return design(resolve_controller(rec.controller.type), rec.controller.params,
+                  rec.design_context())
 
 
 def run_in_process(rec: RunRecord) -> Result:

@@ -328,6 +328,9 @@ class Autopilot:
         return ControlStep(m.step, m.t_s, cmd, applied)
 
 
-def design(type_name: str, params: Any, ctx: DesignContext) -> Autopilot:
-    """The controller ``type_name`` designed on ``ctx`` with ``params``, ready to reset."""
-    return Autopilot(controller_class(type_name)(ctx, params), ctx)
+def design(controller: str | type[Controller], params: Any, ctx: DesignContext) -> Autopilot:
+    """A controller designed on ``ctx`` with ``params`` and wrapped in its
+    :class:`Autopilot`, ready to reset: ``controller`` is a registered type name or a
+    :class:`Controller` subclass (a plugin's, as ``auvlog.plugins`` resolves it)."""
+    cls = controller_class(controller) if isinstance(controller, str) else controller
+    return Autopilot(cls(ctx, params), ctx)

@@ -11,6 +11,7 @@ import functools
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 from auvlog.sim.closedloop import Result, run_in_process
@@ -88,18 +89,8 @@ def start_sil(tmp_path: Path, *args: str) -> tuple[subprocess.Popen, Path]:
     return p, out
 
 
-def manifest_entry(run_dir: Path, key: str, timeout_s: float = 30) -> dict:
+def manifest_entry(run_dir: Path, key: str, timeout_s: float = 30) -> Any:
     """``manifest[key]`` once the launcher has written it (ports, pids)."""
-    import json
-    import time
+    from auvlog.runfolder import wait_manifest_entry
 
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        try:
-            m = json.loads((run_dir / "manifest.json").read_text())
-            if key in m:
-                return m[key]
-        except (OSError, ValueError):
-            pass
-        time.sleep(0.02)
-    raise AssertionError(f"the launcher did not record {key!r} in {run_dir}/manifest.json")
+    return wait_manifest_entry(run_dir, key, timeout_s)
