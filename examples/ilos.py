@@ -49,7 +49,7 @@ from auvlog.sim.control import (
     Measurement,
     Task,
 )
-from auvlog.sim.guidance import track_geometry
+from auvlog.sim.guidance import TrackGeometry, advance_leg, track_geometry
 from auvlog.sim.waypoints import Waypoint
 
 
@@ -103,25 +103,16 @@ class IlosTracker(Controller):
         self.waypoints = list(task.waypoints)
         self.index, self.done, self.y_int = 1, False, 0.0
 
-    def _advance(self, x: float, y: float, events: list[str]) -> Any:
-        """The active leg's geometry, switching legs while the target is reached/passed."""
-        while True:
-            prev, target = self.waypoints[self.index - 1], self.waypoints[self.index]
-            g = track_geometry(prev, target, x, y)
-            if self.done:
-                return g
-            reached = g.wp_dist_m <= target.watch_radius_m
-            if not (reached or g.along_to_go_m <= 0.0):
-                return g
-            how = "reached" if reached else "passed (along-track)"
-            events.append(f"waypoint {self.index} {how} at {g.wp_dist_m:.2f} m")
-            if self.index == len(self.waypoints) - 1:
-                self.done = True
-                events.append("mission complete")
-                return g
-            self.index += 1
-            if self.p.reset_integral_on_leg:
-                self.y_int = 0.0
+    def _advance(self, x: float, y: float, events: list[str]) -> TrackGeometry:
+        """The active leg's geometry, switching legs as the thesis controller does."""
+        if self.done:
+            return track_geometry(self.waypoints[self.index - 1], self.waypoints[self.index],
+                                  x, y)
+        leg = advance_leg(self.waypoints, self.index, x, y, events)
+        if leg.index != self.index and self.p.reset_integral_on_leg:
+            self.y_int = 0.0  # the crab angle belongs to the old leg's direction
+        self.index, self.done = leg.index, leg.done
+        return leg.geom
 
     def step(self, m: Measurement) -> Command:
         if not self.waypoints:

@@ -66,6 +66,36 @@ def track_geometry(prev: Waypoint, target: Waypoint, x: float, y: float) -> Trac
 
 
 @dataclass(frozen=True)
+class LegSwitch:
+    """The active leg after :func:`advance_leg`: its target ``index``, its geometry, and
+    whether the last waypoint has been reached (``done``)."""
+
+    index: int
+    geom: TrackGeometry
+    done: bool
+
+
+def advance_leg(waypoints: list[Waypoint], index: int, x: float, y: float,
+                events: list[str]) -> LegSwitch:
+    """Leg switching (section 3.2): the target ``waypoints[index]`` counts as reached
+    inside its watch radius, or as passed once the along-track distance to go (eq. 3.41)
+    is <= 0; then the next leg is taken, as many times as the position warrants. Each
+    switch is said in ``events``; after the last waypoint the leg stays the last one."""
+    while True:
+        target = waypoints[index]
+        geom = track_geometry(waypoints[index - 1], target, x, y)
+        reached = geom.wp_dist_m <= target.watch_radius_m
+        if not (reached or geom.along_to_go_m <= 0.0):
+            return LegSwitch(index, geom, False)
+        how = "reached" if reached else "passed (along-track)"
+        events.append(f"waypoint {index} {how} at {geom.wp_dist_m:.2f} m")
+        if index == len(waypoints) - 1:
+            events.append("mission complete")
+            return LegSwitch(index, geom, True)
+        index += 1
+
+
+@dataclass(frozen=True)
 class LosGains:
     """LOS heading SMC (eq. 3.45-3.46), the thesis' experimental gains [13]."""
 
@@ -199,20 +229,11 @@ class WaypointGuidance:
 
     def _advance(self, x: float, y: float, events: list[str]) -> TrackGeometry:
         """Switch to the next segment while the target is reached or passed."""
-        while True:
-            prev, target = self.waypoints[self.index - 1], self.waypoints[self.index]
-            geom = track_geometry(prev, target, x, y)
-            reached = geom.wp_dist_m <= target.watch_radius_m
-            passed = geom.along_to_go_m <= 0.0
-            if not (reached or passed):
-                return geom
-            how = "reached" if reached else "passed (along-track)"
-            events.append(f"waypoint {self.index} {how} at {geom.wp_dist_m:.2f} m")
-            if self.index == len(self.waypoints) - 1:
-                self.mode = DONE
-                events.append("mission complete")
-                return geom
-            self.index += 1
+        leg = advance_leg(self.waypoints, self.index, x, y, events)
+        self.index = leg.index
+        if leg.done:
+            self.mode = DONE
+        return leg.geom
 
     def step(self, x: float, y: float, psi: float, r: float) -> GuidanceStep:
         """One control step from position (m), heading (rad) and yaw rate (rad/s)."""
