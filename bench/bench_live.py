@@ -24,9 +24,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from auvlog.sim.launcher import end_process
-
 from auvlog.scenario import load_scenario
+from auvlog.sim.launcher import end_process
 
 SCENARIO = "fig4-17-waypoints-rectangle"
 ROOT = Path(__file__).resolve().parents[1]

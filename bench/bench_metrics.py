@@ -77,9 +77,8 @@ def main() -> int:
         run = ensure_run(run.parent)
 
     sys.path.insert(0, str(ROOT))
-    from auvlog.replay.metrics import compute
-
     from auvlog.mcaplog import iter_messages
+    from auvlog.replay.metrics import compute
 
     def iterate() -> int:
         n = 0

@@ -24,9 +24,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from auvlog.replay.rerun_export import replay  # noqa: E402
-
 from auvlog.mcaplog import McapReadWarning, read_run  # noqa: E402
+from auvlog.replay.rerun_export import replay  # noqa: E402
 from bench.longrun import DEFAULT_CACHE, ensure_run  # noqa: E402
 
 

@@ -26,9 +26,8 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from auvlog.sim.closedloop import run_in_process
-
 from auvlog.scenario import load_scenario
+from auvlog.sim.closedloop import run_in_process
 
 SCENARIO = "fig4-17-waypoints-rectangle"
 
@@ -111,11 +110,10 @@ def sil(steps: int, log: bool, spin_us: float | None = None) -> float:
 def step_costs(n: int = 5000) -> list[tuple[str, float]]:
     """CPU time (us) of each piece of one lockstep step, in this process, no sockets."""
 
-    from auvlog.sim.closedloop import Vehicle, autopilot_for, wire_task
-    from auvlog.sim.messages import actuator_message, packet_from_messages, sensor_messages
-
     from auvlog import codec
     from auvlog.link import Link
+    from auvlog.sim.closedloop import Vehicle, autopilot_for, wire_task
+    from auvlog.sim.messages import actuator_message, packet_from_messages, sensor_messages
 
     sc = load_scenario(SCENARIO)
     key = os.urandom(32)

@@ -23,9 +23,9 @@ import argparse
 import math
 
 import numpy as np
-from auvlog.sim.closedloop import run_in_process
 
 from auvlog.scenario import load_scenario
+from auvlog.sim.closedloop import run_in_process
 
 
 def _run(name: str, over: dict) -> tuple[float, float, float]:

@@ -22,9 +22,9 @@ import matplotlib
 matplotlib.use("Agg")  # files only, no display needed
 import matplotlib.pyplot as plt
 import numpy as np
-from auvlog.replay.metrics import compute
 
 from auvlog import read_run
+from auvlog.replay.metrics import compute
 
 DONE = 4  # auvlog.channels.MODE_VALUES["DONE"]
 

@@ -37,10 +37,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from scipy.linalg import solve_continuous_are
+
 from auvlog.sim.angles import wrap_angle
 from auvlog.sim.control import Command, Controller, DesignContext, Measurement, Task
 from auvlog.sim.reference import HeadingProfile
-from scipy.linalg import solve_continuous_are
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pandas as pd
 import rerun as rr
+
 from auvlog.replay.blueprint import MAP
 
 if TYPE_CHECKING:

@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+
 from auvlog.replay.campaign_table import META, ROWS, TABLE, assemble_table, worst_order
 from auvlog.replay.report import html_page, markdown_blocks
 
@@ -214,6 +215,7 @@ def _histogram(g: pd.DataFrame, metric: str, limits: list[str], path: Path, titl
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     from auvlog.replay.metrics import METRICS, parse_check
 
     x = pd.to_numeric(g[metric], errors="coerce").to_numpy(float)

@@ -25,12 +25,12 @@ from pathlib import Path
 from typing import Any
 
 import rerun as rr
-from auvlog.replay.blueprint import build_blueprint
-from auvlog.replay.rerun_export import ReplayRun, _RunBuilder, run_labels
-from auvlog.replay.sinks import new_recording, open_sinks, send_header
 
 from auvlog.mcaplog import RUN_FILES, McapTail
 from auvlog.record import read_record
+from auvlog.replay.blueprint import build_blueprint
+from auvlog.replay.rerun_export import ReplayRun, _RunBuilder, run_labels
+from auvlog.replay.sinks import new_recording, open_sinks, send_header
 
 __all__ = ["FollowResult", "follow", "run_over"]
 

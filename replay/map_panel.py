@@ -11,10 +11,10 @@ import math
 import numpy as np
 import pandas as pd
 import rerun as rr
-from auvlog.replay.batches import RGB, BatchWriter, _cat, _t, _wall
-from auvlog.replay.blueprint import MAP, MapBounds
 
 from auvlog.channels import MODE_VALUES
+from auvlog.replay.batches import RGB, BatchWriter, _cat, _t, _wall
+from auvlog.replay.blueprint import MAP, MapBounds
 
 __all__ = ["HEADING_TRAJ_COLOR", "MODE_COLORS", "MapPanel", "grid_step_m"]
 

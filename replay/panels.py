@@ -14,13 +14,13 @@ from typing import Any
 import numpy as np
 import pandas as pd
 import rerun as rr
+
+from auvlog.channels import MODE_VALUES, wrap_angles
+from auvlog.internals import TOPIC as INTERNALS_TOPIC
 from auvlog.replay.batches import RGB, BatchWriter, Topics, _cat, _Pending, _rows, _shade, _t, _wall
 from auvlog.replay.blueprint import MapBounds, RunPanels
 from auvlog.replay.map_panel import MapPanel
 from auvlog.replay.runs import ReplayRun
-
-from auvlog.channels import MODE_VALUES, wrap_angles
-from auvlog.internals import TOPIC as INTERNALS_TOPIC
 
 __all__ = ["LOG_LEVELS", "_RunBuilder"]
 

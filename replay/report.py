@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+
 from auvlog.replay.metrics import (
     DEG,
     LEG_METRICS,

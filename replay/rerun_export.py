@@ -32,6 +32,9 @@ from pathlib import Path
 from typing import TextIO
 
 import rerun as rr
+
+from auvlog.addresses import LOOPBACK
+from auvlog.progress import Progress
 from auvlog.replay.batches import (  # noqa: F401  (re-exported)
     RGB,
     SIM_TIME,
@@ -67,9 +70,6 @@ from auvlog.replay.sinks import (  # noqa: F401  (re-exported)
     send_header,
     serve_web_viewer,
 )
-
-from auvlog.addresses import LOOPBACK
-from auvlog.progress import Progress
 
 _load_runs = load_runs  # the name before the split
 

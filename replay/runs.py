@@ -20,10 +20,10 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from auvlog.replay.metrics.inputs import mission_waypoints
 
 from auvlog.mcaplog import RAW_TOPICS, McapReadWarning, RunData, read_run
 from auvlog.record import RunRecord, read_record
+from auvlog.replay.metrics.inputs import mission_waypoints
 from auvlog.runfolder import MANIFEST, read_manifest
 
 __all__ = ["ReplayRun", "check_run_folder", "load_run", "load_runs", "run_labels"]
@@ -129,19 +129,20 @@ def load_run(run_dir: str | os.PathLike[str], label: str | None = None) -> Repla
 
 
 def check_run_folder(run_dir: str | os.PathLike[str]) -> int:
-    """Cheap checks before any reading: the folder and both files exist, are non-empty and
+    """Cheap checks before any reading: the folder and its files (both, or the plant's of
+    an external controller's run) exist, are non-empty and
     start with the MCAP magic. Returns the files' total size (bytes).
 
     Raises ``RunFileMissingError`` / ``McapFormatError`` (one-line messages), so a bad run
     among several fails before anything is printed or written.
     """
-    from auvlog.mcaplog import MAGIC, RUN_FILES, McapFormatError, RunFileMissingError
+    from auvlog.mcaplog import MAGIC, McapFormatError, RunFileMissingError, run_files
 
     run = Path(run_dir)
     if not run.is_dir():
         raise RunFileMissingError(f"{run}: no such run folder")
     total = 0
-    for name in RUN_FILES:
+    for name in run_files(run):
         f = run / name
         if not f.is_file():
             raise RunFileMissingError(f"{run}: run folder lacks {name}")

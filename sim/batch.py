@@ -30,6 +30,7 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
+
 from auvlog.sim.angles import wrap_angle
 from auvlog.sim.control import Controller, Task
 from auvlog.sim.controllers import ObserverSmc, StateFeedbackSmc, WaypointTracker

@@ -13,15 +13,14 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+from auvlog.plugins import resolve_controller
+from auvlog.record import RunRecord
 from auvlog.sim.angles import wrap_angle
 from auvlog.sim.control import Autopilot, ControlStep, Task, design
 from auvlog.sim.guidance import HEADING as HEADING_MODE
 from auvlog.sim.model import Plant, PlantState
 from auvlog.sim.sensors import Sensors
 from auvlog.sim.wire import SensorPacket, mission_roundtrip, rudder_from_wire, rudder_to_wire
-
-from auvlog.plugins import resolve_controller
-from auvlog.record import RunRecord
 
 if TYPE_CHECKING:
     import pandas as pd

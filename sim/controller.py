@@ -18,19 +18,6 @@ import time
 from pathlib import Path
 from typing import NoReturn
 
-from auvlog.sim.closedloop import autopilot_for
-from auvlog.sim.control import WAYPOINT_TASK, ControlStep, Task
-from auvlog.sim.gcs import GroundStation
-from auvlog.sim.messages import (
-    CONTROLLER_COMPID,
-    PLANT_COMPID,
-    VEHICLE_SYSID,
-    actuator_message,
-    packet_from_messages,
-)
-from auvlog.sim.waypoints import Waypoint, mission_problem
-from auvlog.sim.wire import SENSOR_SETS, SensorPacket, packet_fields, rudder_to_wire
-
 from auvlog import exitcodes
 from auvlog.addresses import LOOPBACK
 from auvlog.channels import MODE_VALUES
@@ -48,6 +35,18 @@ from auvlog.plugins import resolve_controller
 from auvlog.progress import say
 from auvlog.proto import auvlog_pb2 as pb
 from auvlog.record import RunRecord
+from auvlog.sim.closedloop import autopilot_for
+from auvlog.sim.control import WAYPOINT_TASK, ControlStep, Task
+from auvlog.sim.gcs import GroundStation
+from auvlog.sim.messages import (
+    CONTROLLER_COMPID,
+    PLANT_COMPID,
+    VEHICLE_SYSID,
+    actuator_message,
+    packet_from_messages,
+)
+from auvlog.sim.waypoints import Waypoint, mission_problem
+from auvlog.sim.wire import SENSOR_SETS, SensorPacket, packet_fields, rudder_to_wire
 
 #: Plausible magnitudes of received fields (rad, m): beyond them a bundle is rejected.
 MAX_ABS = {"yaw": math.pi + 1e-3, "yawspeed": 10.0, "x": 1e7, "y": 1e7, "vx": 100.0,

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+
 from auvlog.sim.angles import wrap_angle
 from auvlog.sim.control import (
     WAYPOINT_TASK,

@@ -15,6 +15,7 @@ import math
 from collections.abc import Mapping
 
 import numpy as np
+
 from auvlog.sim.guidance import CteGains, LosGains, SwitchGains
 from auvlog.sim.observer import (
     C,

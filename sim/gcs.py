@@ -14,10 +14,6 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from auvlog.sim.control import ControlStep, Task
-from auvlog.sim.reference import HeadingProfile
-from auvlog.sim.wire import SensorPacket, rudder_to_wire
-
 from auvlog.link import mavlink2
 from auvlog.mission import GeoOrigin
 from auvlog.mission.commands import (
@@ -32,6 +28,9 @@ from auvlog.mission.commands import (
 from auvlog.mission.gcslink import GCS_LINK_TOPIC, GcsAddress, GcsLink
 from auvlog.mission.params import ParamServer
 from auvlog.mission.telemetry import IDS, Snapshot, Telemetry
+from auvlog.sim.control import ControlStep, Task
+from auvlog.sim.reference import HeadingProfile
+from auvlog.sim.wire import SensorPacket, rudder_to_wire
 
 M = mavlink2
 #: Sent at once to a ground station that has just been bound (a late joiner learns the

@@ -29,8 +29,6 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from auvlog.sim.messages import CONTROLLER_COMPID, GCS_COMPID, GCS_SYSID, VEHICLE_SYSID
-
 from auvlog import exitcodes
 from auvlog.node import PARENT_ENV
 from auvlog.progress import Progress
@@ -46,6 +44,7 @@ from auvlog.runfolder import (
     write_json,
     write_key,
 )
+from auvlog.sim.messages import CONTROLLER_COMPID, GCS_COMPID, GCS_SYSID, VEHICLE_SYSID
 
 READY_TIMEOUT_S = 30.0
 

@@ -8,8 +8,9 @@ from __future__ import annotations
 
 import math
 
-from auvlog.sim.wire import SensorPacket
 from pymavlink.dialects.v20 import common as _common
+
+from auvlog.sim.wire import SensorPacket
 
 # Ids (docs/mavlink.md): the controller is the vehicle's autopilot, the plant a simulator
 # component of the same vehicle, the launcher a ground station.

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
+
 from auvlog.sim.angles import wrap_angle
 from auvlog.sim.params import LinearModel
 

@@ -25,16 +25,6 @@ import math
 import time
 from pathlib import Path
 
-from auvlog.sim.angles import wrap_angle
-from auvlog.sim.closedloop import Vehicle
-from auvlog.sim.messages import (
-    CONTROLLER_COMPID,
-    FLAG_MISSION_COMPLETE,
-    PLANT_COMPID,
-    VEHICLE_SYSID,
-    sensor_messages,
-)
-
 from auvlog import exitcodes
 from auvlog.addresses import LOOPBACK
 from auvlog.foxglove import VehicleViews
@@ -45,6 +35,15 @@ from auvlog.node import Failed, Node, PeerLost
 from auvlog.progress import say
 from auvlog.proto import auvlog_pb2 as pb
 from auvlog.record import RunRecord
+from auvlog.sim.angles import wrap_angle
+from auvlog.sim.closedloop import Vehicle
+from auvlog.sim.messages import (
+    CONTROLLER_COMPID,
+    FLAG_MISSION_COMPLETE,
+    PLANT_COMPID,
+    VEHICLE_SYSID,
+    sensor_messages,
+)
 
 CONTROLLER_IDS = (VEHICLE_SYSID, CONTROLLER_COMPID)
 #: What proves the controller lives (Link peer_types): its heartbeat and its commands.

@@ -23,6 +23,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+
 from auvlog.sim.angles import wrap_angle
 from auvlog.sim.params import FT_TO_M, LinearModel
 

@@ -14,9 +14,9 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from auvlog.sim.closedloop import Result, run_in_process
 
 from auvlog.scenario import load_scenario
+from auvlog.sim.closedloop import Result, run_in_process
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:

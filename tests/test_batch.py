@@ -13,16 +13,16 @@ import math
 
 import numpy as np
 import pytest
-from auvlog.replay.metrics import METRICS, compute_inputs
-from auvlog.replay.metrics.batch import BATCH_METRICS
-from auvlog.sim.angles import wrap_angles
-from auvlog.sim.batch import wrap
-from auvlog.sim.closedloop import run_in_process
 
 from auvlog.campaign import generate, parse_spec, run_campaign
 from auvlog.campaign.batch import case_fallback, run_group
 from auvlog.campaign.worker import _judge, frame_inputs
+from auvlog.replay.metrics import METRICS, compute_inputs
+from auvlog.replay.metrics.batch import BATCH_METRICS
 from auvlog.scenario import load_scenario
+from auvlog.sim.angles import wrap_angles
+from auvlog.sim.batch import wrap
+from auvlog.sim.closedloop import run_in_process
 
 SPEC = """
 name = "batch-check"

@@ -19,11 +19,11 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
-from auvlog.replay.campaign_report import failure_correlation, write_campaign_report
-from auvlog.sim.params import PERTURBABLE
 
 from auvlog.campaign import SpecError, load_spec, parse_spec, run_campaign
 from auvlog.cli import main as auvlog_main
+from auvlog.replay.campaign_report import failure_correlation, write_campaign_report
+from auvlog.sim.params import PERTURBABLE
 
 HEADING_SPEC = """
 name = "{name}"

@@ -6,6 +6,8 @@ import math
 from dataclasses import dataclass
 
 import pytest
+
+from auvlog.scenario import parse_scenario
 from auvlog.sim.angles import wrap_angle
 from auvlog.sim.closedloop import run_in_process
 from auvlog.sim.control import (
@@ -18,8 +20,6 @@ from auvlog.sim.control import (
     controller_types,
     register,
 )
-
-from auvlog.scenario import parse_scenario
 
 
 @dataclass(frozen=True)

@@ -17,10 +17,11 @@ import time
 from pathlib import Path
 
 import pytest
-from auvlog.sim.launcher import EXTERNAL_PREFIX
 
 from auvlog.mcaplog import read_file
+from auvlog.sim.launcher import EXTERNAL_PREFIX
 from tests.conftest import auvlog_cmd
+from tests.test_replay import rrd_rows
 
 pytestmark = pytest.mark.e2e  # real processes over UDP
 
@@ -134,6 +135,16 @@ def test_an_external_controller_flies_the_step(tmp_path):
     assert p.returncode == 0, p.stderr
     values = json.loads(p.stdout)["runs"][0]["metrics"]
     assert math.isfinite(values["heading_settle_s"]) and values["heading_settle_s"] < duration
+    # the other readers take the one-file run too: inspect, replay (plant panels only)
+    p = auvlog_cmd("inspect", str(sil.run_dir), cwd=ROOT)
+    assert p.returncode == 0, p.stderr
+    assert "plant.mcap" in p.stdout and "controller.mcap" not in p.stdout
+    rrd = tmp_path / "ext.rrd"
+    p = auvlog_cmd("replay", str(sil.run_dir), "--rrd", str(rrd), "--quiet", cwd=ROOT)
+    assert p.returncode == 0, p.stderr
+    rows = rrd_rows(rrd)
+    assert rows[("/runs/run/heading/psi_deg", "Scalars:scalars")] == steps + 1
+    assert not any("rudder_parts" in path for path, _ in rows)
 
 
 def test_no_controller_connects(tmp_path):

@@ -23,7 +23,6 @@ import time
 from pathlib import Path
 
 import pytest
-from auvlog.sim.launcher import prepare
 from pymavlink.dialects.v20 import common as mav
 
 from auvlog import exitcodes
@@ -31,6 +30,7 @@ from auvlog.link import Link
 from auvlog.mcaplog import read_file
 from auvlog.progress import say
 from auvlog.scenario import load_scenario
+from auvlog.sim.launcher import prepare
 from tests.conftest import manifest_entry, start_sil
 
 HEADING = "fig4-01-constant-heading"

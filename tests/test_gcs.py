@@ -15,12 +15,12 @@ import time
 from pathlib import Path
 
 import pytest
-from auvlog.sim.launcher import end_process
-from auvlog.sim.waypoints import Waypoint
 
 from auvlog.link import Link, mavlink2
 from auvlog.mcaplog import read_run
 from auvlog.mission import upload_mission
+from auvlog.sim.launcher import end_process
+from auvlog.sim.waypoints import Waypoint
 from tests.conftest import manifest_entry
 
 pytestmark = pytest.mark.e2e  # real SIL processes over UDP

@@ -15,12 +15,6 @@ import sys
 import numpy as np
 import pandas as pd
 import pytest
-from auvlog.replay.metrics import compute
-from auvlog.replay.metrics.heading import SEG_COLUMNS, split_segments
-from auvlog.sim.closedloop import run_in_process
-from auvlog.sim.controllers import SmcParams, WaypointParams
-from auvlog.sim.guidance import track_geometry
-from auvlog.sim.waypoints import Waypoint, mission_problem
 
 from auvlog.link import Link, mavlink2
 from auvlog.mcaplog import read_run
@@ -28,7 +22,13 @@ from auvlog.mission.commands import handle_command
 from auvlog.mission.gcslink import GcsAddress, GcsLink, read_gcs_key
 from auvlog.mission.params import ParamServer, changed, tunables
 from auvlog.record import ParamChange
+from auvlog.replay.metrics import compute
+from auvlog.replay.metrics.heading import SEG_COLUMNS, split_segments
 from auvlog.scenario import ScenarioError, parse_scenario
+from auvlog.sim.closedloop import run_in_process
+from auvlog.sim.controllers import SmcParams, WaypointParams
+from auvlog.sim.guidance import track_geometry
+from auvlog.sim.waypoints import Waypoint, mission_problem
 
 M = mavlink2
 

@@ -19,7 +19,6 @@ from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
-from auvlog.sim.guidance import LosGains, los_rudder
 
 from auvlog.link import Link, mavlink2
 from auvlog.mcaplog import read_run
@@ -34,6 +33,7 @@ from auvlog.mission import (
 )
 from auvlog.mission.gcslink import GcsAddress, parse_gcs
 from auvlog.scenario import load_scenario
+from auvlog.sim.guidance import LosGains, los_rudder
 
 pytestmark = pytest.mark.e2e  # real SIL processes over UDP
 

@@ -15,12 +15,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+
+from auvlog.cli import main
 from auvlog.replay.export import export_run, with_unwrapped_headings
 from auvlog.replay.report import html_page, markdown_blocks
 from auvlog.sim.angles import wrap_angles
 from auvlog.sim.launcher import PlantProgress
-
-from auvlog.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / "examples" / "two-waypoints.toml"

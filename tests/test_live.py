@@ -21,8 +21,9 @@ from collections import Counter
 from pathlib import Path
 
 import pytest
-from auvlog.sim.launcher import end_process
 from test_replay import rerun_cli, rrd_rows
+
+from auvlog.sim.launcher import end_process
 
 pytestmark = pytest.mark.e2e  # real SIL processes over UDP
 

@@ -16,13 +16,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from auvlog.replay import metrics as rm
-from auvlog.replay.report import write_report
 
 import auvlog.cli as cli
 from auvlog.mcaplog import McapLog
 from auvlog.proto import auvlog_pb2 as pb
 from auvlog.record import read_record
+from auvlog.replay import metrics as rm
+from auvlog.replay.report import write_report
 from tests.conftest import cached_run
 
 D = math.pi / 180.0

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+
 from auvlog.sim.angles import wrap_angle
 from auvlog.sim.model import Actuator, Plant, PlantState
 from auvlog.sim.params import (

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+
 from auvlog.sim.observer import C, LuenbergerObserver, observer_gain, observer_poles
 from auvlog.sim.params import APPENDIX_K, APPENDIX_L, AriesParams
 
@@ -72,9 +73,8 @@ def test_observer_smc_tracks_within_2x_of_state_feedback(run_of):
 
 
 def test_observer_smc_receives_heading_only():
-    from auvlog.sim.wire import SENSOR_SETS
-
     from auvlog.scenario import load_scenario
+    from auvlog.sim.wire import SENSOR_SETS
 
     rec = load_scenario("fig4-12-observer-estimation-error")
     assert SENSOR_SETS[rec.controller.sensors] == ("heading",)
@@ -88,9 +88,8 @@ def test_pole_placement_observer_loses_a_20_percent_weaker_rudder_the_robust_one
     settles on the same plant like the state-feedback SMC. Both halves are kept."""
     import math
 
-    from auvlog.sim.closedloop import run_in_process
-
     from auvlog.scenario import load_scenario
+    from auvlog.sim.closedloop import run_in_process
 
     weak = {"vehicle": {"perturb": {"factors": {"N_delta": 0.8}}}}
     poles = {**weak, "controller": {"observer_design": "poles"}}

@@ -10,6 +10,8 @@ import math
 import numpy as np
 import pytest
 import scipy.linalg
+
+from auvlog.scenario import ScenarioError, load_scenario
 from auvlog.sim.design import (
     ROBUST_POLES_20,
     design_observer,
@@ -19,8 +21,6 @@ from auvlog.sim.design import (
 )
 from auvlog.sim.observer import C, KalmanNoise, ObserverGains, kalman_gain
 from auvlog.sim.params import PERTURBABLE, AriesParams
-
-from auvlog.scenario import ScenarioError, load_scenario
 
 
 def _corner_margins(L_si):

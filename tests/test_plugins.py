@@ -7,13 +7,13 @@ import json
 import math
 from pathlib import Path
 
-import auvlog.replay.metrics as rm
 import numpy as np
 import pytest
-from auvlog.sim.closedloop import run_in_process
 
+import auvlog.replay.metrics as rm
 from auvlog.mcaplog import read_file, read_run
 from auvlog.scenario import ScenarioError, load_scenario
+from auvlog.sim.closedloop import run_in_process
 from tests.conftest import auvlog_cmd
 
 PLUGIN = Path(__file__).resolve().parent / "plugins" / "heading_plugins.py"

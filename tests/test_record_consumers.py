@@ -10,14 +10,14 @@ import shutil
 import tomllib
 from pathlib import Path
 
-import auvlog.replay.metrics as rm
 import pytest
 import tomli_w
-from auvlog.replay.rerun_export import replay
-from auvlog.replay.runs import load_run
 
+import auvlog.replay.metrics as rm
 from auvlog.mcaplog import read_file
 from auvlog.record import read_record, write_record
+from auvlog.replay.rerun_export import replay
+from auvlog.replay.runs import load_run
 from auvlog.scenario import builtin_scenarios
 from tests.conftest import auvlog_cmd
 

@@ -15,9 +15,9 @@ from collections import Counter
 from pathlib import Path
 
 import pytest
-from auvlog.replay.blueprint import panel_keys
 
 from auvlog.mcaplog import read_run
+from auvlog.replay.blueprint import panel_keys
 
 RECT = "fig4-17-waypoints-rectangle"
 OBS = "fig4-12-observer-estimation-error"

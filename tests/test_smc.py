@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+
+from auvlog.scenario import load_scenario
 from auvlog.sim.closedloop import run_in_process
 from auvlog.sim.params import (
     APPENDIX_A,
@@ -17,8 +19,6 @@ from auvlog.sim.params import (
     LinearModel,
 )
 from auvlog.sim.smc import HeadingSmc, SmcGains, design_smc
-
-from auvlog.scenario import load_scenario
 
 
 def sig4(x: float) -> float:

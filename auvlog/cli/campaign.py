@@ -6,7 +6,7 @@ case's runs stepped together as arrays), on a local process pool (``--workers``)
 a Dask scheduler (``--dask tcp://host:8786``), writes one result row per run as it
 finishes, prunes run folders per the keep policy and assembles ``results.parquet``.
 ``--resume`` continues an interrupted campaign. ``campaign-report`` writes the Markdown
-report (success rates, metric quantiles, histograms, inputs that correlate with failure,
+and HTML report (success rates, metric quantiles, histograms, inputs that correlate with failure,
 the worst runs with their replay commands) and prints its summary.
 """
 
@@ -51,7 +51,7 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=cmd_campaign)
 
     r = subparsers.add_parser(
-        "campaign-report", help="Markdown report of a campaign: success rates, metric "
+        "campaign-report", help="Markdown + HTML report of a campaign: success rates, metric "
         "distributions, inputs that correlate with failure, worst runs",
         description="Write DIR/report/campaign.md and campaign.html with PNG histograms and "
         "print a summary.",

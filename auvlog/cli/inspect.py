@@ -136,19 +136,18 @@ def _record_of(path: Path) -> list[str]:
 
 
 def inspect_paths(path: str | Path) -> list[Path]:
-    """The MCAP files ``inspect`` reads for ``path`` (run folder -> both files)."""
+    """The MCAP files ``inspect`` reads for ``path`` (run folder -> both files, or the
+    plant's alone when an external controller flew it)."""
     from auvlog.cli import CliError
-    from auvlog.mcaplog import RUN_FILES
+    from auvlog.mcaplog import run_files
 
     p = Path(path)
     if p.is_dir():
-        from auvlog.runfolder import read_manifest
-
-        read_manifest(p)  # one of the wrong shape: one line, exit 2
-        missing = [n for n in RUN_FILES if not (p / n).is_file()]
+        files = run_files(p)  # a manifest of the wrong shape: one line, exit 2
+        missing = [n for n in files if not (p / n).is_file()]
         if missing:
             raise CliError(f"{p}: run folder lacks {' and '.join(missing)}")
-        return [p / n for n in RUN_FILES]
+        return [p / n for n in files]
     if not p.exists():
         raise CliError(f"{p}: no such file or run folder")
     return [p]

@@ -29,7 +29,16 @@ from auvlog.mcaplog.format import (
     file_descriptor_set,
     log_time_ns,
 )
-from auvlog.mcaplog.frames import RAW_TOPICS, RUN_FILES, McapData, RunData, read_file, read_run
+from auvlog.mcaplog.frames import (
+    RAW_TOPICS,
+    RUN_FILES,
+    McapData,
+    RunData,
+    external_controller,
+    read_file,
+    read_run,
+    run_files,
+)
 from auvlog.mcaplog.inspect import ChannelSummary, FileSummary, schema_fields, summarize_file
 from auvlog.mcaplog.tail import McapTail
 from auvlog.mcaplog.writer import LogWriteError, McapLog
@@ -51,11 +60,13 @@ __all__ = [
     "McapTail",
     "RunData",
     "RunFileMissingError",
+    "external_controller",
     "file_descriptor_set",
     "iter_messages",
     "log_time_ns",
     "read_file",
     "read_run",
+    "run_files",
     "schema_fields",
     "summarize_file",
 ]

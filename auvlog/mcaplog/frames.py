@@ -208,9 +208,34 @@ RUN_FILES: tuple[str, ...] = ("plant.mcap", "controller.mcap")
 RAW_TOPICS: tuple[str, ...] = ("/plant/mavlink", "/controller/mavlink")
 
 
+def external_controller(run_dir: str | os.PathLike[str]) -> bool:
+    """True for a run flown by an external controller (``auvlog sil --controller
+    external``: the manifest says so and there is no ``controller.mcap``)."""
+    from auvlog.runfolder import read_manifest
+
+    run = Path(run_dir)
+    manifest = read_manifest(run) if run.is_dir() else {}  # wrong shape: one line, exit 2
+    if (run / "controller.mcap").exists():
+        return False
+    return manifest.get("controller") == "external"
+
+
+def run_files(run_dir: str | os.PathLike[str]) -> tuple[str, ...]:
+    """The MCAP files a run folder must hold: both of :data:`RUN_FILES`, or ``plant.mcap``
+    alone for a run flown by an external controller (the other program logs nothing here)."""
+    return RUN_FILES[:1] if external_controller(run_dir) else RUN_FILES
+
+
+def _no_file(path: Path) -> McapData:
+    """The side of a run with no file of its own (an external controller): no topics, and
+    nothing lost."""
+    return McapData(path, {}, {}, {}, [], [], complete=True, run_epoch_ns=None)
+
+
 def read_run(run_dir: str | os.PathLike[str], topics: Iterable[str] | None = None,
              exclude: Iterable[str] = ()) -> RunData:
-    """Read ``plant.mcap`` and ``controller.mcap`` of a run folder (see :class:`RunData`);
+    """Read ``plant.mcap`` and ``controller.mcap`` of a run folder (see :class:`RunData`; a
+    run flown by an external controller has an empty ``controller`` side);
     ``topics`` and ``exclude`` limit what is decoded, as for :func:`read_file`
     (``exclude=RAW_TOPICS``: all but the raw MAVLink datagrams).
 
@@ -219,11 +244,13 @@ def read_run(run_dir: str | os.PathLike[str], topics: Iterable[str] | None = Non
     run = Path(run_dir)
     if not run.is_dir():
         raise RunFileMissingError(f"{run}: no such run folder")
-    for name in RUN_FILES:
+    files = run_files(run)
+    for name in files:
         if not (run / name).is_file():
             raise RunFileMissingError(f"{run}: run folder lacks {name}")
     wanted = None if topics is None else list(topics)
     plant = read_file(run / "plant.mcap", wanted, exclude)
-    controller = read_file(run / "controller.mcap", wanted, exclude)
+    controller = (read_file(run / "controller.mcap", wanted, exclude)
+                  if "controller.mcap" in files else _no_file(run / "controller.mcap"))
     merged = {**plant.topics, **controller.topics}
     return RunData(run, plant, controller, merged, [*plant.warnings, *controller.warnings])

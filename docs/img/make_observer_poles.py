@@ -17,6 +17,7 @@ import argparse
 from pathlib import Path
 
 import numpy as np
+
 from auvlog.sim.design import RANDOM_DRAWS, ROBUST_POLES_20, _box_arrays, _margins
 from auvlog.sim.observer import DEFAULT_OBSERVER_POLES, observer_gains
 from auvlog.sim.params import AriesParams

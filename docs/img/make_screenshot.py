@@ -70,8 +70,9 @@ def screenshot(rrd: Path, png: Path, *, width: int = 1600, height: int = 1000,
                settle_s: float = 25.0, timeout_s: float = 180.0,
                cursor: float | None = None) -> None:
     """Serve ``rrd`` with the Rerun web viewer and screenshot it in headless Chromium."""
-    from auvlog.sim.launcher import end_process
     from playwright.sync_api import sync_playwright
+
+    from auvlog.sim.launcher import end_process
 
     rerun = str(Path(sys.executable).parent / "rerun")
     web_port, grpc_port = _free_port(), _free_port()

@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 import pandas as pd
+
 from auvlog.replay.metrics.catalogue import (
     DEG,
     METRICS,

@@ -22,6 +22,7 @@ import math
 from collections.abc import Iterable, Sequence
 
 import numpy as np
+
 from auvlog.replay.metrics.catalogue import DEG, MetricOptions
 from auvlog.replay.metrics.heading import _segment_ids, segments_from_breakpoints
 from auvlog.replay.metrics.signals import wrap_rad

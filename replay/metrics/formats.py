@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+
 from auvlog.replay.metrics.catalogue import LEG_METRICS, METRICS, SEGMENT_METRICS, WAYPOINT_METRICS
 from auvlog.replay.metrics.run import RunMetrics
 

@@ -13,6 +13,7 @@ from collections.abc import Sequence
 
 import numpy as np
 import pandas as pd
+
 from auvlog.replay.metrics.catalogue import DEG, SEGMENT_METRICS, MetricOptions
 from auvlog.replay.metrics.signals import (
     _absmax,

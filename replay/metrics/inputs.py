@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from auvlog.mcaplog import external_controller
 from auvlog.record import RunRecord, read_record
-from auvlog.runfolder import read_manifest
 
 #: Topics the metrics read (the raw ``/…/mavlink`` traffic and poses are not decoded).
 TOPICS: tuple[str, ...] = (
@@ -85,16 +85,6 @@ def load_run(run_dir: str | os.PathLike[str]) -> RunInputs:
     damaged = [f.path.name for f in (data.plant, data.controller) if f.damaged]
     return RunInputs(data.path, data.topics, rec, rec.mode, list(data.warnings), complete,
                      damaged)
-
-
-def external_controller(run_dir: str | os.PathLike[str]) -> bool:
-    """True for a run flown by an external controller (``auvlog sil --controller
-    external``: the manifest says so and there is no ``controller.mcap``)."""
-    run = Path(run_dir)
-    manifest = read_manifest(run) if run.is_dir() else {}  # wrong shape: one line, exit 2
-    if (run / "controller.mcap").exists():
-        return False
-    return manifest.get("controller") == "external"
 
 
 def mission_waypoints(record: RunRecord, mission: pd.DataFrame | None) -> np.ndarray | None:

@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 import pandas as pd
+
 from auvlog.replay.metrics.catalogue import DEG, LEG_METRICS, MODE_DONE, MetricOptions
 from auvlog.replay.metrics.signals import _hold_dt, _rms, match_times
 

@@ -15,6 +15,8 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+
+from auvlog.record import RunRecord
 from auvlog.replay.metrics.actuation import (
     INTERNAL_PREFIX,
     internals_metrics,
@@ -40,8 +42,6 @@ from auvlog.replay.metrics.heading import (
 )
 from auvlog.replay.metrics.inputs import RunInputs, load_run, mission_waypoints
 from auvlog.replay.metrics.mission import cross_track, leg_metrics, waypoint_metrics
-
-from auvlog.record import RunRecord
 
 #: A topic's frame, or None when the run lacks it (:meth:`RunInputs.get`).
 Frame = pd.DataFrame | None
