@@ -134,8 +134,11 @@ def start_follower(run_dir: Path, rerun: str) -> subprocess.Popen:
     reads the files the two sides write: the loops themselves do no extra work.
     """
     target = ["--spawn"] if rerun == "spawn" else ["--connect", rerun]
+    # AUVLOG_PARENT_PID: a launcher killed outright writes no exit status, so the
+    # follower would wait for the run's end for ever; it stops (final poll) with it instead
     return subprocess.Popen(_cmd("replay", str(run_dir), "--follow", *target),
-                            stdin=subprocess.DEVNULL, start_new_session=True)
+                            stdin=subprocess.DEVNULL, start_new_session=True,
+                            env={**os.environ, PARENT_ENV: str(os.getpid())})
 
 
 def end_process(proc: subprocess.Popen, sig: int = signal.SIGTERM, timeout_s: float = 10.0,

@@ -150,13 +150,10 @@ def test_follow_refuses_bad_use(tmp_path: Path) -> None:
         assert text in p.stderr
 
 
-def test_follow_stops_on_sigterm_with_a_final_poll(sil_run, tmp_path: Path) -> None:
-    """A run folder whose launcher never writes exit_status (here: a copy without it)
-    is followed until SIGTERM; the .rrd written then holds the whole run."""
+def _unfinished_copy(src: Path, run: Path) -> None:
+    """A copy of a run folder whose launcher never wrote its exit status."""
     import json
 
-    src = sil_run(SCENARIO)
-    run = tmp_path / "copy"
     run.mkdir()
     for f in ("plant.mcap", "controller.mcap", "run.json"):
         shutil.copy(src / f, run / f)
@@ -164,6 +161,64 @@ def test_follow_stops_on_sigterm_with_a_final_poll(sil_run, tmp_path: Path) -> N
     m.pop("exit_status", None)
     m.pop("launcher_pid", None)
     (run / "manifest.json").write_text(json.dumps(m))
+
+
+#: A parent that starts the follower as the launcher does (AUVLOG_PARENT_PID), prints its
+#: pid and waits to be killed.
+PARENT = """
+import os, subprocess, sys, time
+p = subprocess.Popen(sys.argv[1:], env={**os.environ, "AUVLOG_PARENT_PID": str(os.getpid())},
+                     stdout=open(os.devnull, "w"), stderr=subprocess.STDOUT)
+print(p.pid, flush=True)
+time.sleep(600)
+"""
+
+
+def _alive(pid: int) -> bool:
+    """The process exists and has not exited (a zombie nobody reaped has)."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return not fh.read().rpartition(") ")[2].startswith("Z")
+    except FileNotFoundError:
+        return False
+
+
+def test_follow_stops_when_its_launcher_dies(sil_run, tmp_path: Path) -> None:
+    """A launcher killed outright (SIGKILL: no exit status ever written) takes its
+    ``--follow`` child with it: SIGTERM by PR_SET_PDEATHSIG, a final poll, a whole .rrd."""
+    run = tmp_path / "copy"
+    _unfinished_copy(sil_run(SCENARIO), run)
+    out = tmp_path / "live.rrd"
+    parent = subprocess.Popen([sys.executable, "-c", PARENT, sys.executable, "-m", "auvlog.cli",
+                               "replay", str(run), "--follow", "--rrd", str(out), "--poll",
+                               "0.2"], stdout=subprocess.PIPE, text=True,
+                              start_new_session=True)
+    fol_pid = int(parent.stdout.readline())
+    try:
+        deadline = time.monotonic() + 120
+        while not list(tmp_path.glob(".live.rrd.*.tmp")) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        parent.kill()  # SIGKILL: the parent itself, not its group
+        parent.wait(30)
+        deadline = time.monotonic() + 60
+        while _alive(fol_pid) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        gone = not _alive(fol_pid)
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(parent.pid, signal.SIGKILL)  # the follower too, if it outlived it
+        parent.wait(30)
+    assert gone, "the follower outlived its launcher"
+    assert out.is_file() and out.stat().st_size > 0
+    assert sum(_run_rows(rrd_rows(out), "/runs/copy").values()) > 0
+
+
+def test_follow_stops_on_sigterm_with_a_final_poll(sil_run, tmp_path: Path) -> None:
+    """A run folder whose launcher never writes exit_status (here: a copy without it)
+    is followed until SIGTERM; the .rrd written then holds the whole run."""
+    src = sil_run(SCENARIO)
+    run = tmp_path / "copy"
+    _unfinished_copy(src, run)
     out = tmp_path / "live.rrd"
     fol = subprocess.Popen([sys.executable, "-m", "auvlog.cli", "replay", str(run), "--follow",
                             "--rrd", str(out), "--poll", "0.2"], stdout=subprocess.PIPE,

@@ -85,6 +85,7 @@ def _follow(args: argparse.Namespace, runs: list[Path]) -> int:
         raise CliError("--follow needs --connect URL, --spawn or --rrd OUT.rrd")
     if not args.poll > 0:
         raise CliError(f"--poll {args.poll}: must be > 0 s")
+    from auvlog.node import die_with_parent
     from auvlog.replay.live import follow
 
     if args.nice:
@@ -96,6 +97,7 @@ def _follow(args: argparse.Namespace, runs: list[Path]) -> int:
         stopping = True
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    die_with_parent(signal.SIGTERM)  # started by `auvlog sil --rerun`: stop with the launcher
     try:
         res = follow(runs[0], connect=args.connect, spawn=args.spawn, rrd=args.rrd,
                      poll_s=args.poll, stop=lambda: stopping, grpc_port=args.grpc_port)
