@@ -88,6 +88,9 @@ class Side:
             raise LaunchError(f"{self.name} did not start (exit {self.proc.poll()})")
         return self.address
 
+    def running(self) -> bool:
+        return self.proc.poll() is None
+
     def signal(self, sig: int) -> None:
         if self.proc.poll() is None:
             with contextlib.suppress(ProcessLookupError):
@@ -190,7 +193,7 @@ def supervise(plant: Side, ctl: Side, peer_timeout_s: float) -> tuple[int, int]:
     """Wait for both sides. A plant whose controller died fails safe on its own (stops in
     lockstep; in real time centres the rudder, follows a restarted controller, and gives
     up after ``abort_after_s``), so the launcher only waits."""
-    code_plant = plant.proc.wait()
+    code_plant = plant.wait()
     # The plant tells the controller it is done; give it time to close its log.
     return code_plant, ctl.wait(peer_timeout_s + 10)
 
@@ -266,7 +269,7 @@ class _Interrupts:
         for sig, old in self._old.items():
             signal.signal(sig, old)
         for s in self.sides:  # normally none: a launcher that failed must leave no orphan
-            if s.proc.poll() is None:
+            if s.running():
                 end_process(s.proc, signal.SIGTERM, 10.0, group=True)
 
 
@@ -363,11 +366,19 @@ def run_sil(rec: RunRecord, *, out: Path | None = None, runs_base: Path = Path("
             rerun: str | None = None, spin_us: float | None = None,
             extra_plant: list[str] | None = None,
             extra_controller: list[str] | None = None,
-            external: bool = False, wait_controller_s: float = 60.0) -> tuple[int, Path]:
+            external: bool = False, wait_controller_s: float = 60.0,
+            pair=None) -> tuple[int, Path]:
     """Run the SIL pair; returns (exit code, run folder). ``mode`` and ``speed`` override
     the record's (the scenario's ``[run]`` table). ``external``: start only the plant,
     print :func:`connect_line` and let another program be the controller (heading tasks
-    only: no mission upload)."""
+    only: no mission upload). ``pair``: a ``sim.warmpair.WarmPair`` whose processes run
+    this run (the same arguments, files and exit codes as the cold processes started
+    otherwise)."""
+    def start(name: str, argv: list[str], on_line=None):
+        if pair is not None:
+            return pair.start(name, argv, on_line)
+        return Side(name, _cmd(name, *argv), on_line=on_line)
+
     rec = rec.with_mode(mode or rec.mode, speed)
     mode = rec.mode
     if external and rec.task.waypoints:
@@ -385,7 +396,7 @@ def run_sil(rec: RunRecord, *, out: Path | None = None, runs_base: Path = Path("
                             wait_controller_s=wait_controller_s,
                             extra_plant=extra_plant), run_dir
     follower = start_follower(run_dir, rerun) if rerun else None
-    ctl = Side("controller", _cmd("controller", *common, *(extra_controller or [])))
+    ctl = start("controller", [*common, *(extra_controller or [])])
     sides = [ctl]
     codes: dict[str, int | None] = {}
     with _Interrupts(sides) as intr:
@@ -394,9 +405,8 @@ def run_sil(rec: RunRecord, *, out: Path | None = None, runs_base: Path = Path("
                 caddr = ctl.wait_ready()
                 if rec.task.waypoints:
                     upload(rec, caddr, key)
-                plant = Side("plant", _cmd("plant", *common, "--peer",
-                                           f"{caddr[0]}:{caddr[1]}", "--progress",
-                                           *(extra_plant or [])), on_line=show)
+                plant = start("plant", [*common, "--peer", f"{caddr[0]}:{caddr[1]}",
+                                        "--progress", *(extra_plant or [])], on_line=show)
                 sides.append(plant)
                 paddr = plant.wait_ready()
                 record_manifest(run_dir, ports={"controller": caddr[1], "plant": paddr[1]},

@@ -28,6 +28,7 @@ LAYERS: tuple[tuple[str, int], ...] = (
     ("sim.controller", 3),
     ("sim.gcs", 3),
     ("sim.launcher", 3),
+    ("sim.warmpair", 3),
     ("sim.closedloop", 3),
     ("sim.messages", 3),
     ("sim.batch", 1),

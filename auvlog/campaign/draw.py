@@ -40,6 +40,8 @@ class RunTask:
     """"sil" (a real SIL pair, lockstep) or "in-process"."""
     run_dir: str = ""
     """SIL run folder (empty for in-process runs)."""
+    warm: bool = True
+    """A SIL run on the worker's warm pair (``sim.warmpair``); False: a cold pair."""
 
     def with_mode(self, mode: str, run_dir: str = "") -> RunTask:
         d = asdict(self)

@@ -11,7 +11,7 @@ import json
 import math
 import time
 from collections.abc import Callable, Iterable, Mapping
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -82,7 +82,8 @@ def _warm() -> None:
 
     import replay.metrics  # noqa: F401
     import sim.closedloop
-    import sim.launcher  # noqa: F401
+    import sim.launcher
+    import sim.warmpair  # noqa: F401
 
 
 #: One job of the pool: a task, or a chunk of one case's tasks for the batch engine.
@@ -287,7 +288,8 @@ def _batch_jobs(spec: CampaignSpec, todo: list[RunTask], workers: int,
 def run_campaign(spec: CampaignSpec, out: Path, *, workers: int = 2,
                  dask_address: str | None = None, resume: bool = False,
                  in_process: bool = False, csv: bool = False, progress: bool = True,
-                 sil_rerun: bool | None = None, batch: bool = False) -> CampaignResult:
+                 sil_rerun: bool | None = None, batch: bool = False,
+                 cold_pairs: bool = False) -> CampaignResult:
     """Run every run of ``spec`` not yet done into the campaign folder ``out``.
 
     ``workers``: local process pool size (ignored with ``dask_address``, where the
@@ -298,7 +300,8 @@ def run_campaign(spec: CampaignSpec, out: Path, *, workers: int = 2,
     is false. ``batch``: the batch screening engine (``auvlog.campaign.batch``: each
     case's runs stepped together as arrays, the limits judged on the batch metrics), its
     kept runs re-run as SIL pairs like the in-process ones. Raises ``SpecError`` for a
-    campaign folder that does not fit.
+    campaign folder that does not fit. ``cold_pairs``: every SIL run on a pair of its
+    own instead of the worker's warm pair (``sim.warmpair``: the same runs, faster).
     """
     mode = "batch" if batch else "in-process" if in_process else "sil"
     out = Path(out)
@@ -308,6 +311,8 @@ def run_campaign(spec: CampaignSpec, out: Path, *, workers: int = 2,
     (out / SPEC_COPY).write_text(spec.text)
     # the batch workers load each run's record anyway: they validate the draws
     tasks = generate(spec, mode=mode, out=out, validate=not batch)
+    if cold_pairs:
+        tasks = [replace(t, warm=False) for t in tasks]
     done_rows = read_rows(out)
     todo = [t for t in tasks if t.run_id not in done_rows]
     old = json.loads(meta_path.read_text()) if meta_path.is_file() else {}

@@ -22,7 +22,8 @@ from typing import Any
 
 from auvlog.campaign.draw import RunTask
 
-__all__ = ["child_main", "execute", "execute_here", "frame_inputs"]
+__all__ = ["child_main", "close_pair", "execute", "execute_here", "frame_inputs",
+           "warm_pair"]
 
 #: The child a worker thread starts for a SIL run (``auvlog/campaign/__main__.py``).
 CHILD_MODULE = "auvlog.campaign"
@@ -91,6 +92,34 @@ def _judge(flat: Mapping[str, float], limits: Iterable[str]) -> list[str]:
     return fails
 
 
+#: This process's warm SIL pair (``sim.warmpair.WarmPair``), made by its first warm run.
+_PAIR: Any = None
+
+
+def warm_pair() -> Any:
+    """This worker's warm pair, started now if it has none (or its last one died)."""
+    global _PAIR
+    if _PAIR is not None and not _PAIR.alive():
+        close_pair()
+    if _PAIR is None:
+        from multiprocessing.util import Finalize
+
+        from sim.warmpair import WarmPair
+
+        _PAIR = WarmPair()
+        # run when the pool worker (or this interpreter) exits: the pair ends with it
+        Finalize(None, close_pair, exitpriority=10)
+    return _PAIR
+
+
+def close_pair() -> None:
+    """End this worker's warm pair (a no-op without one)."""
+    global _PAIR
+    pair, _PAIR = _PAIR, None
+    if pair is not None:
+        pair.close()
+
+
 def _in_main_thread() -> bool:
     return threading.current_thread() is threading.main_thread()
 
@@ -121,7 +150,14 @@ def _run_metrics(task: RunTask, rec: Any, row: dict[str, Any]) -> tuple[Any, int
     if run_dir.exists():
         shutil.rmtree(run_dir)  # a run in flight when the campaign was stopped
     run_dir.parent.mkdir(parents=True, exist_ok=True)
-    code, _ = run_sil(rec, out=run_dir, mode="lockstep", progress=False)
+    pair = warm_pair() if task.warm else None
+    try:
+        code, _ = run_sil(rec, out=run_dir, mode="lockstep", progress=False, pair=pair)
+    except BaseException:
+        close_pair()
+        raise
+    if pair is not None and (code != 0 or not pair.alive()):
+        close_pair()  # a failed run: the next one starts on a fresh pair
     m = compute(run_dir)
     row["run_dir"] = str(run_dir)
     return m, code
@@ -184,6 +220,7 @@ def _execute_in_child(task: RunTask) -> dict[str, Any]:
 
 def child_main() -> int:
     """``python -m auvlog.campaign``: run the task JSON on stdin, print the row as JSON."""
-    task = RunTask(**json.loads(sys.stdin.read()))
+    # one run per child: a warm pair would only add its own start-up
+    task = RunTask(**{**json.loads(sys.stdin.read()), "warm": False})
     print(json.dumps(execute_here(task), default=float))
     return 0

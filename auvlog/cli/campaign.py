@@ -46,6 +46,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--no-sil-rerun", action="store_true",
                    help="with --in-process or --batch: do not re-run the kept runs as SIL "
                    "pairs")
+    p.add_argument("--cold-pairs", action="store_true",
+                   help="SIL runs: start a fresh plant/controller pair for every run "
+                   "instead of each worker's warm pair (docs/campaigns.md)")
     p.add_argument("--csv", action="store_true", help="also write results.csv")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.set_defaults(func=cmd_campaign)
@@ -97,7 +100,7 @@ def cmd_campaign(args: argparse.Namespace) -> int:
                            resume=args.resume, in_process=args.in_process, csv=args.csv,
                            progress=not args.quiet,
                            sil_rerun=False if args.no_sil_rerun else None,
-                           batch=args.batch)
+                           batch=args.batch, cold_pairs=args.cold_pairs)
     except SpecError as exc:
         raise CliError(str(exc)) from None
     except OSError as exc:
