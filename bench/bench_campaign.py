@@ -1,20 +1,30 @@
-"""Campaign throughput with 1 and 2 local workers, and the time spent outside the runs.
+"""Campaign throughput: warm SIL pairs, cold SIL pairs and in-process runs of the same
+spec, with 1 and 2 local workers, in one invocation.
 
-Runs the same small campaign (``--runs`` SIL pairs of the fig 4-1 25 deg step, shortened
-to ``--duration`` s of sim time, +/-20 % perturbation) with 1 worker and then with 2, both
-in this invocation, and prints for each
+Runs the same small campaign (``--runs`` runs of the fig 4-1 25 deg step, ``--duration``
+s of sim time each, +/-20 % perturbation) three ways, interleaved round by round:
+
+* ``warm``: SIL pairs, each worker's plant/controller processes kept across its runs
+  (``sim.warmpair``, the default of ``auvlog campaign``),
+* ``cold``: SIL pairs started for every run (``--cold-pairs``),
+* ``in-process``: the screening loop (``--in-process``),
+
+and prints for each (medians over ``--rounds``)
 
 * throughput (runs/min) = runs / campaign wall time,
-* overhead = 1 - sum(run wall times) / (workers x campaign wall time): scheduling, worker
-  start-up, result collection, row writing, pruning and the idle tail (target < 10 %),
+* overhead = 1 - sum(run wall times) / (workers x campaign wall time),
 
-and the speed-up 2 vs 1 worker. ``--in-process`` measures the screening path instead.
-Usage: ``python bench/bench_campaign.py [--runs 12] [--duration 20] [--in-process]``.
+then the ratios warm / in-process (issue 18 target: >= 0.5) and warm / cold per worker
+count, and the load average (``os.getloadavg()``) before and after: the machine is
+shared, and a SIL pair needs two cores to itself.
+Usage: ``python bench/bench_campaign.py [--runs 20] [--duration 60] [--rounds 1]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import statistics
 import tempfile
 from pathlib import Path
 
@@ -43,34 +53,63 @@ failed = false
 sil_rerun = false
 """
 
+KINDS = ("warm", "cold", "in-process")
 
-def measure(runs: int, duration: float, workers: int, in_process: bool) -> dict[str, float]:
-    """One campaign; returns runs/min, overhead and the mean run wall time (s)."""
+
+def measure(runs: int, duration: float, workers: int, kind: str) -> dict[str, float]:
+    """One campaign run ``kind``'s way; returns runs/min, overhead and the mean run wall
+    time (s)."""
     spec = parse_spec(SPEC.format(runs=runs, duration=duration), "bench.toml")
     with tempfile.TemporaryDirectory() as tmp:
-        res = run_campaign(spec, Path(tmp) / "c", workers=workers, in_process=in_process,
+        res = run_campaign(spec, Path(tmp) / "c", workers=workers,
+                           in_process=kind == "in-process", cold_pairs=kind == "cold",
                            progress=False)
     assert len(res.table) == runs and (res.table["status"] == "ok").all()
-    return {"workers": workers, "runs_per_min": 60.0 * runs / res.wall_s,
-            "wall_s": res.wall_s, "run_mean_s": res.run_wall_s / runs,
-            "overhead": res.overhead}
+    return {"runs_per_min": 60.0 * runs / res.wall_s, "wall_s": res.wall_s,
+            "run_mean_s": res.run_wall_s / runs, "overhead": res.overhead}
+
+
+def _load() -> str:
+    return "/".join(f"{x:.2f}" for x in os.getloadavg())
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", type=int, default=12, help="runs per campaign (default 12)")
-    ap.add_argument("--duration", type=float, default=20.0,
-                    help="sim seconds per run (default 20)")
-    ap.add_argument("--in-process", action="store_true", help="in-process runs, not SIL")
+    ap.add_argument("--runs", type=int, default=20, help="runs per campaign (default 20)")
+    ap.add_argument("--duration", type=float, default=60.0,
+                    help="sim seconds per run (default 60: the whole fig 4-1 run)")
+    ap.add_argument("--rounds", type=int, default=1,
+                    help="interleaved rounds; medians are printed (default 1)")
+    ap.add_argument("--kinds", default=",".join(KINDS),
+                    help=f"comma-separated subset of {','.join(KINDS)}")
     a = ap.parse_args()
-    kind = "in-process runs" if a.in_process else "SIL pairs (lockstep)"
-    print(f"campaign of {a.runs} {kind}, {a.duration:g} s of sim each")
-    res = [measure(a.runs, a.duration, w, a.in_process) for w in (1, 2)]
-    for r in res:
-        print(f"  workers {r['workers']}: {r['runs_per_min']:7.1f} runs/min  "
+    kinds = [k for k in a.kinds.split(",") if k]
+    if not kinds or set(kinds) - set(KINDS):
+        ap.error(f"--kinds: a comma-separated subset of {','.join(KINDS)}")
+    print(f"campaign of {a.runs} runs of fig4-01 (+/-20 %), {a.duration:g} s of sim each, "
+          f"{a.rounds} round(s); load average before {_load()} (1/5/15 min)")
+    got: dict[tuple[int, str], list[dict[str, float]]] = {}
+    for _ in range(a.rounds):
+        for w in (1, 2):
+            for k in kinds:
+                got.setdefault((w, k), []).append(measure(a.runs, a.duration, w, k))
+    med = {key: {f: statistics.median(r[f] for r in rs) for f in rs[0]}
+           for key, rs in got.items()}
+    for (w, k), r in med.items():
+        print(f"  workers {w} {k:>10}: {r['runs_per_min']:7.1f} runs/min  "
               f"(wall {r['wall_s']:6.1f} s, mean run {r['run_mean_s']:5.2f} s)  "
-              f"overhead {100 * r['overhead']:4.1f} % (target < 10 %)")
-    print(f"  speed-up 2 vs 1 worker: {res[1]['runs_per_min'] / res[0]['runs_per_min']:.2f}x")
+              f"overhead {100 * r['overhead']:4.1f} %")
+    for w in (1, 2):
+        rate = {k: med[(w, k)]["runs_per_min"] for k in kinds if (w, k) in med}
+        if "warm" in rate and "in-process" in rate:
+            print(f"  workers {w}: warm / in-process {rate['warm'] / rate['in-process']:.2f} "
+                  "(target >= 0.5)")
+        if "warm" in rate and "cold" in rate:
+            print(f"  workers {w}: warm / cold {rate['warm'] / rate['cold']:.2f}")
+    for k in kinds:
+        print(f"  {k}: speed-up 2 vs 1 worker "
+              f"{med[(2, k)]['runs_per_min'] / med[(1, k)]['runs_per_min']:.2f}x")
+    print(f"  load average after {_load()}")
 
 
 if __name__ == "__main__":
