@@ -19,6 +19,7 @@ appendix eta = 2 (so 4); the thesis uses eta and eta^2 interchangeably.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -70,10 +71,23 @@ class SmcDesign:
 
 
 def place_gain(model: LinearModel, poles: tuple[float, ...]) -> np.ndarray:
-    """State-feedback gain K with eig(A - B K) = poles (eq. 3.9)."""
+    """State-feedback gain K with eig(A - B K) = poles (eq. 3.9).
+
+    Memoised on the exact bytes of (A, B, poles): every run of a campaign designs on the
+    same nominal model, so a warm controller process (``sim.warmpair``) places its poles
+    once, and gets the very K a fresh process computes."""
+    A = np.ascontiguousarray(model.A, dtype=float)
+    B = np.ascontiguousarray(model.B, dtype=float).reshape(3, 1)
+    p = np.ascontiguousarray(poles, dtype=float)
+    return _place_gain(A.tobytes(), B.tobytes(), p.tobytes(), A.shape[0]).copy()
+
+
+@functools.lru_cache(maxsize=64)
+def _place_gain(a: bytes, b: bytes, poles: bytes, n: int) -> np.ndarray:
     from scipy.signal import place_poles  # here: the plant process never designs (start-up)
 
-    res = place_poles(model.A, model.B.reshape(3, 1), np.asarray(poles, dtype=float))
+    res = place_poles(np.frombuffer(a).reshape(n, n), np.frombuffer(b).reshape(n, 1),
+                      np.frombuffer(poles))
     return np.asarray(res.gain_matrix).ravel()
 
 
