@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import hashlib
 import importlib
-import importlib.metadata
 import importlib.util
 import sys
 from pathlib import Path
@@ -35,6 +34,10 @@ class PluginError(ValueError):
 
 
 def _entry_points() -> dict[str, importlib.metadata.EntryPoint]:
+    # here: a built-in controller never needs the package metadata (its import is a
+    # tenth of a SIL process's start-up)
+    import importlib.metadata
+
     return {ep.name: ep for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP)}
 
 

@@ -13,6 +13,7 @@ running unsigned.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import re
@@ -31,8 +32,10 @@ SCENARIO = "scenario.json"
 KEY = "signing.key"
 
 
+@functools.cache
 def git_revision() -> str | None:
-    """The package's git revision, when it runs from a checkout."""
+    """The package's git revision, when it runs from a checkout (asked once per process:
+    a campaign worker writes a manifest per run)."""
     try:
         out = subprocess.run(
             ["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent, timeout=5,
