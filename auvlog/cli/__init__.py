@@ -42,8 +42,11 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+def main(argv: list[str] | None = None,
+         parser: argparse.ArgumentParser | None = None) -> int:
+    """Run one command; ``parser``: a ``build_parser()`` made once (a warm SIL side runs
+    many commands, ``auvlog.cli.warm``)."""
+    parser = parser if parser is not None else build_parser()
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)

@@ -49,19 +49,20 @@ def _default_signals() -> None:
 
 def serve(side: str, lines=None) -> int:
     """Run ``side`` once per line of ``lines`` (default stdin), as module doc."""
-    from auvlog.cli import main
+    from auvlog.cli import build_parser, main
     from auvlog.node import die_with_parent
 
     _default_signals()
     die_with_parent()  # SIGHUP (default: the end) when the worker dies, between runs too
     _preload(side)
+    parser = build_parser()  # once: building it is a run's largest set-up cost
     for line in lines if lines is not None else sys.stdin:
         line = line.strip()
         if not line:
             continue
         if line == "quit":
             break
-        code = main([side, *json.loads(line)])
+        code = main([side, *json.loads(line)], parser)
         _default_signals()  # the run's Node handlers end with the run
         if not say(f"{EXIT_PREFIX}{code}"):
             return 0  # the worker is gone
