@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from auvlog import exitcodes
 from auvlog.campaign import parse_spec
 from auvlog.campaign import worker as campaign_worker
 from auvlog.campaign.draw import generate
@@ -132,7 +133,11 @@ def test_a_side_killed_mid_run_fails_that_run_only(tmp_path: Path):
         assert out["killed"] is True
         assert code != 0 and not pair.alive()
         man = json.loads((run_dir / "manifest.json").read_text())
-        assert man["exit_status"] == {"plant": -signal.SIGKILL, "controller": 3}
+        # the controller stopped on its peer timeout: the plant fell silent (3), or, when
+        # its last bundle was a re-send, no step came for as long (5)
+        assert man["exit_status"]["plant"] == -signal.SIGKILL
+        assert man["exit_status"]["controller"] in (exitcodes.PEER_LOST,
+                                                    exitcodes.NO_PROGRESS)
         # the controller closed its log (peer lost); the plant's is readable up to the kill
         ctl = read_file(run_dir / "controller.mcap", ["/controller/command"])
         assert len(ctl.topics["/controller/command"]) > 10
