@@ -106,13 +106,12 @@ def test_a_warm_pair_flies_a_draw_exactly_as_a_cold_pair(tmp_path: Path):
 
 
 def _kill_when_stepping(pair: WarmPair, run_dir: Path, out: dict) -> None:
-    """SIGKILL the warm plant once it is stepping the run in ``run_dir``."""
-    plant = pair.sides["plant"]
-    end = time.monotonic() + 30
+    """SIGKILL the warm plant once it has stepped the run in ``run_dir`` for a while (its
+    file holds flushed chunks: about a sim second of steps)."""
+    plant, mcap = pair.sides["plant"], run_dir / "plant.mcap"
+    end = time.monotonic() + 60
     while time.monotonic() < end:
-        if (run_dir / "plant.mcap").exists() and plant.current is not None \
-                and plant.current.ready.is_set():
-            time.sleep(0.2)
+        if mcap.exists() and mcap.stat().st_size > 30_000 and plant.current is not None:
             out["killed"] = plant.current.running()
             plant.proc.send_signal(signal.SIGKILL)
             return
