@@ -25,8 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim.angles import wrap_angle
-from sim.params import FT_TO_M, LinearModel
+from auvlog.sim.angles import wrap_angle
+from auvlog.sim.params import FT_TO_M, LinearModel
 
 APPENDIX_POLES = (0.0, -0.3, -0.5)
 
@@ -74,7 +74,7 @@ def place_gain(model: LinearModel, poles: tuple[float, ...]) -> np.ndarray:
     """State-feedback gain K with eig(A - B K) = poles (eq. 3.9).
 
     Memoised on the exact bytes of (A, B, poles): every run of a campaign designs on the
-    same nominal model, so a warm controller process (``sim.warmpair``) places its poles
+    same nominal model, so a warm controller process (``auvlog.sim.warmpair``) places its poles
     once, and gets the very K a fresh process computes."""
     A = np.ascontiguousarray(model.A, dtype=float)
     B = np.ascontiguousarray(model.B, dtype=float).reshape(3, 1)

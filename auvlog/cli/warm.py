@@ -1,7 +1,7 @@
 """``python -m auvlog.cli.warm plant|controller``: one side of a warm SIL pair.
 
 A campaign worker keeps one such process per side alive across its runs
-(``sim.warmpair``), so a run does not pay for two interpreters starting, their imports
+(``auvlog.sim.warmpair``), so a run does not pay for two interpreters starting, their imports
 and the controller's first design. Line protocol on stdin/stdout:
 
 * the worker writes one JSON list per run: the arguments of ``auvlog plant`` or
@@ -35,11 +35,11 @@ SIDES = ("plant", "controller")
 def _preload(side: str) -> None:
     """What every run of this side imports, once, before the first run."""
     if side == "plant":
-        import sim.plant
+        import auvlog.sim.plant
     else:
         import scipy.signal  # noqa: F401 (the controller design's pole placement)
 
-        import sim.controller  # noqa: F401
+        import auvlog.sim.controller  # noqa: F401
 
 
 def _default_signals() -> None:
