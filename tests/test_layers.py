@@ -31,6 +31,7 @@ LAYERS: tuple[tuple[str, int], ...] = (
     ("auvlog.sim.controller", 3),
     ("auvlog.sim.gcs", 3),
     ("auvlog.sim.launcher", 3),
+    ("auvlog.sim.warmpair", 3),
     ("auvlog.sim.closedloop", 3),
     ("auvlog.sim.messages", 3),
     ("auvlog.sim.batch", 1),
