@@ -36,7 +36,12 @@ class MapPanel:
     """The map entities of one run, written to ``out``. Decided from the first data and
     not revised: :attr:`bounds` and the vehicle arrow's length (the live map is sized by
     the waypoints and the first trajectory points). The trajectory is static and re-sent
-    whole at each :meth:`feed` that brings rows (each replaces the previous one)."""
+    whole at each :meth:`feed` that brings rows (each replaces the previous one) when
+    following a live run, once at the end (``final``) otherwise: a replay streamed chunk by
+    chunk would else write it again with every chunk. ``extent_hint``: (2, 2) array of the
+    low and high corners (map frame) of the whole trajectory, known before the first rows
+    when the offline replay streams the run (:mod:`replay.streaming`), so the map is sized
+    as when it is fed the whole run at once."""
 
     def __init__(self, out: BatchWriter) -> None:
         self.out = out
@@ -50,9 +55,10 @@ class MapPanel:
         self._gui_t: list[np.ndarray] = []
         self._gui_mode: list[np.ndarray] = []
         self._last_active: int | None = None
+        self.extent_hint: np.ndarray | None = None
 
     def feed(self, state: pd.DataFrame | None, gui: pd.DataFrame | None,
-             mission: pd.DataFrame | None) -> None:
+             mission: pd.DataFrame | None, final: bool = True) -> None:
         """Map (figs 4-13, 4-17): view x = east, view y = -north (north up)."""
         run = self.out.run
         if self._wps is None:
@@ -70,12 +76,17 @@ class MapPanel:
         if wps is not None and not self._wps_logged:
             self._wps_logged = True
             self._furniture(wps)
-        if state is not None or (gui is not None and self._traj_t):
+        if run.live:
+            if state is not None or (gui is not None and self._traj_t):
+                self._trajectory()
+        elif final and self._traj_t:
             self._trajectory()
         if not self._map_ready:
             pts = [a for a in ([] if wps is None else [np.column_stack([wps[:, 1], -wps[:, 0]])])]
             if xy is not None:
                 pts.append(xy)
+            if self.extent_hint is not None:
+                pts.append(self.extent_hint)
             if not pts:
                 return
             allxy = np.concatenate(pts)

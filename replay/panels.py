@@ -382,7 +382,7 @@ class _RunBuilder(BatchWriter):
         state = _rows(topics, "/plant/state")
         cmd = _rows(topics, "/controller/command")
         gui = _rows(topics, "/controller/guidance")
-        self._map.feed(state, gui, _rows(topics, "/controller/mission"))
+        self._map.feed(state, gui, _rows(topics, "/controller/mission"), final)
         self._heading.feed(state, cmd, final)
         states(self, state)
         self._rudder.feed(state, cmd, final)

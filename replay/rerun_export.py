@@ -70,6 +70,7 @@ from replay.sinks import (  # noqa: F401  (re-exported)
     send_header,
     serve_web_viewer,
 )
+from replay.streaming import prepare_run, stream_run
 
 _load_runs = load_runs  # the name before the split
 
@@ -138,12 +139,39 @@ def _send(rec: rr.RecordingStream, builders: list[_RunBuilder],
     return counts
 
 
+def _stream(rec: rr.RecordingStream, runs: list[ReplayRun], prog: Callable[[str], None]
+            ) -> tuple[list[RunPanels], dict[str, int]]:
+    """Stream each run to ``rec`` (:mod:`replay.streaming`), the header before the first
+    rows and the blueprint after the last; returns the panels and rows per entity."""
+    labels = [r.label for r in runs]
+    name = labels[0] if len(labels) == 1 else " vs ".join(labels)
+
+    def header(epoch: int | None) -> None:
+        send_header(rec, name, epoch)
+
+    counts: dict[str, int] = {}
+    panels = []
+    for k, r in enumerate(runs):
+        prog(f"streaming run {k + 1}/{len(runs)}: {r.path}")
+        b = stream_run(rec, r, k, len(runs) > 1, prog, header if k == 0 else None)
+        counts.update(b.counts)
+        panels.append(b.run_panels())
+    rec.send_blueprint(build_blueprint(panels), make_active=True, make_default=True)
+    return panels, counts
+
+
 def replay(run_dirs: Sequence[str | os.PathLike[str]], *, rrd: str | os.PathLike[str] | None = None,
            spawn: bool = False, serve_web: bool = False, connect: str | None = None,
            progress: bool | None = False, web_port: int = 9090, grpc_port: int = 9876,
            bind: str = LOOPBACK, progress_out: TextIO | None = None,
-           on_loaded: Callable[[list[ReplayRun]], None] | None = None) -> ReplayResult:
+           on_loaded: Callable[[list[ReplayRun]], None] | None = None,
+           stream: bool = True) -> ReplayResult:
     """Replay runs to an .rrd file and/or viewers; see the module docstring.
+
+    ``stream`` (default): each run is read, converted and sent batch by batch
+    (:mod:`replay.streaming`; memory does not grow with the run, the blueprint goes last
+    and ``on_loaded`` is told once everything is sent, with the reader's notes);
+    ``stream=False``: each run read whole first (:func:`load_runs`), then sent.
 
     ``rrd``: file to write (written to a temporary name, renamed when complete).
     ``spawn``: start a native viewer and stream to it; ``connect``: stream to a running
@@ -161,23 +189,32 @@ def replay(run_dirs: Sequence[str | os.PathLike[str]], *, rrd: str | os.PathLike
     size = sum(check_run_folder(p) for p in run_dirs)
     prog = Progress(size >= LONG_REPLAY_BYTES if progress is None else progress,
                     out=progress_out, stamp="replay").line
-    runs = load_runs(run_dirs, prog)
+    if stream:
+        runs = [prepare_run(p) for p in run_dirs]  # bad run records fail before any output
+        for r, lab in zip(runs, run_labels([r.path for r in runs],
+                                           [r.record.name for r in runs]), strict=True):
+            r.label = lab
+    else:
+        runs = load_runs(run_dirs, prog)
+        if on_loaded is not None:
+            on_loaded(runs)
+        builders = _build(runs)
+        panels = [b.run_panels() for b in builders]
     labels = [r.label for r in runs]
-    if on_loaded is not None:
-        on_loaded(runs)
-
-    builders = _build(runs)
-    panels = [b.run_panels() for b in builders]
-    blueprint = build_blueprint(panels)
 
     rec = new_recording()
     sinks = open_sinks(rec, rrd=rrd, spawn=spawn, connect=connect, grpc_port=grpc_port,
                        serve_web=serve_web, bind=bind)
     url = None if sinks.server is None else serve_web_viewer(sinks.server, web_port, bind)
-    rec.send_blueprint(blueprint, make_active=True, make_default=True)
-    send_header(rec, labels[0] if len(labels) == 1 else " vs ".join(labels),
-                runs[0].data.run_epoch_ns)
-    counts = _send(rec, builders, prog)
+    if stream:
+        panels, counts = _stream(rec, runs, prog)
+        if on_loaded is not None:
+            on_loaded(runs)
+    else:
+        rec.send_blueprint(build_blueprint(panels), make_active=True, make_default=True)
+        send_header(rec, labels[0] if len(labels) == 1 else " vs ".join(labels),
+                    runs[0].data.run_epoch_ns)
+        counts = _send(rec, builders, prog)
     prog("flushing")
     rec.flush()
     if sinks.server is None:

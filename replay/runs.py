@@ -76,8 +76,13 @@ def _manifest(run_dir: Path, data: RunData) -> dict[str, Any]:
     """manifest.json, else the ``auvlog.manifest`` metadata record of the MCAP files."""
     if (run_dir / MANIFEST).exists():
         return read_manifest(run_dir)  # one of the wrong shape: ManifestError (exit 2)
-    rec = data.plant.metadata.get("auvlog.manifest") or data.controller.metadata.get(
-        "auvlog.manifest") or {}
+    return manifest_record([data.plant.metadata, data.controller.metadata])
+
+
+def manifest_record(metadata: Sequence[dict[str, dict[str, str]]]) -> dict[str, Any]:
+    """The first ``auvlog.manifest`` metadata record of the files' ``metadata`` (record
+    name -> {key: value}), its values JSON-decoded where they are JSON."""
+    rec = next((m["auvlog.manifest"] for m in metadata if m.get("auvlog.manifest")), {})
     out: dict[str, Any] = {}
     for k, v in rec.items():
         try:

@@ -95,10 +95,12 @@ def _warn(notes: list[str], text: str, category: type[Warning] = McapReadWarning
 
 
 def _decode_channels(
-    scan: _Scan, run_epoch_ns: int, only: Iterable[str] | None = None
+    scan: _Scan, run_epoch_ns: int, only: Iterable[str] | None = None,
+    skip_empty: bool = False,
 ) -> tuple[dict[str, pd.DataFrame], dict[str, str], int, list[str]]:
     """Decode the raw messages of ``scan`` to one DataFrame per channel (or of ``only``
-    those topics: the rest is skipped undecoded, which is most of the cost saved).
+    those topics: the rest is skipped undecoded, which is most of the cost saved);
+    ``skip_empty``: no frame for a channel without messages (a chunk of a stream).
 
     Returns (topic -> DataFrame, topic -> schema name, messages decoded, problems): every
     protobuf channel gets a frame (possibly empty); non-protobuf channels, undecodable
@@ -113,6 +115,8 @@ def _decode_channels(
             continue
         schema = scan.schemas.get(ch.schema_id)
         datas = scan.datas[cid]
+        if skip_empty and not datas:
+            continue
         if schema is None or ch.message_encoding != "protobuf":
             if datas:
                 problems.append(f"{scan.path}: {ch.topic}: not a protobuf channel, skipped")

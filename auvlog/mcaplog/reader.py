@@ -17,7 +17,7 @@ import os
 import stat
 import struct
 import zlib
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import BinaryIO
@@ -259,21 +259,31 @@ def _scan_file(path: str | os.PathLike[str], keep_data: bool = True,
     ``topics``: keep the message bytes of those topics only; ``exclude``: never those."""
     path = Path(path)
     with open_regular(path) as fh:
-        n = os.fstat(fh.fileno()).st_size
-        head = fh.read(512)
-        if not head:
-            raise McapFormatError(f"{path}: empty file, not MCAP")
-        if not head.startswith(MAGIC):
-            what = "text" if _looks_like_text(head) else "data"
-            raise McapFormatError(f"{path}: not an MCAP file (no MCAP magic; looks like {what})")
+        n = _check_magic(path, fh)
         scan = _Scan(path, wanted=None if topics is None else set(topics),
                      unwanted=frozenset(exclude))
-        _scan_records(scan, fh, n, keep_data)
+        for _ in _records(scan, fh, n, keep_data):
+            pass
     return scan
 
 
-def _scan_records(scan: _Scan, fh: BinaryIO, n: int, keep_data: bool) -> None:
-    """The record loop of :func:`_scan_file` over the open file ``fh`` of ``n`` bytes."""
+def _check_magic(path: Path, fh: BinaryIO) -> int:
+    """The size of the open file ``fh``; :class:`McapFormatError` when it does not start
+    with the MCAP magic."""
+    n = os.fstat(fh.fileno()).st_size
+    head = fh.read(512)
+    if not head:
+        raise McapFormatError(f"{path}: empty file, not MCAP")
+    if not head.startswith(MAGIC):
+        what = "text" if _looks_like_text(head) else "data"
+        raise McapFormatError(f"{path}: not an MCAP file (no MCAP magic; looks like {what})")
+    return n
+
+
+def _records(scan: _Scan, fh: BinaryIO, n: int, keep_data: bool) -> Iterator[int]:
+    """The record loop of :func:`_scan_file` over the open file ``fh`` of ``n`` bytes:
+    yields the opcode of each record parsed into ``scan`` (so a streaming reader can take
+    the messages of each chunk as it comes, :mod:`auvlog.mcaplog.stream`)."""
     index: list[tuple[int, int, int]] | None = None  # chunk (offset, length, end time)
     p = len(MAGIC)
     while True:
@@ -315,6 +325,7 @@ def _scan_records(scan: _Scan, fh: BinaryIO, n: int, keep_data: bool) -> None:
         rec = head + fh.read(ln)
         try:
             _parse_record(scan, op, memoryview(rec), 0, len(rec), keep_data)
+            yield op
         except _RECORD_ERRORS as exc:
             if op != _OP_CHUNK:
                 scan.problem = f"bad {_op_name(op)} record at byte {p} ({exc})"
