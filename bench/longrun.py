@@ -1,12 +1,15 @@
-"""The benchmarks' long run: one hour at 50 Hz (180k plant steps), made once and cached.
+"""The benchmarks' long runs: the rectangle flown at 50 Hz for one hour (180k plant steps)
+or longer (``hours``: 3 h, 10 h), made once and cached.
 
-``ensure_run(cache)`` returns ``cache/run``, running the built-in scenario
-``rectangle-endurance-1h-50hz`` with ``auvlog sil`` (lockstep, about 1-2 min) when the
-folder is missing or incomplete.
+``ensure_run(cache, hours)`` returns ``cache/run``, running the built-in scenario
+``rectangle-endurance-1h-50hz`` (for other lengths a copy with ``duration_s`` changed) with
+``auvlog sil`` (lockstep, about 1-2 min per hour of run) when the folder is missing or
+incomplete.
 """
 
 from __future__ import annotations
 
+import re
 import shutil
 import subprocess
 import sys
@@ -18,16 +21,39 @@ SCENARIO = "rectangle-endurance-1h-50hz"
 DEFAULT_CACHE = Path("/tmp/auvlog-bench-1h-50hz")
 
 
-def ensure_run(cache: Path = DEFAULT_CACHE) -> Path:
+def cache_for(hours: float) -> Path:
+    """The cache folder of a run of ``hours`` (the 1 h one is :data:`DEFAULT_CACHE`)."""
+    return DEFAULT_CACHE if hours == 1 else Path(f"/tmp/auvlog-bench-{hours:g}h-50hz")
+
+
+def _scenario(cache: Path, hours: float) -> str:
+    """The scenario to fly: the built-in one for 1 h, else a copy lasting ``hours``."""
+    if hours == 1:
+        return SCENARIO
+    text = (ROOT / "sim" / "scenarios" / f"{SCENARIO}.toml").read_text()
+    text = re.sub(r"(?m)^duration_s = .*$", f"duration_s = {hours * 3600.0:.1f}", text)
+    text = re.sub(r'(?m)^name = ".*"$', f'name = "rectangle-endurance-{hours:g}h-50hz"', text)
+    path = cache / f"rectangle-endurance-{hours:g}h-50hz.toml"
+    path.write_text(text)
+    return str(path)
+
+
+def ensure_run(cache: Path = DEFAULT_CACHE, hours: float = 1) -> Path:
     run = cache / "run"
     if all((run / f).is_file() for f in ("plant.mcap", "controller.mcap", "manifest.json")):
         return run
     cache.mkdir(parents=True, exist_ok=True)
     if run.exists():
         shutil.rmtree(run)
-    print(f"making the 1-hour run in {run} (auvlog sil, 1-2 min) ...", flush=True)
+    print(f"making the {hours:g}-hour run in {run} (auvlog sil, 1-2 min per hour) ...",
+          flush=True)
     t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "auvlog.cli", "sil", SCENARIO, "--out", str(run),
-                    "--quiet"], check=True, cwd=ROOT)
+    subprocess.run([sys.executable, "-m", "auvlog.cli", "sil", _scenario(cache, hours),
+                    "--out", str(run), "--quiet"], check=True, cwd=ROOT)
     print(f"  done in {time.perf_counter() - t0:.0f} s", flush=True)
     return run
+
+
+if __name__ == "__main__":
+    for h in map(float, sys.argv[1:] or ["1"]):
+        print(ensure_run(cache_for(h), h))

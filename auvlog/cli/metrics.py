@@ -49,15 +49,19 @@ def register(subparsers: Any) -> None:
     r.set_defaults(func=run_report)
 
 
-def _compute_all(runs: list[str]) -> list[Any]:
+def _compute_all(runs: list[str], stream: bool = False) -> list[Any]:
+    """The metrics of each run; ``stream``: read chunk by chunk, only the columns the
+    metrics use (``replay.metrics.stream``: the same values, memory for long runs; the
+    report needs the whole frames for its figures)."""
     from auvlog.errors import CliError
     from auvlog.mcaplog import McapFormatError, RunFileMissingError
     from replay.metrics import compute
+    from replay.metrics.stream import compute_stream
 
     out = []
     for d in runs:
         try:
-            out.append(compute(d))
+            out.append(compute_stream(d) if stream else compute(d))
         except RunFileMissingError as exc:
             raise CliError(str(exc)) from None
         except McapFormatError as exc:
@@ -84,7 +88,7 @@ def run_metrics(args: argparse.Namespace) -> int:
             limits += load_limits(args.limits)
     except ValueError as exc:
         raise CliError(str(exc)) from None
-    results = _compute_all(args.runs)
+    results = _compute_all(args.runs, stream=True)
     _warn(results)
     sys.stdout.write(format_metrics(results, args.format, per_leg=args.per_leg))
     fails = check_limits(results, limits)
