@@ -1,98 +1,123 @@
-"""Long runs: metrics and replay reading of the 1 h 50 Hz run against a bare iteration
-with the ``mcap`` package over the same channels, time and peak memory, same run.
+"""Long runs: metrics and replay of the 50 Hz rectangle run for 1 h and 3 h (or other
+lengths), against a bare iteration with the ``mcap`` package over the same channels: time
+and peak memory, and the memory per hour of run as the slope between the two lengths,
+all in one invocation.
 
-Each measurement runs in a fresh interpreter (so its peak RSS is its own), interleaved
-over ``--repeat`` rounds; the best time and the largest peak are kept:
+Each measurement runs in a fresh interpreter (so its peak RSS is its own), interleaved over
+``--repeat`` rounds; the best time and the largest peak are kept:
 
 - ``bare``: ``mcap.reader.make_reader(f).iter_messages(topics=...)`` over both files, the
   metric topics (:data:`replay.metrics.inputs.TOPICS`), messages counted, not decoded;
-- ``bare_all``: the same over every channel;
-- ``metrics_read``: :func:`auvlog.mcaplog.read_run` of the metric topics (what
-  ``auvlog metrics`` reads);
-- ``metrics``: :func:`replay.metrics.compute` (read + every metric);
-- ``replay_read``: :func:`replay.runs.load_run` (what ``auvlog replay`` reads: every
-  channel but the raw MAVLink datagrams);
+- ``bare_all``: the same over every channel but the raw MAVLink datagrams (what the
+  replay reads);
+- ``metrics``: :func:`replay.metrics.stream.compute_stream`, what ``auvlog metrics``
+  runs: every metric, read chunk by chunk keeping only the columns the metrics use;
+- ``replay``: :func:`replay.rerun_export.replay` to an ``.rrd`` (streamed, what ``auvlog
+  replay RUN`` runs), the file written included;
+- ``metrics_whole`` (with ``--whole``): :func:`replay.metrics.compute`, the whole-frame
+  DataFrame reading (``auvlog.read_run``) the public API keeps;
 - ``imports``: the imports alone (the RSS baseline).
 
-Prints a table: seconds, ratio to ``bare``, peak RSS (MB) and RSS above the imports per
-hour of run. Usage: ``python bench/bench_longrun.py [--run RUN] [--repeat R]``.
+Prints per run length: seconds, ratio to ``bare`` (``replay``: to ``bare_all``), peak RSS
+(MB); then MB per hour = (peak at the longer run - peak at the shorter) / (hours between),
+and the load average. Usage: ``python bench/bench_longrun.py [--hours 1 3] [--repeat R]``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from bench.longrun import DEFAULT_CACHE, ensure_run  # noqa: E402
+from bench.longrun import cache_for, ensure_run  # noqa: E402
 
 CHILD = r"""
-import json, resource, sys, time, warnings
+import json, os, resource, sys, time, warnings
 warnings.simplefilter("ignore")
-what, run = sys.argv[1], sys.argv[2]
+what, run, tmp = sys.argv[1], sys.argv[2], sys.argv[3]
+from auvlog.mcaplog import RAW_TOPICS
 from replay.metrics.inputs import TOPICS
-import auvlog.mcaplog, replay.metrics, replay.runs, mcap.reader  # the imports, all cases
+import auvlog.mcaplog, replay.metrics, replay.metrics.stream, replay.rerun_export, mcap.reader
 t0 = time.perf_counter()
 n = 0
 if what in ("bare", "bare_all"):
     for f in ("plant.mcap", "controller.mcap"):
         with open(f"{run}/{f}", "rb") as fh:
             r = mcap.reader.make_reader(fh)
-            topics = list(TOPICS) if what == "bare" else None
+            if what == "bare":
+                topics = list(TOPICS)
+            else:
+                topics = [c.topic for c in r.get_summary().channels.values()
+                          if c.topic not in RAW_TOPICS]
             for _ in r.iter_messages(topics=topics):
                 n += 1
-elif what == "metrics_read":
-    d = auvlog.mcaplog.read_run(run, topics=TOPICS)
-    n = sum(len(df) for df in d.topics.values())
 elif what == "metrics":
-    m = replay.metrics.compute(run)
-    n = len(m.values)
-elif what == "replay_read":
-    d = replay.runs.load_run(run)
-    n = sum(len(df) for df in d.data.topics.values())
+    n = len(replay.metrics.stream.compute_stream(run).values)
+elif what == "metrics_whole":
+    n = len(replay.metrics.compute(run).values)
+elif what == "replay":
+    res = replay.rerun_export.replay([run], rrd=f"{tmp}/replay.rrd")
+    n = sum(res.counts.values())
 dt = time.perf_counter() - t0
 print(json.dumps({"s": dt, "n": n,
                   "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
 """
 
-CASES = ("imports", "bare", "bare_all", "metrics_read", "metrics", "replay_read")
+CASES = ("imports", "bare", "bare_all", "metrics", "replay")
+BASE = {"metrics": "bare", "metrics_whole": "bare", "replay": "bare_all"}
 
 
 def measure(what: str, run: Path) -> dict:
-    out = subprocess.run([sys.executable, "-c", CHILD, what, str(run)], cwd=ROOT,
-                         capture_output=True, text=True, check=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        out = subprocess.run([sys.executable, "-c", CHILD, what, str(run), tmp], cwd=ROOT,
+                             capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--run", type=Path, help="use this run folder instead of the cached one")
-    ap.add_argument("--cache", type=Path, default=DEFAULT_CACHE)
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--hours", type=float, nargs=2, default=[1.0, 3.0],
+                    help="the two run lengths (h; default 1 3)")
+    ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--whole", action="store_true",
+                    help="also the whole-frame metrics (replay.metrics.compute)")
     args = ap.parse_args(argv)
-    run = args.run or ensure_run(args.cache)
-    hours = json.loads((run / "run.json").read_text())["duration_s"] / 3600.0
-    best: dict[str, dict] = {}
+    cases = (*CASES, "metrics_whole") if args.whole else CASES
+    runs = {h: ensure_run(cache_for(h), h) for h in args.hours}
+    best: dict[tuple[float, str], dict] = {}
+    loads = []
     for _ in range(args.repeat):
-        for what in CASES:
-            r = measure(what, run)
-            b = best.setdefault(what, r)
-            b["s"] = min(b["s"], r["s"])
-            b["rss_mb"] = max(b["rss_mb"], r["rss_mb"])
-    size = sum((run / f).stat().st_size for f in ("plant.mcap", "controller.mcap")) / 1e6
-    print(f"run: {run} ({size:.0f} MB of MCAP, {hours:g} h)")
-    base, rss0 = best["bare"]["s"], best["imports"]["rss_mb"]
-    print(f"{'case':14s} {'s':>7s} {'/bare':>6s} {'peak MB':>8s} {'MB/h above imports':>19s}"
-          f" {'items':>9s}")
-    for what in CASES:
-        b = best[what]
-        print(f"{what:14s} {b['s']:7.2f} {b['s'] / base:6.2f} {b['rss_mb']:8.0f} "
-              f"{(b['rss_mb'] - rss0) / hours:19.0f} {b['n']:9d}")
+        for what in cases:  # both lengths of a case one after the other: same load
+            for h, run in runs.items():
+                r = measure(what, run)
+                b = best.setdefault((h, what), r)
+                b["s"] = min(b["s"], r["s"])
+                b["rss_mb"] = max(b["rss_mb"], r["rss_mb"])
+                loads.append(os.getloadavg()[0])
+    for h, run in runs.items():
+        size = sum((run / f).stat().st_size for f in ("plant.mcap", "controller.mcap")) / 1e6
+        print(f"\n{h:g} h run: {run} ({size:.0f} MB of MCAP)")
+        print(f"{'case':14s} {'s':>8s} {'/base':>6s} {'base':>9s} {'peak MB':>8s} {'items':>9s}")
+        for what in cases:
+            b = best[(h, what)]
+            base = BASE.get(what)
+            ratio = f"{b['s'] / best[(h, base)]['s']:6.2f}" if base else f"{'':6s}"
+            print(f"{what:14s} {b['s']:8.2f} {ratio} {base or '':>9s} {b['rss_mb']:8.0f} "
+                  f"{b['n']:9d}")
+    lo, hi = sorted(args.hours)
+    print(f"\nmemory per hour of run (peak RSS at {hi:g} h - at {lo:g} h) / {hi - lo:g} h:")
+    for what in cases:
+        slope = (best[(hi, what)]["rss_mb"] - best[(lo, what)]["rss_mb"]) / (hi - lo)
+        print(f"  {what:14s} {slope:7.1f} MB/h")
+    print(f"load average (1 min) during the rounds: {min(loads):.1f}-{max(loads):.1f} "
+          f"on {os.cpu_count()} CPUs")
     return 0
 
 

@@ -9,6 +9,7 @@ incomplete.
 
 from __future__ import annotations
 
+import json
 import re
 import shutil
 import subprocess
@@ -38,9 +39,17 @@ def _scenario(cache: Path, hours: float) -> str:
     return str(path)
 
 
+def _finished(run: Path) -> bool:
+    """The launcher wrote its exit status (the manifest exists from the start)."""
+    try:
+        return "exit_status" in json.loads((run / "manifest.json").read_text())
+    except (OSError, ValueError):
+        return False
+
+
 def ensure_run(cache: Path = DEFAULT_CACHE, hours: float = 1) -> Path:
     run = cache / "run"
-    if all((run / f).is_file() for f in ("plant.mcap", "controller.mcap", "manifest.json")):
+    if all((run / f).is_file() for f in ("plant.mcap", "controller.mcap")) and _finished(run):
         return run
     cache.mkdir(parents=True, exist_ok=True)
     if run.exists():

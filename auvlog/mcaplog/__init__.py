@@ -11,6 +11,8 @@ Modules, one concept each:
 - :mod:`~auvlog.mcaplog.columns`: protobuf messages to columns and DataFrames;
 - :mod:`~auvlog.mcaplog.frames`: :func:`read_file`, :func:`read_run`, :class:`McapData`,
   :class:`RunData`;
+- :mod:`~auvlog.mcaplog.stream`: :class:`~auvlog.mcaplog.stream.McapStream`, a file (or a
+  run, :func:`~auvlog.mcaplog.stream.iter_run`) read in batches of chunks, memory bounded;
 - :mod:`~auvlog.mcaplog.tail`: :class:`McapTail`, incremental reading of a growing file;
 - :mod:`~auvlog.mcaplog.inspect`: summaries for ``auvlog inspect``.
 

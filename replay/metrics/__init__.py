@@ -30,6 +30,8 @@ Modules (each name is importable from ``replay.metrics`` itself):
 * ``mission``: cross-track error, legs, waypoints;
 * ``actuation``: rudder, guidance modes, observer, link and timing;
 * ``inputs``: reading a run folder (:class:`RunInputs`, :func:`load_run`, manifest facts);
+* ``stream``: the inputs read chunk by chunk, only the columns used
+  (:func:`~replay.metrics.stream.compute_stream`, what ``auvlog metrics`` runs);
 * ``run``: one run's metrics (:class:`RunMetrics`, :func:`compute_inputs`, :func:`compute`);
 * ``limits``: ``--check`` expressions and limit files;
 * ``formats``: table, markdown, json and csv output.
