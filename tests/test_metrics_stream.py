@@ -11,6 +11,8 @@ from __future__ import annotations
 from collections import defaultdict
 
 import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
 import pytest
 
 import auvlog.mcaplog.stream as mstream
@@ -31,7 +33,7 @@ def runs(sil_run):
 
 @pytest.fixture
 def small_batches(monkeypatch):
-    monkeypatch.setattr(mstream, "BATCH_MESSAGES", 700)
+    monkeypatch.setattr(mstream, "BATCH_MESSAGES", 3000)
 
 
 def test_stream_yields_the_file_in_batches_with_the_same_rows(runs, small_batches):
@@ -39,7 +41,7 @@ def test_stream_yields_the_file_in_batches_with_the_same_rows(runs, small_batche
     whole = read_file(path)
     s = mstream.McapStream(path)
     batches = list(s)
-    assert len(batches) > 5
+    assert len(batches) > 5  # interleaved with the controller's in iter_run
     for topic, df in whole.topics.items():
         parts = [b[topic] for b in batches if topic in b]
         assert sum(map(len, parts)) == len(df) == s.counts.get(topic, 0)
@@ -59,7 +61,7 @@ def test_streamed_metrics_are_bit_identical(runs, small_batches, name):
 
 
 class Recorder:
-    """What a recording is sent, per entity: static archetypes and column rows."""
+    """What a recording is sent, per entity: static archetypes and column rows (arrow)."""
 
     def __init__(self) -> None:
         self.static: dict[str, list] = {}
@@ -67,29 +69,31 @@ class Recorder:
 
     def log(self, path, arch, static=False):
         assert static
-        self.static[path] = [c.as_arrow_array().to_pylist()
-                             for c in arch.as_component_batches()]
+        self.static[path] = [c.as_arrow_array() for c in arch.as_component_batches()]
 
     def send_columns(self, path, indexes, columns):
         for c in [*indexes, *columns]:
             key = c.timeline_name() if hasattr(c, "timeline_name") else str(
                 c.component_descriptor())
-            self.cols[path][key] += c.as_arrow_array().to_pylist()
+            self.cols[path][key].append(c.as_arrow_array())
 
 
-def _flat(values) -> np.ndarray:
+def _flat(arrays) -> np.ndarray:
+    """The leaf values of arrow arrays (lists flattened), numbers as float, else objects."""
     out = []
-    for v in values:
-        out += _flat(v).tolist() if isinstance(v, list) else [v]
-    return np.array(out, dtype=object)
+    for a in arrays:
+        while pa.types.is_list(a.type) or pa.types.is_fixed_size_list(a.type) or (
+                pa.types.is_large_list(a.type)):
+            a = pc.list_flatten(a)
+        out.append(a.to_numpy(zero_copy_only=False))
+    return np.concatenate(out) if out else np.zeros(0)
 
 
 def _same(a, b) -> bool:
     fa, fb = _flat(a), _flat(b)
-    if len(fa) != len(fb):
+    if fa.shape != fb.shape:
         return False
-    num = [isinstance(x, float | int) and not isinstance(x, bool) for x in fa]
-    if all(num):  # psi is unwrapped batch by batch: equal within round-off
+    if fa.dtype.kind in "fiu":  # psi is unwrapped batch by batch: equal within round-off
         return np.allclose(fa.astype(float), fb.astype(float), rtol=1e-12, atol=1e-9,
                            equal_nan=True)
     return list(fa) == list(fb)
