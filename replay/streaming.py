@@ -26,10 +26,11 @@ import numpy as np
 import pandas as pd
 import rerun as rr
 
-from auvlog.mcaplog import RAW_TOPICS
+from auvlog.mcaplog import RAW_TOPICS, RUN_FILES
 from auvlog.mcaplog.stream import McapStream, iter_run, open_run
 from auvlog.record import read_record
 from replay.batches import Batch
+from replay.metrics.inputs import external_controller
 from replay.panels import _RunBuilder
 from replay.runs import MANIFEST, ReplayRun, _safe_part, manifest_record, read_manifest
 
@@ -52,8 +53,8 @@ def _first_pass(run: ReplayRun) -> tuple[np.ndarray | None, pd.DataFrame | None,
     """(low/high corners of the trajectory in the map frame or None, the mission frame or
     None, the run epoch, the reader's notes) from ``/plant/state`` x, y and
     ``/controller/mission``."""
-    plant, ctrl = (McapStream(run.path / f, [t]) for f, t in
-                   (("plant.mcap", "/plant/state"), ("controller.mcap", MISSION)))
+    plant = McapStream(run.path / "plant.mcap", ["/plant/state"])
+    ctrl = McapStream(run.path / "controller.mcap", [MISSION])
     lo = hi = None
     for frames in plant:
         st = frames["/plant/state"]
@@ -62,7 +63,7 @@ def _first_pass(run: ReplayRun) -> tuple[np.ndarray | None, pd.DataFrame | None,
         if len(xy):
             lo = xy.min(axis=0) if lo is None else np.minimum(lo, xy.min(axis=0))
             hi = xy.max(axis=0) if hi is None else np.maximum(hi, xy.max(axis=0))
-    parts = [frames[MISSION] for frames in ctrl]
+    parts = [frames[MISSION] for frames in ctrl] if ctrl.path.exists() else []
     mission = None if not parts else parts[0] if len(parts) == 1 else pd.concat(parts)
     corners = None if lo is None else np.vstack([lo, hi])
     return corners, mission, plant.run_epoch_ns, [*plant.warnings, *ctrl.warnings]
@@ -80,7 +81,8 @@ def stream_run(rec: rr.RecordingStream, run: ReplayRun, run_index: int, multi: b
         on_epoch(epoch)
     b = _RunBuilder(run, f"/runs/{run.label}", run_index, multi)
     b._map.extent_hint = corners
-    streams = open_run(run.path, exclude=(*RAW_TOPICS, MISSION))
+    streams = open_run(run.path, exclude=(*RAW_TOPICS, MISSION),
+                       files=RUN_FILES[:1] if external_controller(run.path) else RUN_FILES)
     first = True
     for frames in iter_run(streams):
         if first and mission is not None:

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import heapq
 import os
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -129,16 +129,18 @@ def _first_t(frames: dict[str, pd.DataFrame]) -> float:
 
 
 def open_run(run_dir: str | os.PathLike[str], topics: Iterable[str] | None = None,
-             exclude: Iterable[str] = ()) -> tuple[McapStream, McapStream]:
-    """The streams of ``plant.mcap`` and ``controller.mcap`` of a run folder; raises
+             exclude: Iterable[str] = (), files: Sequence[str] = RUN_FILES
+             ) -> tuple[McapStream, ...]:
+    """The streams of ``files`` of a run folder (``plant.mcap`` and ``controller.mcap``;
+    ``plant.mcap`` alone for a run flown by an external controller); raises
     :class:`RunFileMissingError` naming a missing folder or file (before any reading)."""
     run = Path(run_dir)
     if not run.is_dir():
         raise RunFileMissingError(f"{run}: no such run folder")
-    for name in RUN_FILES:
+    for name in files:
         if not (run / name).is_file():
             raise RunFileMissingError(f"{run}: run folder lacks {name}")
-    return tuple(McapStream(run / f, topics, exclude) for f in RUN_FILES)  # type: ignore[return-value]
+    return tuple(McapStream(run / f, topics, exclude) for f in files)
 
 
 def iter_run(streams: Iterable[McapStream]) -> Iterator[dict[str, pd.DataFrame]]:

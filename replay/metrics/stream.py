@@ -19,7 +19,8 @@ from pathlib import Path
 
 import pandas as pd
 
-from auvlog.mcaplog.stream import McapStream, open_run
+from auvlog.mcaplog import RUN_FILES
+from auvlog.mcaplog.stream import open_run
 from auvlog.record import read_record
 from replay.metrics.catalogue import MetricOptions
 from replay.metrics.inputs import TOPICS, RunInputs, external_controller
@@ -72,10 +73,8 @@ def load_run_stream(run_dir: str | os.PathLike[str]) -> RunInputs:
     """:func:`replay.metrics.load_run` chunk by chunk, keeping only what the metrics read
     (module docstring); raises what it raises."""
     path = Path(run_dir)
-    if external_controller(path):
-        streams: tuple[McapStream, ...] = (McapStream(path / "plant.mcap", TOPICS),)
-    else:
-        streams = open_run(path, TOPICS)
+    streams = open_run(path, TOPICS, files=RUN_FILES[:1] if external_controller(path)
+                       else RUN_FILES)
     col = _Collector()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
