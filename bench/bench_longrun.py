@@ -10,11 +10,11 @@ Each measurement runs in a fresh interpreter (so its peak RSS is its own), inter
   metric topics (:data:`replay.metrics.inputs.TOPICS`), messages counted, not decoded;
 - ``bare_all``: the same over every channel but the raw MAVLink datagrams (what the
   replay reads);
-- ``metrics``: :func:`replay.metrics.stream.compute_stream`, what ``auvlog metrics``
+- ``metrics``: :func:`auvlog.replay.metrics.stream.compute_stream`, what ``auvlog metrics``
   runs: every metric, read chunk by chunk keeping only the columns the metrics use;
-- ``replay``: :func:`replay.rerun_export.replay` to an ``.rrd`` (streamed, what ``auvlog
+- ``replay``: :func:`auvlog.replay.rerun_export.replay` to an ``.rrd`` (streamed, what ``auvlog
   replay RUN`` runs), the file written included;
-- ``metrics_whole`` (with ``--whole``): :func:`replay.metrics.compute`, the whole-frame
+- ``metrics_whole`` (with ``--whole``): :func:`auvlog.replay.metrics.compute`, the whole-frame
   DataFrame reading (``auvlog.read_run``) the public API keeps;
 - ``imports``: the imports alone (the RSS baseline).
 
@@ -43,8 +43,8 @@ import json, os, resource, sys, time, warnings
 warnings.simplefilter("ignore")
 what, run, tmp = sys.argv[1], sys.argv[2], sys.argv[3]
 from auvlog.mcaplog import RAW_TOPICS
-from replay.metrics.inputs import TOPICS
-import auvlog.mcaplog, replay.metrics, replay.metrics.stream, replay.rerun_export, mcap.reader
+from auvlog.replay.metrics.inputs import TOPICS
+import auvlog.mcaplog, auvlog.replay.metrics, auvlog.replay.metrics.stream, auvlog.replay.rerun_export, mcap.reader
 t0 = time.perf_counter()
 n = 0
 if what in ("bare", "bare_all"):

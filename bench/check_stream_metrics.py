@@ -1,5 +1,5 @@
-"""Check: ``auvlog metrics`` read chunk by chunk (:func:`replay.metrics.stream.compute_stream`)
-gives the same JSON, byte for byte, as the whole-frame reading (:func:`replay.metrics.compute`)
+"""Check: ``auvlog metrics`` read chunk by chunk (:func:`auvlog.replay.metrics.stream.compute_stream`)
+gives the same JSON, byte for byte, as the whole-frame reading (:func:`auvlog.replay.metrics.compute`)
 on the given run folders (e.g. one SIL run of every built-in scenario, the 1 h run).
 
 Usage: ``python bench/check_stream_metrics.py RUN [RUN ...]``; prints one line per run and
@@ -16,8 +16,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from replay.metrics import compute, format_metrics  # noqa: E402
-from replay.metrics.stream import compute_stream  # noqa: E402
+from auvlog.replay.metrics import compute, format_metrics  # noqa: E402
+from auvlog.replay.metrics.stream import compute_stream  # noqa: E402
 
 
 def check(run: str) -> bool:

@@ -13,8 +13,8 @@ import pandas as pd
 import rerun as rr
 
 from auvlog.channels import MODE_VALUES
-from replay.batches import RGB, BatchWriter, _cat, _t, _wall
-from replay.blueprint import MAP, MapBounds
+from auvlog.replay.batches import RGB, BatchWriter, _cat, _t, _wall
+from auvlog.replay.blueprint import MAP, MapBounds
 
 __all__ = ["HEADING_TRAJ_COLOR", "MODE_COLORS", "MapPanel", "grid_step_m"]
 
@@ -40,7 +40,7 @@ class MapPanel:
     following a live run, once at the end (``final``) otherwise: a replay streamed chunk by
     chunk would else write it again with every chunk. ``extent_hint``: (2, 2) array of the
     low and high corners (map frame) of the whole trajectory, known before the first rows
-    when the offline replay streams the run (:mod:`replay.streaming`), so the map is sized
+    when the offline replay streams the run (:mod:`auvlog.replay.streaming`), so the map is sized
     as when it is fed the whole run at once."""
 
     def __init__(self, out: BatchWriter) -> None:

@@ -4,7 +4,7 @@ Both MCAP files of a run are read with :func:`auvlog.mcaplog.read_run` and lined
 time (the ``t_sim_s`` index; both files share ``run_epoch_ns``). Every series goes to Rerun
 through one ``send_columns`` call per entity (never a loop of ``rr.log`` per sample); the
 static map furniture (track lines, waypoints, watch circles, trajectory, current) is logged
-once as static data. A default blueprint (see :mod:`replay.blueprint`) comes with the data.
+once as static data. A default blueprint (see :mod:`auvlog.replay.blueprint`) comes with the data.
 
 Timelines: ``sim_time`` (duration, s since the run's start; all runs of a comparison share
 it) and ``wall_time`` (timestamp, from each message's ``wall_time_ns``; the wall clock of
@@ -13,13 +13,13 @@ the events for the event log).
 Entity tree: every run lives under ``/runs/<label>/`` (label: the run folder's name, made
 unique), so several runs go side by side in one recording. See ``docs/replay.md``.
 
-The work is split by concept: :mod:`replay.runs` (run folders, labels, checks),
-:mod:`replay.batches` (frames to column batches), :mod:`replay.map_panel` and
-:mod:`replay.panels` (what each panel shows; ``_RunBuilder``), :mod:`replay.sinks` (where
+The work is split by concept: :mod:`auvlog.replay.runs` (run folders, labels, checks),
+:mod:`auvlog.replay.batches` (frames to column batches), :mod:`auvlog.replay.map_panel` and
+:mod:`auvlog.replay.panels` (what each panel shows; ``_RunBuilder``), :mod:`auvlog.replay.sinks` (where
 the recording goes). This module keeps the drivers and re-exports the names other code
 imports from it.
 
-Map frame and angle units: see :mod:`replay.map_panel` and :mod:`replay.panels`.
+Map frame and angle units: see :mod:`auvlog.replay.map_panel` and :mod:`auvlog.replay.panels`.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ import rerun as rr
 
 from auvlog.addresses import LOOPBACK
 from auvlog.progress import Progress
-from replay.batches import (  # noqa: F401  (re-exported)
+from auvlog.replay.batches import (  # noqa: F401  (re-exported)
     RGB,
     SIM_TIME,
     WALL_TIME,
@@ -49,10 +49,10 @@ from replay.batches import (  # noqa: F401  (re-exported)
     _t,
     _wall,
 )
-from replay.blueprint import RunPanels, build_blueprint
-from replay.map_panel import HEADING_TRAJ_COLOR, MODE_COLORS  # noqa: F401  (re-exported)
-from replay.panels import LOG_LEVELS, _RunBuilder  # noqa: F401  (re-exported)
-from replay.runs import (  # noqa: F401  (re-exported)
+from auvlog.replay.blueprint import RunPanels, build_blueprint
+from auvlog.replay.map_panel import HEADING_TRAJ_COLOR, MODE_COLORS  # noqa: F401  (re-exported)
+from auvlog.replay.panels import LOG_LEVELS, _RunBuilder  # noqa: F401  (re-exported)
+from auvlog.replay.runs import (  # noqa: F401  (re-exported)
     ReplayRun,
     _manifest,
     _safe_part,
@@ -61,7 +61,7 @@ from replay.runs import (  # noqa: F401  (re-exported)
     load_runs,
     run_labels,
 )
-from replay.sinks import (  # noqa: F401  (re-exported)
+from auvlog.replay.sinks import (  # noqa: F401  (re-exported)
     APP_ID,
     _rerun_executable,
     check_display,
@@ -70,7 +70,7 @@ from replay.sinks import (  # noqa: F401  (re-exported)
     send_header,
     serve_web_viewer,
 )
-from replay.streaming import prepare_run, stream_run
+from auvlog.replay.streaming import prepare_run, stream_run
 
 _load_runs = load_runs  # the name before the split
 
@@ -141,7 +141,7 @@ def _send(rec: rr.RecordingStream, builders: list[_RunBuilder],
 
 def _stream(rec: rr.RecordingStream, runs: list[ReplayRun], prog: Callable[[str], None]
             ) -> tuple[list[RunPanels], dict[str, int]]:
-    """Stream each run to ``rec`` (:mod:`replay.streaming`), the header before the first
+    """Stream each run to ``rec`` (:mod:`auvlog.replay.streaming`), the header before the first
     rows and the blueprint after the last; returns the panels and rows per entity."""
     labels = [r.label for r in runs]
     name = labels[0] if len(labels) == 1 else " vs ".join(labels)
@@ -169,7 +169,7 @@ def replay(run_dirs: Sequence[str | os.PathLike[str]], *, rrd: str | os.PathLike
     """Replay runs to an .rrd file and/or viewers; see the module docstring.
 
     ``stream`` (default): each run is read, converted and sent batch by batch
-    (:mod:`replay.streaming`; memory does not grow with the run, the blueprint goes last
+    (:mod:`auvlog.replay.streaming`; memory does not grow with the run, the blueprint goes last
     and ``on_loaded`` is told once everything is sent, with the reader's notes);
     ``stream=False``: each run read whole first (:func:`load_runs`), then sent.
 

@@ -29,10 +29,10 @@ import rerun as rr
 from auvlog.mcaplog import RAW_TOPICS, RUN_FILES
 from auvlog.mcaplog.stream import McapStream, iter_run, open_run
 from auvlog.record import read_record
-from replay.batches import Batch
-from replay.metrics.inputs import external_controller
-from replay.panels import _RunBuilder
-from replay.runs import MANIFEST, ReplayRun, _safe_part, manifest_record, read_manifest
+from auvlog.replay.batches import Batch
+from auvlog.replay.metrics.inputs import external_controller
+from auvlog.replay.panels import _RunBuilder
+from auvlog.replay.runs import MANIFEST, ReplayRun, _safe_part, manifest_record, read_manifest
 
 __all__ = ["prepare_run", "stream_run"]
 

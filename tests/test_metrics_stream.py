@@ -1,5 +1,5 @@
 """Long runs: metrics and replay read chunk by chunk (``auvlog.mcaplog.stream``,
-``replay.metrics.stream``, ``replay.streaming``) give what the whole-run reading gives.
+``auvlog.replay.metrics.stream``, ``auvlog.replay.streaming``) give what the whole-run reading gives.
 
 Real SIL runs (the ``sil_run`` fixture), read in small batches (``BATCH_MESSAGES`` made
 tiny, so a short run is many batches and the two files interleave as in a long one).
@@ -17,11 +17,11 @@ import pytest
 
 import auvlog.mcaplog.stream as mstream
 from auvlog.mcaplog import read_file
-from replay.metrics import compute, format_metrics
-from replay.metrics.stream import compute_stream
-from replay.panels import _RunBuilder
-from replay.runs import load_run
-from replay.streaming import prepare_run, stream_run
+from auvlog.replay.metrics import compute, format_metrics
+from auvlog.replay.metrics.stream import compute_stream
+from auvlog.replay.panels import _RunBuilder
+from auvlog.replay.runs import load_run
+from auvlog.replay.streaming import prepare_run, stream_run
 
 SCENARIOS = ("fig4-13-waypoints-offset", "fig4-12-observer-estimation-error")
 

@@ -51,12 +51,12 @@ def register(subparsers: Any) -> None:
 
 def _compute_all(runs: list[str], stream: bool = False) -> list[Any]:
     """The metrics of each run; ``stream``: read chunk by chunk, only the columns the
-    metrics use (``replay.metrics.stream``: the same values, memory for long runs; the
+    metrics use (``auvlog.replay.metrics.stream``: the same values, memory for long runs; the
     report needs the whole frames for its figures)."""
     from auvlog.errors import CliError
     from auvlog.mcaplog import McapFormatError, RunFileMissingError
-    from replay.metrics import compute
-    from replay.metrics.stream import compute_stream
+    from auvlog.replay.metrics import compute
+    from auvlog.replay.metrics.stream import compute_stream
 
     out = []
     for d in runs:
@@ -80,7 +80,7 @@ def _warn(results: list[Any]) -> None:
 def run_metrics(args: argparse.Namespace) -> int:
     """Handler of ``auvlog metrics``: prints to stdout, returns the exit code (0/1)."""
     from auvlog.errors import CliError
-    from replay.metrics import check_limits, format_metrics, load_limits, parse_check
+    from auvlog.replay.metrics import check_limits, format_metrics, load_limits, parse_check
 
     try:
         limits = [parse_check(c) for c in args.check]
@@ -106,7 +106,7 @@ def run_metrics(args: argparse.Namespace) -> int:
 
 def run_report(args: argparse.Namespace) -> int:
     """Handler of ``auvlog report``: writes the report, prints its path."""
-    from replay.report import write_report_for
+    from auvlog.replay.report import write_report_for
 
     results = _compute_all(args.runs)
     _warn(results)

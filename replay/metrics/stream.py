@@ -22,9 +22,9 @@ import pandas as pd
 from auvlog.mcaplog import RUN_FILES
 from auvlog.mcaplog.stream import open_run
 from auvlog.record import read_record
-from replay.metrics.catalogue import MetricOptions
-from replay.metrics.inputs import TOPICS, RunInputs, external_controller
-from replay.metrics.run import RunMetrics, compute_inputs
+from auvlog.replay.metrics.catalogue import MetricOptions
+from auvlog.replay.metrics.inputs import TOPICS, RunInputs, external_controller
+from auvlog.replay.metrics.run import RunMetrics, compute_inputs
 
 #: topic -> the columns its metrics read over the whole run (the index, ``t_sim_s``, too).
 COLUMNS: dict[str, tuple[str, ...]] = {
@@ -70,7 +70,7 @@ class _Collector:
 
 
 def load_run_stream(run_dir: str | os.PathLike[str]) -> RunInputs:
-    """:func:`replay.metrics.load_run` chunk by chunk, keeping only what the metrics read
+    """:func:`auvlog.replay.metrics.load_run` chunk by chunk, keeping only what the metrics read
     (module docstring); raises what it raises."""
     path = Path(run_dir)
     streams = open_run(path, TOPICS, files=RUN_FILES[:1] if external_controller(path)
@@ -90,6 +90,6 @@ def load_run_stream(run_dir: str | os.PathLike[str]) -> RunInputs:
 
 def compute_stream(run_dir: str | os.PathLike[str], opts: MetricOptions = MetricOptions()
                    ) -> RunMetrics:
-    """:func:`replay.metrics.compute` with :func:`load_run_stream`: the same values, less
+    """:func:`auvlog.replay.metrics.compute` with :func:`load_run_stream`: the same values, less
     memory (``.inputs`` holds only the columns the metrics read: no plots from it)."""
     return compute_inputs(load_run_stream(run_dir), opts)
