@@ -105,12 +105,14 @@ def _table_record(row: Mapping[str, Any], sil: Mapping[str, Any] | None) -> dict
     return r
 
 
-def assemble_table(out: Path, order: Iterable[str] | None = None, csv: bool = False) -> Any:
+def assemble_table(out: Path, order: Iterable[str] | None = None, csv: bool = False,
+                   rows: Mapping[str, Mapping[str, Any]] | None = None) -> Any:
     """``results.parquet`` (and ``results.csv``) from ``rows/``, in the run order ``order``
-    (run ids; none or empty: sorted). Returns the pandas DataFrame."""
+    (run ids; none or empty: sorted). ``rows``: the rows as read from ``rows/`` (what
+    ``write_row`` returned), when the caller has them all. Returns the pandas DataFrame."""
     import pandas as pd
 
-    rows = read_rows(out)
+    rows = read_rows(out) if rows is None else rows
     sil = read_rows(out, ".sil")
     ids = list(order or ()) or sorted(rows)
     df = pd.DataFrame.from_records([_table_record(rows[rid], sil.get(rid))

@@ -329,8 +329,7 @@ def run_campaign(spec: CampaignSpec, out: Path, *, workers: int = 2,
     def on_row(row: dict[str, Any]) -> None:
         nonlocal run_wall
         row["keep_by"] = keep_by.get(row["case"], "")
-        write_row(out, row)
-        rows[row["run_id"]] = row
+        rows[row["run_id"]] = write_row(out, row)
         run_wall += float(row.get("wall_s", 0.0))
         counts.add(row)
         if mode == "sil":
@@ -346,7 +345,7 @@ def run_campaign(spec: CampaignSpec, out: Path, *, workers: int = 2,
     if mode in ("in-process", "batch") and do_rerun and not interrupted:
         checks, interrupted = _rerun_kept(out, spec, tasks, rows, workers, dask_address,
                                           display)
-    table = assemble_table(out, [t.run_id for t in tasks], csv=csv)
+    table = assemble_table(out, [t.run_id for t in tasks], csv=csv, rows=rows)
     meta.update(finished=_now(), wall_s=old.get("wall_s", 0.0) + wall, done=len(table),
                 interrupted=interrupted)
     atomic_json(meta_path, meta)

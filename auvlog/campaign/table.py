@@ -7,22 +7,27 @@ shared with the report; this module adds what only the writer does.
 
 from __future__ import annotations
 
+import json
 import shutil
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
 from auvlog.campaign.spec import KeepPolicy
-from auvlog.files import write_json_atomic
+from auvlog.files import write_json_atomic, write_text_atomic
 from auvlog.replay.campaign_table import ROWS, assemble_table, read_rows, worst_order
 
 __all__ = ["assemble_table", "atomic_json", "keep_set", "prune", "read_rows", "write_row"]
 
 
-def write_row(out: Path, row: Mapping[str, Any], suffix: str = "") -> None:
+def write_row(out: Path, row: Mapping[str, Any], suffix: str = "") -> dict[str, Any]:
     """``rows/<run_id><suffix>.json`` written atomically (temp file + rename): a campaign
-    killed mid-write leaves no half row for ``--resume`` to trust."""
-    write_json_atomic(out / ROWS / f"{row['run_id']}{suffix}.json", dict(row), default=float)
+    killed mid-write leaves no half row for ``--resume`` to trust. Returns the row as a
+    reader of the file gets it (JSON types), so the table can be made without reading
+    the files back."""
+    text = json.dumps(dict(row), default=float)
+    write_text_atomic(out / ROWS / f"{row['run_id']}{suffix}.json", text + "\n")
+    return json.loads(text)
 
 
 def atomic_json(path: Path, data: Any) -> None:
