@@ -23,7 +23,7 @@ run: $(STAMP)
 
 test: $(STAMP) viewer-deps
 	$(BIN)/ruff check .
-	$(BIN)/python -m pytest -q -n 2 --dist loadscope
+	$(BIN)/python -m pytest -q -n 2 --dist loadscope --no-loadscope-reorder
 
 # The native Rerun viewer of tests/test_rerun_spawn.py needs a virtual display and Mesa's
 # Vulkan software driver: installed where this runs as root with apt (a fresh CI machine);

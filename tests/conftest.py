@@ -2,7 +2,8 @@
 
 In-process runs are cached per session (they are pure). ``sil_run`` runs the real SIL
 pair (``auvlog sil`` in a subprocess: launcher, plant and controller processes over UDP on
-127.0.0.1) once per scenario and options per session, into a temporary run folder.
+127.0.0.1) once per scenario and options per session (shared by the xdist workers), into
+a temporary run folder.
 """
 
 from __future__ import annotations
@@ -17,12 +18,23 @@ import pytest
 from auvlog.scenario import load_scenario
 from sim.closedloop import Result, run_in_process
 
+#: The modules that take longest (real-time runs, SIL pairs, campaigns), longest first.
+#: ``make test`` hands whole modules to its 2 workers in collection order
+#: (``--dist loadscope --no-loadscope-reorder``): the long ones start first and the many
+#: short ones fill in at the end, so neither worker is left with a long module at the end.
+SLOW_FIRST = ("test_reliability", "test_campaign", "test_sil", "test_live", "test_metrics",
+              "test_plugins", "test_gcs_vehicle", "test_failsafe", "test_examples",
+              "test_external", "test_hostile_inputs", "test_cli", "test_record_consumers")
+
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """A test that uses a real SIL run folder is an end-to-end test (marker ``e2e``)."""
+    """A test that uses a real SIL run folder is an end-to-end test (marker ``e2e``); the
+    slow modules go first (in ``SLOW_FIRST`` order, the rest as collected)."""
     for item in items:
         if "sil_run" in getattr(item, "fixturenames", ()):
             item.add_marker(pytest.mark.e2e)
+    rank = {name: k for k, name in enumerate(SLOW_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.stem, len(rank)))  # stable
 
 
 @functools.cache
@@ -43,18 +55,36 @@ def auvlog_cmd(*args: str, timeout: float = 300, check: bool = False,
 
 
 @pytest.fixture(scope="session")
-def sil_run(tmp_path_factory):
-    """``sil_run(scenario, *extra_args) -> Path``: a finished SIL run folder (cached)."""
-    cache: dict[tuple[str, ...], Path] = {}
+def sil_run(tmp_path_factory, worker_id):
+    """``sil_run(scenario, *extra_args) -> Path``: a finished SIL run folder (cached).
+
+    One run per scenario and options for the whole test session, also across the xdist
+    workers of ``make test``: the first worker to ask makes the run under a file lock in
+    the session's shared temporary folder, the other waits for it and reads the same
+    folder (a lockstep rectangle costs about 100 s of CPU; the tests only read runs)."""
+    import fcntl
+    import hashlib
+
+    base = tmp_path_factory.getbasetemp()
+    root = (base if worker_id == "master" else base.parent) / "sil-cache"
+    root.mkdir(exist_ok=True)
 
     def make(scenario: str, *extra: str) -> Path:
         key = (scenario, *extra)
-        if key not in cache:
-            out = tmp_path_factory.mktemp("sil") / "run"
-            p = auvlog_cmd("sil", scenario, "--out", str(out), "--quiet", *extra)
-            assert p.returncode == 0, f"auvlog sil {key} failed:\n{p.stdout}\n{p.stderr}"
-            cache[key] = out
-        return cache[key]
+        slot = root / hashlib.sha1(repr(key).encode()).hexdigest()[:16]
+        out, done = slot / "run", slot / "done"
+        with open(f"{slot}.lock", "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
+            if not done.exists():
+                if slot.exists():  # a run that failed earlier: make it again
+                    import shutil
+
+                    shutil.rmtree(slot)
+                slot.mkdir()
+                p = auvlog_cmd("sil", scenario, "--out", str(out), "--quiet", *extra)
+                assert p.returncode == 0, f"auvlog sil {key} failed:\n{p.stdout}\n{p.stderr}"
+                done.write_text(repr(key))
+        return out
 
     return make
 

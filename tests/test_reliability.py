@@ -29,6 +29,8 @@ from tests.conftest import cached_run, manifest_entry, start_sil
 
 pytestmark = pytest.mark.e2e  # real SIL processes over UDP
 
+SCENARIOS = Path(__file__).resolve().parent.parent / "sim" / "scenarios"
+
 
 def test_fault_injector_rates_are_what_was_asked_and_seeded():
     sent: list[bytes] = []
@@ -119,7 +121,7 @@ def test_lockstep_with_10_percent_loss_and_duplication_gives_the_same_trajectory
                                                                                record):
     name = "fig4-13-waypoints-offset"
     p, out = start_sil(tmp_path, name, "--fault", "both:loss=0.1,duplicate=0.1,seed=9",
-                  "--resend", "0.005")
+                  "--resend", "0.002")  # a lost datagram stalls the pair until the re-send
     _, err = p.communicate(timeout=300)
     assert p.returncode == 0, err
     record("trajectory", _same_trajectory(out, name))
@@ -297,8 +299,12 @@ def test_attacker_with_forged_and_replayed_packets_changes_nothing(tmp_path, rec
 
 
 def test_realtime_with_20_percent_loss_and_50_ms_delay_still_completes(tmp_path, record):
-    p, out = start_sil(tmp_path, "fig4-17-waypoints-rectangle-realtime",
-                  "--fault", "both:loss=0.2,delay_s=0.05,seed=3")
+    # the offset mission (90 s of sim) at 50 Hz and 10x: 9 s of wall time, not the 27 s
+    # of the rectangle at 20x; the same 1000 plant steps per wall second
+    sc = tmp_path / "offset-realtime.toml"
+    sc.write_text((SCENARIOS / "fig4-13-waypoints-offset.toml").read_text().replace(
+        "dt_s = 0.01", 'dt_s = 0.02\n\n[run]\nmode = "realtime"\nspeed = 10.0', 1))
+    p, out = start_sil(tmp_path, str(sc), "--fault", "both:loss=0.2,delay_s=0.05,seed=3")
     _, err = p.communicate(timeout=300)
     assert p.returncode == 0, err
     from replay.metrics import compute
@@ -316,8 +322,10 @@ def test_realtime_with_20_percent_loss_and_50_ms_delay_still_completes(tmp_path,
 
 
 def test_restarted_controller_picks_the_link_up_again(tmp_path, record):
-    p, out = start_sil(tmp_path, "fig4-04-varying-heading", "--mode", "realtime", "--speed", "5",
-                  "--peer-timeout", "1")
+    # 200 s of sim at 10x: 20 s of wall time; the last heading change (a ramp to 0 deg at
+    # 140-170 s) comes long after the restart, however slow the restart is here
+    p, out = start_sil(tmp_path, "fig4-04-varying-heading", "--mode", "realtime", "--speed",
+                       "10", "--peer-timeout", "1")
     ports = manifest_entry(out, "ports")
     pids = manifest_entry(out, "pids")
     import os
