@@ -300,7 +300,7 @@ def test_attacker_with_forged_and_replayed_packets_changes_nothing(tmp_path, rec
 
 def test_realtime_with_20_percent_loss_and_50_ms_delay_still_completes(tmp_path, record):
     # the offset mission (90 s of sim) at 50 Hz and 10x: 9 s of wall time, not the 27 s
-    # of the rectangle at 20x; the same 1000 plant steps per wall second
+    # of the rectangle at 20x (500 plant steps a wall second, half as many)
     sc = tmp_path / "offset-realtime.toml"
     sc.write_text((SCENARIOS / "fig4-13-waypoints-offset.toml").read_text().replace(
         "dt_s = 0.01", 'dt_s = 0.02\n\n[run]\nmode = "realtime"\nspeed = 10.0', 1))
@@ -322,26 +322,33 @@ def test_realtime_with_20_percent_loss_and_50_ms_delay_still_completes(tmp_path,
 
 
 def test_restarted_controller_picks_the_link_up_again(tmp_path, record):
-    # 200 s of sim at 10x: 20 s of wall time; the last heading change (a ramp to 0 deg at
-    # 140-170 s) comes long after the restart, however slow the restart is here
-    p, out = start_sil(tmp_path, "fig4-04-varying-heading", "--mode", "realtime", "--speed",
-                       "10", "--peer-timeout", "1")
-    ports = manifest_entry(out, "ports")
-    pids = manifest_entry(out, "pids")
-    import os
-    import signal
-
-    time.sleep(3.0)
-    os.kill(pids["controller"], signal.SIGKILL)
-    time.sleep(2.0)  # the plant notices (1 s) and centres the rudder
-    again = subprocess.Popen([sys.executable, "-m", "auvlog.cli", "controller", "--run",
-                              str(out), "--port", str(ports["controller"]), "--peer-timeout",
-                              "5"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    # fig 4-4's 200 s of sim at 10x: 20 s of wall time (it was 40 s at 5x), and at 50 Hz the
+    # plant still ticks 500 times a wall second; the last heading change (a ramp to 0 deg
+    # at 140-170 s) comes long after the restart, however slow the restart is here
+    sc = tmp_path / "varying-heading-50hz.toml"
+    sc.write_text((SCENARIOS / "fig4-04-varying-heading.toml").read_text().replace(
+        "dt_s = 0.01", "dt_s = 0.02", 1))
+    p, out = start_sil(tmp_path, str(sc), "--mode", "realtime", "--speed", "10",
+                       "--peer-timeout", "1")
+    again = None
     try:
+        ports = manifest_entry(out, "ports")
+        pids = manifest_entry(out, "pids")
+        import os
+        import signal
+
+        time.sleep(3.0)
+        os.kill(pids["controller"], signal.SIGKILL)
+        time.sleep(2.0)  # the plant notices (1 s) and centres the rudder
+        again = subprocess.Popen([sys.executable, "-m", "auvlog.cli", "controller", "--run",
+                                  str(out), "--port", str(ports["controller"]),
+                                  "--peer-timeout", "5"], stdout=subprocess.DEVNULL,
+                                 stderr=subprocess.PIPE, text=True)
         p.communicate(timeout=120)
         again.wait(30)
     finally:
-        again.kill()
+        if again is not None:
+            again.kill()
         p.kill()
     assert again.returncode == 0
     plant = read_file(out / "plant.mcap", topics=["/plant/events", "/plant/state"])
