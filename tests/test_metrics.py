@@ -439,7 +439,7 @@ def test_observer_convergence_agrees_with_in_process(sil):
 
 
 def test_truncated_plant_file_still_gives_metrics(sil, tmp_path, cli_main, capsys):
-    src = sil["fig4-17-waypoints-rectangle"]
+    src = sil["fig4-13-waypoints-offset"]  # (a sixth of the rectangle: metrics four times)
     run = tmp_path / "cut"
     shutil.copytree(src, run)
     data = (src / "plant.mcap").read_bytes()
