@@ -15,11 +15,11 @@ from collections import defaultdict
 TESTS = [
     ("test_lockstep_with_10_percent_loss_and_duplication_gives_the_same_trajectory",
      "Lockstep, 10 % loss and 10 % duplication in both directions (fig4-13 mission)",
-     "The plant re-sends a step's sensors after 5 ms without an answer; the controller "
+     "The plant re-sends a step's sensors after 2 ms without an answer; the controller "
      "answers a repeated step with the command it already computed."),
     ("test_realtime_with_20_percent_loss_and_50_ms_delay_still_completes",
-     "Real time (20x), 20 % loss and 50 ms extra delay in both directions (fig 4-17 "
-     "rectangle, 50 Hz)", "The plant holds the last rudder it received."),
+     "Real time (10x), 20 % loss and 50 ms extra delay in both directions (fig 4-13 "
+     "mission, 50 Hz)", "The plant holds the last rudder it received."),
     ("test_fuzz_10000_datagrams_to_each_process_changes_nothing",
      "Fuzz: >= 10,000 hostile datagrams to each process during a lockstep run (signing "
      "off, so valid packets with NaN / inf / out-of-range values reach the value checks)",
@@ -39,7 +39,8 @@ TESTS = [
     ("test_kill_9_of_the_controller_stops_a_lockstep_plant",
      "kill -9 of the controller mid-run (lockstep, 2 s peer timeout)", ""),
     ("test_restarted_controller_picks_the_link_up_again",
-     "Controller killed and restarted on the same port while the plant runs (real time, 5x)",
+     "Controller killed and restarted on the same port while the plant runs (real time, "
+     "10x, 50 Hz)",
      ""),
 ]
 
