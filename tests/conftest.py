@@ -118,7 +118,7 @@ def start_sil(tmp_path: Path, *args: str) -> tuple[subprocess.Popen, Path]:
     return p, out
 
 
-def manifest_entry(run_dir: Path, key: str, timeout_s: float = 120) -> dict:
+def manifest_entry(run_dir: Path, key: str, timeout_s: float = 30) -> dict:
     """``manifest[key]`` once the launcher has written it (ports, pids)."""
     import json
     import time
