@@ -44,7 +44,7 @@ from auvlog.runfolder import (
     write_json,
     write_key,
 )
-from sim.messages import CONTROLLER_COMPID, GCS_COMPID, GCS_SYSID, VEHICLE_SYSID
+from auvlog.sim.messages import CONTROLLER_COMPID, GCS_COMPID, GCS_SYSID, VEHICLE_SYSID
 
 READY_TIMEOUT_S = 30.0
 

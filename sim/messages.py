@@ -1,6 +1,6 @@
 """The MAVLink messages of one SIL step: sensors out of the plant, the rudder back.
 
-The values are those of ``sim.wire`` (float32 fields, rudder normalised by the rudder
+The values are those of ``auvlog.sim.wire`` (float32 fields, rudder normalised by the rudder
 limit); the message table with units and rates is in docs/mavlink.md.
 """
 
@@ -10,7 +10,7 @@ import math
 
 from pymavlink.dialects.v20 import common as _common
 
-from sim.wire import SensorPacket
+from auvlog.sim.wire import SensorPacket
 
 # Ids (docs/mavlink.md): the controller is the vehicle's autopilot, the plant a simulator
 # component of the same vehicle, the launcher a ground station.

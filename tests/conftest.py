@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from auvlog.scenario import load_scenario
-from sim.closedloop import Result, run_in_process
+from auvlog.sim.closedloop import Result, run_in_process
 
 #: The modules that take longest (real-time runs, SIL pairs, campaigns), longest first.
 #: ``make test`` hands whole modules to its 2 workers in collection order
