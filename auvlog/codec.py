@@ -10,6 +10,12 @@ the common dialect against pymavlink, signed and unsigned).
 
 What it does not handle it hands to pymavlink: message types with a ``char[]`` (string)
 field, MAVLink 1 packets and unknown message ids.
+
+The hot path of a lockstep step needs no message objects at all: :class:`Outgoing` is a
+message as (message id, wire values), packed by :func:`pack_values`, and :class:`Packet`
+is a received packet whose fields are read from its unpacked wire tuple
+(:meth:`Packet.get`); its pymavlink object is built only when asked for
+(:meth:`Packet.message`).
 """
 
 from __future__ import annotations
@@ -18,12 +24,13 @@ import hashlib
 import struct
 from dataclasses import dataclass
 from operator import attrgetter, itemgetter
-from typing import Any
+from typing import Any, NamedTuple
 
 from fastcrc import crc16
 from pymavlink.dialects.v20 import common as mavlink2
 
-__all__ = ["SPECS", "Spec", "decode", "pack"]
+__all__ = ["SPECS", "Outgoing", "Packet", "Spec", "decode", "pack", "pack_values", "spec_of",
+           "unpack_values"]
 
 _HEADER = struct.Struct("<BBBBBBBHB")  # marker, len, incompat, compat, seq, sys, comp, id
 _CRC = struct.Struct("<H")
@@ -40,7 +47,8 @@ class Spec:
 
     ``wire`` packs the payload in wire order (fields sorted by size, arrays flattened);
     ``args`` turns an unpacked wire tuple into constructor arguments; ``values`` turns a
-    message object into the wire tuple.
+    message object into the wire tuple; ``index`` maps a field name to (first position in
+    the wire tuple, array length or 0 for a scalar); ``name`` is the message type name.
     """
 
     cls: type
@@ -49,6 +57,8 @@ class Spec:
     wire: struct.Struct
     args: Any
     values: Any
+    index: dict[str, tuple[int, int]]
+    name: str
 
 
 def _spec(cls: type) -> Spec | None:
@@ -93,7 +103,9 @@ def _spec(cls: type) -> Spec | None:
                     out.append(v)
             return out
 
-    return Spec(cls, cls.id, bytes([cls.crc_extra]), cls.unpacker, args, get)
+    index = {n: (start[n], lengths[n]) for n in cls.ordered_fieldnames}
+    return Spec(cls, cls.id, bytes([cls.crc_extra]), cls.unpacker, args, get, index,
+                cls.msgname)
 
 
 #: Message id -> Spec for every common-dialect message this module packs itself.
@@ -104,13 +116,35 @@ SPECS: dict[int, Spec] = {
 _BY_CLASS: dict[type, Spec] = {s.cls: s for s in SPECS.values()}
 
 
+def spec_of(cls: type) -> Spec:
+    """The Spec of a pymavlink message class (KeyError for one this module leaves to
+    pymavlink: string fields)."""
+    return _BY_CLASS[cls]
+
+
+class Outgoing(NamedTuple):
+    """A message to send, as its Spec and its values in wire order (``spec.wire``'s
+    format: arrays flattened): what :func:`pack_values` packs, no message object."""
+
+    spec: Spec
+    values: tuple
+
+
 def pack(msg: Any, mav: mavlink2.MAVLink) -> bytes:
     """``msg.pack(mav)``, faster: the same bytes, the same use of ``mav``'s sequence number,
-    ids and signing state (the signing timestamp advances by one per signed packet)."""
+    ids and signing state (the signing timestamp advances by one per signed packet).
+    ``msg`` may also be an :class:`Outgoing`."""
+    if type(msg) is Outgoing:
+        return pack_values(msg.spec, msg.values, mav)
     spec = _BY_CLASS.get(type(msg))
     if spec is None:
         return msg.pack(mav)
-    payload = spec.wire.pack(*spec.values(msg))
+    return pack_values(spec, spec.values(msg), mav)
+
+
+def pack_values(spec: Spec, values: Any, mav: mavlink2.MAVLink) -> bytes:
+    """One packet of ``spec``'s type from its wire-order values (see :func:`pack`)."""
+    payload = spec.wire.pack(*values)
     if payload[-1] == 0:  # MAVLink 2 drops trailing zeros, keeping at least one byte
         payload = payload.rstrip(b"\x00") or b"\x00"
     signing = mav.signing
@@ -147,15 +181,78 @@ def decode(pkt: bytes | bytearray, rx: mavlink2.MAVLink) -> Any:
     crc = pkt[end] | (pkt[end + 1] << 8)
     if crc != _mcrf4xx(spec.crc_extra, _mcrf4xx(bytes(pkt[1:end]), 0xFFFF)):
         raise mavlink2.MAVError(f"invalid MAVLink CRC in msgID {mid} 0x{crc:04x}")
-    size = spec.wire.size
-    payload = bytes(pkt[10:end])
+    return _message(spec, unpack_values(spec, pkt), pkt)
+
+
+def unpack_values(spec: Spec, pkt: bytes | bytearray) -> tuple:
+    """The wire tuple of a whole MAVLink 2 packet of spec's type (length checked)."""
+    size, mlen = spec.wire.size, pkt[1]
+    if mlen == size:
+        return spec.wire.unpack_from(pkt, 10)
+    payload = bytes(pkt[10:10 + mlen])
     if mlen < size:
         payload += bytes(size - mlen)  # trailing zeros dropped by the sender
-    elif mlen > size:
+    else:
         payload = payload[:size]
-    m = spec.cls(*spec.args(spec.wire.unpack(payload)))
+    return spec.wire.unpack(payload)
+
+
+def _message(spec: Spec, values: tuple, pkt: bytes | bytearray) -> Any:
+    """The pymavlink object of a MAVLink 2 packet whose wire tuple is values."""
+    m = spec.cls(*spec.args(values))
     m._signed = False
     m._msgbuf = bytearray(pkt)
-    m._crc = crc
-    m._header = _Header(mid, pkt[2], pkt[3], mlen, pkt[4], pkt[5], pkt[6])
+    mlen = pkt[1]
+    m._crc = pkt[10 + mlen] | (pkt[11 + mlen] << 8)
+    m._header = _Header(spec.msgid, pkt[2], pkt[3], mlen, pkt[4], pkt[5], pkt[6])
     return m
+
+
+class Packet:
+    """One received packet that passed its checks (:mod:`auvlog.rxcheck`).
+
+    ``name``: message type ("ATTITUDE"); ``sysid``/``compid``/``seq``: its header;
+    ``raw``: its bytes; ``signed``/``link_id``: its signature (once checked). The fields
+    are read with :meth:`get` from the wire tuple, without a pymavlink object; types
+    this module leaves to pymavlink carry that object from the start.
+    """
+
+    __slots__ = (
+        "_msg",
+        "compid",
+        "link_id",
+        "name",
+        "raw",
+        "seq",
+        "signed",
+        "spec",
+        "sysid",
+        "values",
+    )
+
+    def __init__(self, spec: Spec | None, raw: bytes, values: tuple | None,
+                 msg: Any = None) -> None:
+        self.spec, self.raw, self.values, self._msg = spec, raw, values, msg
+        self.signed, self.link_id = False, 0
+        if msg is not None:
+            h = msg._header
+            self.name, self.sysid, self.compid, self.seq = (msg.get_type(), h.srcSystem,
+                                                           h.srcComponent, h.seq)
+        else:
+            self.name, self.seq, self.sysid, self.compid = spec.name, raw[4], raw[5], raw[6]
+
+    def get(self, field: str) -> Any:
+        """A field's value (a list for an array field), as the pymavlink object has it."""
+        if self.values is None:
+            return getattr(self._msg, field)
+        at, k = self.spec.index[field]
+        return self.values[at] if k == 0 else list(self.values[at:at + k])
+
+    def message(self) -> Any:
+        """The pymavlink message object (built on first use, then kept)."""
+        m = self._msg
+        if m is None:
+            m = self._msg = _message(self.spec, self.values, self.raw)
+            if self.signed:
+                m._signed, m._link_id = True, self.link_id
+        return m

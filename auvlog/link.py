@@ -24,12 +24,12 @@ import socket
 import time
 import warnings
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mavlink2
 
 from auvlog.addresses import LOOPBACK, is_loopback
-from auvlog.codec import pack
+from auvlog.codec import Outgoing, Packet, pack
 from auvlog.faults import FaultSpec
 from auvlog.heartbeat import Heartbeat
 
@@ -106,18 +106,28 @@ class LinkError(RuntimeError):
 class Datagram:
     """One received UDP datagram.
 
-    ``messages`` are the accepted, decoded packets in wire order; ``data`` the raw bytes;
-    ``peer`` the sender (host, port); ``wall_time_ns`` ``time.time_ns()`` at receipt;
-    ``accepted`` whether at least one packet was accepted.
+    ``packets`` are the accepted packets in wire order (:class:`auvlog.codec.Packet`:
+    fields unpacked, no pymavlink object: the hot path reads them); ``messages`` the same
+    as pymavlink message objects (built on first use); ``data`` the raw bytes; ``peer``
+    the sender (host, port); ``wall_time_ns`` ``time.time_ns()`` at receipt; ``accepted``
+    whether at least one packet was accepted.
     """
 
-    messages: list[MAVLinkMessage]
+    packets: list[Packet]
     data: bytes
     peer: tuple[str, int]
     wall_time_ns: int
     accepted: bool
     #: Why nothing in it was accepted (a :class:`Rejected` reason), "" when accepted.
     reason: str = ""
+    _messages: list[MAVLinkMessage] | None = field(default=None, repr=False, compare=False)
+
+    @property
+    def messages(self) -> list[MAVLinkMessage]:
+        """The accepted packets as pymavlink message objects, in wire order."""
+        if self._messages is None:
+            self._messages = [p.message() for p in self.packets]
+        return self._messages
 
 
 @dataclass(frozen=True, slots=True)
@@ -297,10 +307,11 @@ class Link:
         return self._sock.fileno()
 
     # -- send -----------------------------------------------------------------------------
-    def encode(self, msgs: Sequence[MAVLinkMessage]) -> bytes:
+    def encode(self, msgs: Sequence[MAVLinkMessage | Outgoing]) -> bytes:
         """Pack msgs into one datagram's bytes (consumes sequence numbers and, when signing,
-        timestamps) without sending it. Raises TypeError for messages that are not
-        MAVLink 2 (``pymavlink.dialects.v20``) classes."""
+        timestamps) without sending it. A message is a MAVLink 2
+        (``pymavlink.dialects.v20``) object or an :class:`auvlog.codec.Outgoing` (its
+        values, no object: the hot path); anything else raises TypeError."""
         mav = self.mav
         if self._key is not None:
             now = signing_timestamp_now()
@@ -308,7 +319,7 @@ class Link:
                 mav.signing.timestamp = now
         parts = []
         for m in msgs:
-            if not isinstance(m, MAVLinkMessage):
+            if type(m) is not Outgoing and not isinstance(m, MAVLinkMessage):
                 raise TypeError(
                     f"{type(m).__module__}.{type(m).__name__} is not a pymavlink.dialects."
                     "v20.common message (mavutil.mavlink is MAVLink 1 unless MAVLINK20=1)"
@@ -317,7 +328,8 @@ class Link:
             mav.seq = (mav.seq + 1) & 0xFF
         return b"".join(parts)
 
-    def send(self, msgs: Sequence[MAVLinkMessage], peer: tuple[str, int] | None = None) -> bytes:
+    def send(self, msgs: Sequence[MAVLinkMessage | Outgoing],
+             peer: tuple[str, int] | None = None) -> bytes:
         """Send msgs as ONE datagram to peer (default :attr:`peer`); return its bytes."""
         dest = peer if peer is not None else self.peer
         if dest is None:
@@ -405,7 +417,7 @@ class Link:
         peer = (addr[0], addr[1])
         if n > self.max_datagram:
             st.oversize += 1
-            msgs: list[MAVLinkMessage] = []
+            msgs: list[Packet] = []
             reason = "oversize"
         else:
             msgs = self._parse(data)
@@ -426,14 +438,14 @@ class Link:
             hook(RX, data, wall_ns, f"{peer[0]}:{peer[1]}", accepted)
         return Datagram(msgs, data, peer, wall_ns, accepted, reason)
 
-    def _alive(self, msgs: list[MAVLinkMessage]) -> bool:
+    def _alive(self, msgs: list[Packet]) -> bool:
         """Whether msgs prove the peer lives: one from its ids, of a type it must send."""
         ids, types = self.peer_ids, self.peer_types
         if ids is None and types is None:
             return True
-        return any((ids is None or (m._header.srcSystem, m._header.srcComponent) in ids)
-                   and (types is None or m.get_type() in types) for m in msgs)
+        return any((ids is None or (m.sysid, m.compid) in ids)
+                   and (types is None or m.name in types) for m in msgs)
 
-    def _parse(self, data: bytes) -> list[MAVLinkMessage]:
-        """Split a datagram into packets, check and decode them; count every rejection."""
+    def _parse(self, data: bytes) -> list[Packet]:
+        """Split a datagram into packets, check and unpack them; count every rejection."""
         return self._check.parse(data)

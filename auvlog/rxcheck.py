@@ -3,9 +3,9 @@ delivers them: framing, CRC and message id, signature and replay, sequence accou
 
 :class:`RxChecker` holds the per-sender state of one link's receive side and counts every
 rejection in the link's :class:`LinkStats`. :meth:`RxChecker.parse` runs once per
-datagram, each stage over all of the datagram's packets (the stages share no state, so
-this is the same as running each packet through all stages in turn), because it is the
-hot path of a 10k steps/s lockstep loop.
+datagram, all checks of a packet in one pass (the hot path of a lockstep loop), and hands
+on :class:`auvlog.codec.Packet` s: fields unpacked, no pymavlink object built unless one
+is asked for.
 
 Signing (MAVLink 2 message signing, https://mavlink.io/en/guide/message_signing.html) is
 checked here, not by pymavlink: the receive-side ``MAVLink`` object has no key, and
@@ -22,9 +22,10 @@ import hmac
 import time
 from dataclasses import asdict, dataclass
 
+from fastcrc import crc16
 from pymavlink.dialects.v20 import common as mavlink2
 
-from auvlog.codec import decode
+from auvlog.codec import SPECS, Packet, decode, unpack_values
 
 __all__ = [
     "NEW_STREAM_MAX_AGE",
@@ -52,6 +53,9 @@ _SIG_LEN = mavlink2.MAVLINK_SIGNATURE_BLOCK_LEN  # 13
 _V2_OVERHEAD = mavlink2.HEADER_LEN_V2 + 2  # header + CRC = 12
 _V1_OVERHEAD = mavlink2.HEADER_LEN_V1 + 2  # 8
 _MARKERS = (bytes([_MARKER_V2]), bytes([_MARKER_V1]))
+_sha256 = hashlib.sha256
+_compare = hmac.compare_digest
+_mcrf4xx = crc16.mcrf4xx
 
 
 def signing_timestamp_now() -> int:
@@ -135,49 +139,76 @@ class RxChecker:
         #: that frame as no packet, "empty" for a 0-byte datagram). Set on rejection only.
         self.reason = ""
 
-    def parse(self, data: bytes) -> list[mavlink2.MAVLink_message]:
-        """Split a datagram into packets, check and decode them; count every rejection."""
+    def parse(self, data: bytes) -> list[Packet]:
+        """Split a datagram into packets, check them and unpack their fields; count every
+        rejection. One pass over the packets: framing, CRC, own ids, then signature and
+        replay, with no pymavlink object for a message type :mod:`auvlog.codec` unpacks
+        itself (the others are decoded by pymavlink, as before).
+
+        The counters and :attr:`reason` are those of running each stage over all packets
+        in turn: when packets reach the signature check and none passes, the reason is
+        that of the last one the signature check refused."""
         st = self.stats
-        rx = self._rx
         own = self.own_ids
-        pkts: list[bytes] = []
-        msgs: list[mavlink2.MAVLink_message] = []
+        key = self._key
+        out: list[Packet] = []
         why = "parse_errors" if data else "empty"
+        sig_why = ""  # the last signature-stage rejection of this datagram
+        reached = False  # a packet passed framing, CRC and ids (so met the signature check)
+        specs, crc16 = SPECS, _mcrf4xx
         for pkt in self._frames(data):
-            try:
-                m = decode(pkt, rx)
-            except mavlink2.MAVError as e:
-                if "CRC" in e.message:
+            spec = specs.get(pkt[7] | (pkt[8] << 8) | (pkt[9] << 16)) \
+                if pkt[0] == _MARKER_V2 else None
+            if spec is not None:  # the hot path: whole (framed), known, ours to unpack
+                end = 10 + pkt[1]
+                if (pkt[end] | (pkt[end + 1] << 8)) != crc16(spec.crc_extra,
+                                                             crc16(pkt[1:end], 0xFFFF)):
                     st.bad_crc += 1
                     why = "bad_crc"
-                else:
-                    st.parse_errors += 1
-                    why = "parse_errors"
-                continue
-            except Exception:  # pymavlink internals on hostile input: never propagate
-                st.parse_errors += 1
-                why = "parse_errors"
-                continue
-            if isinstance(m, mavlink2.MAVLink_unknown):
-                st.unknown_msgid += 1
-                why = "unknown_msgid"
-                continue
-            if own is not None and (m._header.srcSystem, m._header.srcComponent) == own:
+                    continue
+                p = Packet(spec, pkt, unpack_values(spec, pkt))
+            else:
+                p = self._slow(pkt)
+                if type(p) is str:
+                    why = p
+                    continue
+            if own is not None and (p.sysid, p.compid) == own:
                 # our own packet sent back: signed with our key and fresh as a new stream,
                 # it would pass every check below (docs/reliability.md, echo attack)
                 st.reflected += 1
                 continue
-            pkts.append(pkt)
-            msgs.append(m)
-        if self._key is not None and msgs:
-            msgs = self._check_signatures(pkts, msgs)
-            if not msgs:
-                return msgs  # self.reason set by the signature check
-        if msgs:
-            self._count_sequence(msgs)
+            reached = True
+            if key is not None:
+                bad = self._signature(pkt, p, key)
+                if bad:
+                    sig_why = bad
+                    continue
+            out.append(p)
+        if out:
+            self._count_sequence(out)
         else:
-            self.reason = why
-        return msgs
+            self.reason = sig_why if (key is not None and reached) else why
+        return out
+
+    def _slow(self, pkt: bytes) -> Packet | str:
+        """A packet auvlog.codec leaves to pymavlink (MAVLink 1, string fields, unknown
+        ids), decoded by it; or the counter that rejects it."""
+        st = self.stats
+        try:
+            m = decode(pkt, self._rx)
+        except mavlink2.MAVError as e:
+            if "CRC" in e.message:
+                st.bad_crc += 1
+                return "bad_crc"
+            st.parse_errors += 1
+            return "parse_errors"
+        except Exception:  # pymavlink internals on hostile input: never propagate
+            st.parse_errors += 1
+            return "parse_errors"
+        if isinstance(m, mavlink2.MAVLink_unknown):
+            st.unknown_msgid += 1
+            return "unknown_msgid"
+        return Packet(None, pkt, None, m)
 
     def _frames(self, data: bytes) -> list[bytes]:
         """The byte strings of data that frame as packets (marker, length, header flags);
@@ -215,59 +246,47 @@ class RxChecker:
             i += plen
         return out
 
-    def _check_signatures(
-        self, pkts: list[bytes], msgs: list[mavlink2.MAVLink_message]
-    ) -> list[mavlink2.MAVLink_message]:
-        """The msgs (decoded from pkts) that are signed with our key and fresh."""
+    def _signature(self, pkt: bytes, p: Packet, key: bytes) -> str:
+        """"" if p (of bytes pkt) is signed with key and fresh (its stream's timestamp then
+        advances), else the counter that rejects it (counted)."""
         st = self.stats
-        key = self._key
-        assert key is not None
+        # MAVLink 1 has no signature: only a MAVLink 2 packet with the flag may pass
+        if pkt[0] != _MARKER_V2 or not (pkt[2] & _IFLAG_SIGNED):
+            st.unsigned_rejected += 1
+            return "unsigned_rejected"
+        if not _compare(_sha256(key + pkt[:-6]).digest()[:6], pkt[-6:]):
+            st.bad_signature += 1
+            return "bad_signature"
+        link_id = pkt[-13]
+        ts = int.from_bytes(pkt[-12:-6], "little")
+        skey = (link_id, p.sysid, p.compid)
         streams = self._streams
         signing = self._mav.signing
-        out: list[mavlink2.MAVLink_message] = []
-        for pkt, m in zip(pkts, msgs, strict=True):
-            # MAVLink 1 has no signature: only a MAVLink 2 packet with the flag may pass
-            if pkt[0] != _MARKER_V2 or not (pkt[2] & _IFLAG_SIGNED):
-                st.unsigned_rejected += 1
-                self.reason = "unsigned_rejected"
-                continue
-            digest = hashlib.sha256(key + pkt[:-6]).digest()[:6]
-            if not hmac.compare_digest(digest, pkt[-6:]):
-                st.bad_signature += 1
-                self.reason = "bad_signature"
-                continue
-            hdr = m._header
-            link_id = pkt[-13]
-            ts = int.from_bytes(pkt[-12:-6], "little")
-            skey = (link_id, hdr.srcSystem, hdr.srcComponent)
-            last = streams.get(skey)
-            if last is None:
-                local = max(signing.timestamp, signing_timestamp_now())
-                if ts + NEW_STREAM_MAX_AGE < local:
-                    st.replayed += 1
-                    self.reason = "replayed"
-                    continue
-            elif ts <= last:
+        last = streams.get(skey)
+        if last is None:
+            local = max(signing.timestamp, signing_timestamp_now())
+            if ts + NEW_STREAM_MAX_AGE < local:
                 st.replayed += 1
-                self.reason = "replayed"
-                continue
-            # only now, after the signature matched: a forged packet cannot move it
-            streams[skey] = ts
-            if ts > signing.timestamp:
-                signing.timestamp = ts  # spec: local ts follows accepted ones
-            m._signed = True
-            m._link_id = link_id
-            out.append(m)
-        return out
+                return "replayed"
+        elif ts <= last:
+            st.replayed += 1
+            return "replayed"
+        # only now, after the signature matched: a forged packet cannot move it
+        streams[skey] = ts
+        if ts > signing.timestamp:
+            signing.timestamp = ts  # spec: local ts follows accepted ones
+        p.signed, p.link_id = True, link_id
+        if p._msg is not None:
+            p._msg._signed, p._msg._link_id = True, link_id
+        return ""
 
-    def _count_sequence(self, msgs: list[mavlink2.MAVLink_message]) -> None:
-        """Loss and duplicate accounting of accepted msgs by sender sequence number."""
+    def _count_sequence(self, msgs: list[Packet]) -> None:
+        """Loss and duplicate accounting of accepted packets by sender sequence number."""
         last_seqs = self._last_seq
         behind_run = self._behind_run
         for m in msgs:
-            hdr = m._header
-            sk = (hdr.srcSystem, hdr.srcComponent)
-            seq = hdr.seq
+            sk = (m.sysid, m.compid)
+            seq = m.seq
             last_seq = last_seqs.get(sk)
             if last_seq is None:
                 last_seqs[sk] = seq

@@ -310,16 +310,16 @@ class ControllerProcess:
     def handle(self, dg) -> None:
         node = self.node
         sensors = []
-        for msg in dg.messages:
-            t = msg.get_type()
-            src = (msg.get_srcSystem(), msg.get_srcComponent())
+        for msg in dg.packets:
+            t = msg.name
             if t.startswith("MISSION_"):
-                self.on_mission_message(msg, lambda r: node.link.send(r, peer=dg.peer))
-            elif src == (VEHICLE_SYSID, PLANT_COMPID):
+                self.on_mission_message(msg.message(),
+                                        lambda r: node.link.send(r, peer=dg.peer))
+            elif (msg.sysid, msg.compid) == (VEHICLE_SYSID, PLANT_COMPID):
                 self.plant_peer = dg.peer
                 if not self.heard_plant:
                     self.heard_plant, self.progress_at = True, time.monotonic()
-                if t == "HEARTBEAT" and msg.system_status == mavlink2.MAV_STATE_POWEROFF:
+                if t == "HEARTBEAT" and msg.get("system_status") == mavlink2.MAV_STATE_POWEROFF:
                     self.finished = True
                 sensors.append(msg)
         if sensors:
@@ -351,7 +351,7 @@ class ControllerProcess:
             dg = link.recv(0.1)
             if dg is None:
                 node.flush_datagrams()  # idle: log what came in (garbage, retries)
-            elif dg.messages:
+            elif dg.packets:
                 self.handle(dg)
             now = time.monotonic()
             if self.gcs is not None:

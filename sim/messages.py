@@ -1,7 +1,9 @@
 """The MAVLink messages of one SIL step: sensors out of the plant, the rudder back.
 
 The values are those of ``sim.wire`` (float32 fields, rudder normalised by the rudder
-limit); the message table with units and rates is in docs/mavlink.md.
+limit); the message table with units and rates is in docs/mavlink.md. They are built as
+:class:`auvlog.codec.Outgoing` values and read from :class:`auvlog.codec.Packet` s: a
+lockstep step makes no pymavlink message object on either side.
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ import math
 
 from pymavlink.dialects.v20 import common as _common
 
+from auvlog.codec import Outgoing, Packet, spec_of
 from sim.wire import SensorPacket
 
 # Ids (docs/mavlink.md): the controller is the vehicle's autopilot, the plant a simulator
@@ -23,39 +26,52 @@ GCS_SYSID, GCS_COMPID = 255, 190  # MAV_COMP_ID_MISSIONPLANNER
 FLAG_MISSION_COMPLETE = 1
 
 
-def sensor_messages(p: SensorPacket) -> list:
+def _wire(cls: type, order: tuple[str, ...]):
+    """cls's Spec, once its wire order is checked to be ``order`` (the values below are
+    written in it)."""
+    if tuple(cls.ordered_fieldnames) != order:
+        raise ImportError(f"{cls.msgname}: wire order {cls.ordered_fieldnames} changed")
+    return spec_of(cls)
+
+
+_ATTITUDE = _wire(_common.MAVLink_attitude_message, (
+    "time_boot_ms", "roll", "pitch", "yaw", "rollspeed", "pitchspeed", "yawspeed"))
+_POSITION = _wire(_common.MAVLink_local_position_ned_message, (
+    "time_boot_ms", "x", "y", "z", "vx", "vy", "vz"))
+_ACTUATOR = _wire(_common.MAVLink_hil_actuator_controls_message, (
+    "time_usec", "flags", "controls", "mode"))
+_ZEROS_15 = (0.0,) * 15
+
+
+def sensor_messages(p: SensorPacket) -> list[Outgoing]:
     """ATTITUDE (+ LOCAL_POSITION_NED when position is in the set) for one step."""
-    m = _common
-    out = [m.MAVLink_attitude_message(p.t_ms, 0.0, 0.0, p.yaw, 0.0, 0.0, p.yawspeed)]
+    out = [Outgoing(_ATTITUDE, (p.t_ms, 0.0, 0.0, p.yaw, 0.0, 0.0, p.yawspeed))]
     if not math.isnan(p.x):
-        out.append(m.MAVLink_local_position_ned_message(p.t_ms, p.x, p.y, 0.0, p.vx, p.vy, 0.0))
+        out.append(Outgoing(_POSITION, (p.t_ms, p.x, p.y, 0.0, p.vx, p.vy, 0.0)))
     return out
 
 
-def packet_from_messages(msgs: list, dt_ms: int) -> SensorPacket | None:
+def packet_from_messages(msgs: list[Packet], dt_ms: int) -> SensorPacket | None:
     """The SensorPacket of one received bundle (None if it holds no ATTITUDE)."""
     att = pos = None
     for msg in msgs:
-        t = msg.get_type()
+        t = msg.name
         if t == "ATTITUDE":
             att = msg
         elif t == "LOCAL_POSITION_NED":
             pos = msg
     if att is None:
         return None
-    t_ms = int(att.time_boot_ms)
-    fields = {"yaw": att.yaw, "yawspeed": att.yawspeed}
-    if pos is not None and int(pos.time_boot_ms) == t_ms:
-        fields.update(x=pos.x, y=pos.y, vx=pos.vx, vy=pos.vy)
+    t_ms = int(att.get("time_boot_ms"))
+    fields = {"yaw": att.get("yaw"), "yawspeed": att.get("yawspeed")}
+    if pos is not None and int(pos.get("time_boot_ms")) == t_ms:
+        fields.update(x=pos.get("x"), y=pos.get("y"), vx=pos.get("vx"), vy=pos.get("vy"))
     return SensorPacket(step=t_ms // dt_ms, t_ms=t_ms, **fields)
 
 
-def actuator_message(t_ms: int, control: float, complete: bool):
+def actuator_message(t_ms: int, control: float, complete: bool) -> Outgoing:
     """HIL_ACTUATOR_CONTROLS answering the sensors stamped ``t_ms`` (time_usec = t_ms 1e3)."""
-    m = _common
-    controls = [control] + [0.0] * 15
-    return m.MAVLink_hil_actuator_controls_message(
-        t_ms * 1000, controls, m.MAV_MODE_AUTO_ARMED, FLAG_MISSION_COMPLETE if complete else 0
-    )
+    return Outgoing(_ACTUATOR, (t_ms * 1000, FLAG_MISSION_COMPLETE if complete else 0,
+                                control, *_ZEROS_15, _common.MAV_MODE_AUTO_ARMED))
 
 

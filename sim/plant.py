@@ -27,6 +27,7 @@ from pathlib import Path
 
 from auvlog import exitcodes
 from auvlog.addresses import LOOPBACK
+from auvlog.codec import Packet
 from auvlog.foxglove import VehicleViews
 from auvlog.link import mavlink2
 from auvlog.mission import GeoOrigin
@@ -124,23 +125,23 @@ class PlantProcess:
             link.peer = None  # accepted, but not from the controller: keep waiting
         raise PeerLost(f"no controller connected within {timeout_s:g} s")
 
-    def _actuator_for(self, msgs, t_ms: int) -> float | None:
+    def _actuator_for(self, msgs: list[Packet], t_ms: int) -> float | None:
         """controls[0] of the HIL_ACTUATOR_CONTROLS answering t_ms, if valid."""
         for msg in msgs:
-            kind = msg.get_type()
+            kind = msg.name
             if kind == "HEARTBEAT":
                 self._peer_state(msg)
             if kind != "HIL_ACTUATOR_CONTROLS":
                 continue
-            if (msg.get_srcSystem(), msg.get_srcComponent()) != CONTROLLER_IDS:
+            if (msg.sysid, msg.compid) != CONTROLLER_IDS:
                 continue
-            c = msg.controls[0]
+            c = msg.get("controls")[0]
             if not math.isfinite(c) or abs(c) > 1e3:
                 self.node.rejected_values += 1  # whatever step it claims to answer
                 continue
-            if msg.time_usec != t_ms * 1000:
+            if msg.get("time_usec") != t_ms * 1000:
                 continue
-            if msg.flags & FLAG_MISSION_COMPLETE:
+            if msg.get("flags") & FLAG_MISSION_COMPLETE:
                 self.complete = True
             return c
         return None
@@ -159,11 +160,11 @@ class PlantProcess:
             f" s ({self.node.rejected_values} rejected as out of range); stopping "
             f"({self.mode})", exitcodes.NO_PROGRESS)
 
-    def _peer_state(self, hb) -> None:
+    def _peer_state(self, hb: Packet) -> None:
         """A controller that says it failed (MAV_STATE_EMERGENCY) ends the run now: no
         waiting out the peer timeout on a rudder nobody commands."""
-        if (hb.system_status == mavlink2.MAV_STATE_EMERGENCY
-                and (hb.get_srcSystem(), hb.get_srcComponent()) == CONTROLLER_IDS):
+        if (hb.get("system_status") == mavlink2.MAV_STATE_EMERGENCY
+                and (hb.sysid, hb.compid) == CONTROLLER_IDS):
             raise PeerLost(f"controller failed (MAV_STATE_EMERGENCY) at t = "
                            f"{self.veh.t_ms / 1000.0:.2f} s: stopping, rudder centred")
 
@@ -191,8 +192,8 @@ class PlantProcess:
             control = None
             while control is None:
                 dg = link.recv(max(resend_at - time.monotonic(), 0.0))
-                if dg is not None and dg.messages:
-                    control = self._actuator_for(dg.messages, t_ms)
+                if dg is not None and dg.packets:
+                    control = self._actuator_for(dg.packets, t_ms)
                 now = time.monotonic()
                 if control is None and now >= resend_at:
                     if now - self.commanded_at > self.peer_timeout_s:
@@ -228,12 +229,12 @@ class PlantProcess:
                 if wait <= 0.0:
                     return control
                 continue
-            for msg in dg.messages:
-                if msg.get_type() == "HEARTBEAT":
+            for msg in dg.packets:
+                if msg.name == "HEARTBEAT":
                     self._peer_state(msg)
-                if msg.get_type() != "HIL_ACTUATOR_CONTROLS":
+                if msg.name != "HIL_ACTUATOR_CONTROLS":
                     continue
-                t_ms = msg.time_usec // 1000
+                t_ms = msg.get("time_usec") // 1000
                 c = self._actuator_for([msg], t_ms)
                 t_sent = sent_at.pop(t_ms, None)
                 if c is None or t_sent is None:
