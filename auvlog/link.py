@@ -43,6 +43,7 @@ from auvlog.rxcheck import (
     RxChecker,
     signing_timestamp_now,
 )
+from auvlog.spin import AUTO, AUTO_BUDGET_S, AdaptiveSpin
 
 __all__ = [
     "DEFAULT_MAX_DATAGRAM",
@@ -182,7 +183,8 @@ class Link:
     :data:`DatagramHook`), called for every datagram sent and received, except that a
     received datagram with no accepted packet goes to on_rejected instead when that is set
     (a :class:`Rejected` summary: a logger then never sees an outsider's bytes whole).
-    spin_s: how long (wall s) :meth:`recv` polls before it sleeps (see :attr:`spin_s`).
+    spin_s: how long (wall s) :meth:`recv` polls before it sleeps (see :attr:`spin_s`), or
+    "auto": up to 1 ms, polling or sleeping as :class:`auvlog.spin.AdaptiveSpin` chooses.
     reject_own_ids: refuse received packets that carry this link's own ids (an echo).
     peer_ids, peer_types: what counts as life of the peer (:attr:`last_peer_monotonic`):
     accepted packets from these (sysid, compid) senders of these message types (None: any).
@@ -203,13 +205,18 @@ class Link:
         on_rejected: RejectHook | None = None,
         rcvbuf_bytes: int = 1 << 20,
         faults: FaultSpec | None = None,
-        spin_s: float = 0.0,
+        spin_s: float | str = 0.0,
         reject_own_ids: bool = True,
         peer_ids: frozenset[tuple[int, int]] | None = None,
         peer_types: frozenset[str] | None = None,
     ) -> None:
         _check_args(signing_key, link_id, system_id, component_id, max_datagram)
         self.stats = LinkStats()
+        #: Chooses, wait by wait, whether to poll (``spin_s`` = "auto"), or None.
+        self.adaptive: AdaptiveSpin | None = None
+        if spin_s == AUTO:
+            self.adaptive = AdaptiveSpin(AUTO_BUDGET_S)
+            spin_s = AUTO_BUDGET_S
         #: Wall seconds :meth:`recv` polls the socket (yielding the CPU between polls)
         #: before it sleeps; 0 = sleep at once. See docs/link.md ("Waiting").
         self.spin_s = float(spin_s)
@@ -393,15 +400,21 @@ class Link:
 
     def _recv_once(self, timeout_s: float | None) -> Datagram | None:
         got = None
-        if self.spin_s > 0.0 and timeout_s != 0.0:
+        adaptive = self.adaptive
+        spin = self.spin_s if adaptive is None or timeout_s == 0.0 else adaptive.budget()
+        if spin > 0.0 and timeout_s != 0.0:
             # Poll before sleeping: a process that blocks pays the wake-up of an idle CPU
             # (tens of us here, more than a lockstep step's work), one that polls does not.
-            spin = self.spin_s if timeout_s is None else min(self.spin_s, timeout_s)
+            spin = spin if timeout_s is None else min(spin, timeout_s)
             t0 = time.perf_counter()
             end = t0 + spin
             recvfrom, yield_cpu, clock = self._recvfrom, os.sched_yield, time.perf_counter
+            polls = 0
             while (got := recvfrom(0.0)) is None and clock() < end:
                 yield_cpu()  # a runnable peer on this CPU gets it
+                polls += 1
+            if adaptive is not None:  # what this wait says about polling (auvlog.spin)
+                adaptive.record(clock() - t0, polls, got is not None)
             if got is None and timeout_s is not None:
                 timeout_s = max(timeout_s - (clock() - t0), 0.0)
         if got is None:

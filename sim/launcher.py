@@ -44,6 +44,7 @@ from auvlog.runfolder import (
     write_json,
     write_key,
 )
+from auvlog.spin import AUTO
 from sim.messages import CONTROLLER_COMPID, GCS_COMPID, GCS_SYSID, VEHICLE_SYSID
 
 READY_TIMEOUT_S = 30.0
@@ -174,16 +175,11 @@ def stop_follower(p: subprocess.Popen) -> None:
         end_process(p)
 
 
-#: How long (us) each side of a lockstep pair polls its socket before it sleeps.
-LOCKSTEP_SPIN_US = 1000.0
-
-
-def default_spin_us(mode: str) -> float:
-    """Polling budget per wait (us): ``LOCKSTEP_SPIN_US`` in lockstep when this process may
-    use two or more CPUs (each side then polls on its own), else 0 (sleep at once; real
-    time sleeps to the wall clock anyway)."""
-    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    return LOCKSTEP_SPIN_US if mode == "lockstep" and (cpus or 1) >= 2 else 0.0
+def default_spin_us(mode: str) -> float | str:
+    """How each side waits (``--spin-us``): "auto" in lockstep (each side polls while
+    polling pays and sleeps when the CPU is shared: ``auvlog.spin``), else 0 (sleep at
+    once; real time sleeps to the wall clock anyway)."""
+    return AUTO if mode == "lockstep" else 0.0
 
 
 def supervise(plant: Side, ctl: Side, peer_timeout_s: float) -> tuple[int, int]:
@@ -324,7 +320,7 @@ EXTERNAL_PREFIX = "external controller:"
 
 
 def run_external(rec: RunRecord, run_dir: Path, common: list[str], show: PlantProgress, *,
-                 signing: bool, wait_controller_s: float, spin_us: float,
+                 signing: bool, wait_controller_s: float, spin_us: float | str,
                  extra_plant: list[str] | None = None) -> int:
     """The plant alone; another program is the controller (it connects to the plant)."""
     plant = Side("plant", _cmd("plant", *common, "--wait-controller", str(wait_controller_s),
@@ -360,7 +356,7 @@ def run_external(rec: RunRecord, run_dir: Path, common: list[str], show: PlantPr
 def run_sil(rec: RunRecord, *, out: Path | None = None, runs_base: Path = Path("runs"),
             mode: str | None = None, speed: float | None = None, signing: bool = True,
             peer_timeout_s: float = 5.0, progress: bool = True, log: bool = True,
-            rerun: str | None = None, spin_us: float | None = None,
+            rerun: str | None = None, spin_us: float | str | None = None,
             extra_plant: list[str] | None = None,
             extra_controller: list[str] | None = None,
             external: bool = False, wait_controller_s: float = 60.0) -> tuple[int, Path]:

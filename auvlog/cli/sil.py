@@ -38,14 +38,19 @@ def _peer(text: str | None):
         raise CliError(f"--peer: {exc}") from None
 
 
-def _spin_us(text: str) -> float:
+def _spin_us(text: str) -> float | str:
+    from auvlog.spin import AUTO, parse_spin_us
+
     try:
-        v = float(text)
+        return parse_spin_us(text)
     except ValueError:
-        v = -1.0
-    if not 0.0 <= v <= 1e6:
-        raise argparse.ArgumentTypeError(f"expected 0..1000000 microseconds, got {text!r}")
-    return v
+        raise argparse.ArgumentTypeError(
+            f"expected 0..1000000 microseconds or {AUTO!r}, got {text!r}") from None
+
+
+def _spin_s(spin_us: float | str) -> float | str:
+    """A --spin-us value as the Link's spin_s (s, or "auto")."""
+    return spin_us if isinstance(spin_us, str) else spin_us * 1e-6
 
 
 def _key(run_dir: Path) -> bytes | None:
@@ -68,7 +73,7 @@ def cmd_plant(args: argparse.Namespace) -> int:
                      key=key, mode=rec.mode, speed=rec.speed,
                      peer_timeout_s=args.peer_timeout, resend_s=args.resend,
                      progress=args.progress, log=not args.no_log,
-                     spin_s=args.spin_us * 1e-6, wait_controller_s=args.wait_controller)
+                     spin_s=_spin_s(args.spin_us), wait_controller_s=args.wait_controller)
 
 
 def _gcs(args: argparse.Namespace):
@@ -99,7 +104,7 @@ def cmd_controller(args: argparse.Namespace) -> int:
     return controller.run(run_dir, _record_of_run(run_dir), port=args.port, host=args.host,
                           key=key, peer_timeout_s=args.peer_timeout,
                           log=not args.no_log, gcs=gcs, gcs_key=gcs_key,
-                          spin_s=args.spin_us * 1e-6, wait_plant_s=args.wait_plant)
+                          spin_s=_spin_s(args.spin_us), wait_plant_s=args.wait_plant)
 
 
 def cmd_sil(args: argparse.Namespace) -> int:
@@ -169,8 +174,9 @@ def _common(p: argparse.ArgumentParser) -> None:
                    help="fail safe after S s of wall time without a packet from the peer")
     p.add_argument("--no-log", action="store_true", help="write no MCAP (benchmarks only)")
     p.add_argument("--spin-us", type=_spin_us, default=0.0, metavar="US",
-                   help="poll the socket for up to US microseconds before sleeping "
-                   "(default 0; sil passes its own choice)")
+                   help="poll the socket for up to US microseconds before sleeping, or "
+                   "'auto': poll or sleep by what the waits measure (default 0; sil "
+                   "passes its own choice)")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -195,10 +201,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "corrupt (probabilities per datagram, times in wall s), seed")
     p.add_argument("--resend", type=float, default=0.02, metavar="S",
                    help="lockstep: the plant re-sends a step's sensors after S s")
-    p.add_argument("--spin-us", type=_spin_us, metavar="US",
+    p.add_argument("--spin-us", type=_spin_us, metavar="US|auto",
                    help="each side polls its socket for up to US microseconds before it "
-                   "sleeps (default: 1000 in lockstep on 2 or more CPUs, else 0; "
-                   "docs/link.md)")
+                   "sleeps; 'auto' (the lockstep default) polls while that pays and "
+                   "sleeps on a loaded machine; real time: 0 (docs/link.md)")
     p.add_argument("--rerun", nargs="?", const="spawn", metavar="spawn|URL",
                    help="stream the run live to a Rerun viewer: spawn one (default) or "
                    "connect to URL, e.g. rerun+http://127.0.0.1:9876/proxy")

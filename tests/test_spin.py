@@ -1,0 +1,110 @@
+"""The adaptive wait (auvlog.spin): what it chooses from what the waits measured.
+
+The decisions are fed made-up measurements (deterministic, no clock); one test runs a
+real Link with ``spin_s="auto"`` to show that the choice changes how it waits, never what
+it receives.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import pytest
+
+from auvlog.cli.sil import _spin_us
+from auvlog.link import Link, mavlink2
+from auvlog.spin import (
+    AUTO,
+    MAX_SLEEP_WAITS,
+    PROBE_WAITS,
+    SLEEP_WAITS,
+    AdaptiveSpin,
+    parse_spin_us,
+)
+from sim.launcher import default_spin_us
+
+IDLE = (60e-6, 40, True)  # a lockstep wait on an idle machine: 40 polls of 1.5 us, data
+HOGGED = (1e-3, 3, False)  # a CPU hog beside it: each yield gives away a slice
+HEARTBEAT = mavlink2.MAVLink_heartbeat_message(mavlink2.MAV_TYPE_SUBMARINE, 0, 0, 0, 0, 3)
+
+
+def feed(a: AdaptiveSpin, wait: tuple[float, int, bool], n: int) -> list[float]:
+    """n waits of one kind; the budgets the link was given for them."""
+    out = []
+    for _ in range(n):
+        b = a.budget()
+        out.append(b)
+        if b > 0:
+            a.record(*wait)
+    return out
+
+
+def test_an_idle_machine_keeps_polling():
+    a = AdaptiveSpin(1e-3)
+    assert feed(a, IDLE, 10 * PROBE_WAITS) == [1e-3] * (10 * PROBE_WAITS)
+    assert a.polling and a.switches == 0
+
+
+@pytest.mark.parametrize("wait", [
+    HOGGED,
+    (50e-6, 2, True),  # data, but 25 us a poll: another job runs in every yield
+    (1e-3, 600, False),  # cheap polls, but the peer is slower than the budget
+])
+def test_a_shared_cpu_or_a_slow_peer_makes_it_sleep(wait):
+    a = AdaptiveSpin(1e-3)
+    budgets = feed(a, wait, PROBE_WAITS + SLEEP_WAITS)
+    # one probe polls, then it sleeps for SLEEP_WAITS waits
+    assert budgets == [1e-3] * PROBE_WAITS + [0.0] * SLEEP_WAITS
+    assert a.switches == 1 and a.budget() == 1e-3  # and then it probes again
+
+
+def _runs(budgets: list[float]) -> list[int]:
+    """Lengths of the runs of sleeping waits (budget 0) in budgets."""
+    out, n = [], 0
+    for b in budgets:
+        if b == 0.0:
+            n += 1
+        elif n:
+            out.append(n)
+            n = 0
+    return out
+
+
+def test_it_probes_again_backs_off_and_returns_to_polling_when_the_load_goes():
+    a = AdaptiveSpin(1e-3)
+    budgets = feed(a, HOGGED, 40_000)
+    runs = _runs(budgets)
+    # the load stays: every probe finds it, and the sleeps double up to the cap
+    assert runs[:6] == [SLEEP_WAITS * 2 ** k for k in range(6)]
+    assert set(runs[6:]) == {MAX_SLEEP_WAITS}
+    assert budgets.count(1e-3) == PROBE_WAITS * (len(runs) + 1)
+    # the load goes: the next probe polls, and it stays polling
+    while not a.polling:
+        a.budget()
+    assert feed(a, IDLE, 4 * PROBE_WAITS) == [1e-3] * (4 * PROBE_WAITS)
+    # a new slump is judged afresh: back to the shortest sleep
+    assert _runs(feed(a, HOGGED, PROBE_WAITS + SLEEP_WAITS + 1)) == [SLEEP_WAITS]
+
+
+def test_spin_us_values():
+    assert parse_spin_us("auto") == AUTO and parse_spin_us(" AUTO ") == AUTO
+    assert parse_spin_us("250") == 250.0 and parse_spin_us("0") == 0.0
+    for bad in ("-1", "2e6", "fast", ""):
+        with pytest.raises(argparse.ArgumentTypeError):
+            _spin_us(bad)
+    assert default_spin_us("lockstep") == AUTO and default_spin_us("realtime") == 0.0
+
+
+def test_an_adaptive_link_receives_what_a_fixed_one_does():
+    with Link(spin_s=AUTO) as a, Link(peer=None, system_id=2) as b:
+        assert a.adaptive is not None and a.spin_s == 1e-3
+        b.peer = a.address
+        t0 = time.monotonic()
+        assert a.recv(0.05) is None and time.monotonic() - t0 >= 0.05  # a timeout is one
+        got = []
+        for k in range(3 * PROBE_WAITS):
+            b.send([HEARTBEAT])
+            dg = a.recv(1.0)
+            got.append(dg is not None and dg.accepted and dg.packets[0].seq == k)
+        assert all(got) and a.stats.rx_packets == 3 * PROBE_WAITS
