@@ -20,7 +20,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -242,16 +242,26 @@ class Node:
         if not q or self.log is None:
             q.clear()
             return
-        # One message object reused: per-datagram work is the serialisation alone.
-        m, write, topic = self._pkt, self.log.write, self._topic
-        for m.t_sim_s, m.direction, m.data, m.wall_time_ns, m.peer, m.accepted in q:
-            write(topic, m)
+        # One message object reused (write_many serialises each item before the next) and
+        # one batch: per-datagram work is the serialisation alone.
+        m, topic = self._pkt, self._topic
+
+        def items() -> Iterator[tuple[str, Any, None]]:
+            for m.t_sim_s, m.direction, m.data, m.wall_time_ns, m.peer, m.accepted in q:
+                yield topic, m, None
+
+        self.log.write_many(items())
         q.clear()
 
     def write(self, topic: str, msg: Any, t_sim_s: float | None = None) -> None:
         """Log ``msg`` (its own t_sim_s, or the one given for Foxglove messages)."""
         if self.log is not None:
             self.log.write(topic, msg, t_sim_s)
+
+    def write_many(self, items: list[tuple[str, Any, float | None]]) -> None:
+        """Log several (topic, message, t_sim_s) items in one batch (a step's messages)."""
+        if self.log is not None:
+            self.log.write_many(items)
 
     def event(self, text: str, level: str = "info") -> None:
         """An event on /<name>/events (and on stderr for warnings and errors)."""

@@ -1,14 +1,20 @@
 """Lockstep SIL throughput, measured against its baselines in the same run.
 
-Reports steps/s of:
+Reports, per round (rounds interleaved; medians and [min-max] of the rounds):
   raw      two Python processes ping-ponging one UDP datagram each way per step, of the
-           sizes a SIL step sends, with blocking ``recvfrom`` (the issue's baseline), and
-           the same ping-pong polling its sockets as the SIL pair does (like for like);
+           sizes a SIL step sends: blocking ``recvfrom``, and a plain polling loop
+           (non-blocking sockets spinning on ``recv_into``, nothing else: the fastest
+           Python round trip, the honest baseline of a polling pair);
   inproc   the in-process closed loop (plant + controller, no sockets);
-  sil      the real SIL pair (``auvlog sil``), signing on: logging off, logging on, and
-           logging on with polling off (``--spin-us 0``);
-and the ratios sil/raw (issue 3 target >= 0.5 of the blocking ping-pong) and logging cost
-1 - on/off (issue 4 target < 30 %). Usage: ``python bench/bench_sil.py [--steps N]``.
+  sil      the real SIL pair (``auvlog sil``, signing on), logging on and off, each with
+           polling (``--spin-us 1000``), sleeping (``--spin-us 0``) and the adaptive wait
+           (``--spin-us auto``, the default);
+  loaded   the SIL pair with logging again, polling / sleeping / adaptive, while a CPU hog
+           process pinned to CPU 0 runs beside it (issue 18: polling was 27 % slower than
+           sleeping there; the adaptive wait must be >= sleeping);
+and the ratios. Issue 18 target 3: SIL with logging >= 0.3 of the polling ping-pong.
+The load average the run saw is printed (the machine is shared).
+Usage: ``python bench/bench_sil.py [--steps N] [--repeat R]``.
 """
 
 from __future__ import annotations
@@ -30,27 +36,35 @@ from auvlog.scenario import load_scenario
 from sim.closedloop import run_in_process
 
 SCENARIO = "fig4-17-waypoints-rectangle"
+#: The SIL wait strategies compared (``--spin-us`` values).
+WAITS = {"poll": "1000", "sleep": "0", "auto": "auto"}
 
 
-def _recv(s: socket.socket, poll: bool) -> tuple[bytes, tuple]:
-    if not poll:
-        return s.recvfrom(65536)
-    while True:  # what auvlog.link does while it spins (without the time limit)
+def _spin_recv(s: socket.socket, buf: bytearray) -> int:
+    """Spin on a non-blocking socket until a datagram is in (nothing else)."""
+    recv = s.recv_into
+    while True:
         try:
-            return s.recvfrom(65536)
+            return recv(buf)
         except BlockingIOError:
-            os.sched_yield()
+            pass
 
 
 def _echo(port_q: mp.Queue, n: int, size: int, poll: bool) -> None:
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.bind(("127.0.0.1", 0))
-    s.setblocking(not poll)
     port_q.put(s.getsockname()[1])
-    reply = b"r" * size
+    _, addr = s.recvfrom(2048)  # the first one blocks: it tells where to answer
+    s.connect(addr)
+    s.setblocking(not poll)
+    reply, buf = b"r" * size, bytearray(2048)
+    s.send(reply)
     for _ in range(n):
-        _, addr = _recv(s, poll)
-        s.sendto(reply, addr)
+        if poll:
+            _spin_recv(s, buf)
+        else:
+            s.recv_into(buf)
+        s.send(reply)
     s.close()
 
 
@@ -62,16 +76,42 @@ def raw_pingpong(n: int, poll: bool = False, out_size: int = 106,
     p.start()
     port = q.get(timeout=10)
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.connect(("127.0.0.1", port))
+    msg, buf = b"s" * out_size, bytearray(2048)
+    s.send(msg)
+    s.recv_into(buf)
     s.setblocking(not poll)
-    msg = b"s" * out_size
     t0 = time.perf_counter()
     for _ in range(n):
-        s.sendto(msg, ("127.0.0.1", port))
-        _recv(s, poll)
+        s.send(msg)
+        if poll:
+            _spin_recv(s, buf)
+        else:
+            s.recv_into(buf)
     dt = time.perf_counter() - t0
     p.join(10)
     s.close()
     return n / dt
+
+
+def _hog() -> None:
+    os.sched_setaffinity(0, {0})
+    while True:
+        pass
+
+
+class Hog:
+    """A CPU hog process pinned to CPU 0 while the block runs (the loaded case)."""
+
+    def __enter__(self) -> Hog:
+        self.p = mp.Process(target=_hog, daemon=True)
+        self.p.start()
+        time.sleep(0.2)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.p.kill()
+        self.p.join()
 
 
 def inproc(steps: int) -> float:
@@ -82,7 +122,7 @@ def inproc(steps: int) -> float:
     return len(r.frame) / (time.perf_counter() - t0)
 
 
-def sil(steps: int, log: bool, spin_us: float | None = None) -> float:
+def sil(steps: int, log: bool, spin_us: str | None = None) -> float:
     """Steps/s of the plant loop, from its own wall-clock stamps (excludes start-up)."""
     with tempfile.TemporaryDirectory() as d:
         sc_path = Path(d) / "bench.toml"
@@ -110,6 +150,8 @@ def sil(steps: int, log: bool, spin_us: float | None = None) -> float:
 def step_costs(n: int = 5000) -> list[tuple[str, float]]:
     """CPU time (us) of each piece of one lockstep step, in this process, no sockets."""
 
+    from pymavlink.dialects.v20 import common as mav
+
     from auvlog import codec
     from auvlog.link import Link
     from sim.closedloop import Vehicle, autopilot_for, wire_task
@@ -118,28 +160,35 @@ def step_costs(n: int = 5000) -> list[tuple[str, float]]:
     sc = load_scenario(SCENARIO)
     key = os.urandom(32)
     plant = Link(system_id=1, component_id=25, signing_key=key, peer=("127.0.0.1", 9))
+    ctl = Link(system_id=1, component_id=1, signing_key=key, peer=("127.0.0.1", 9))
     veh, ap = Vehicle(sc), autopilot_for(sc).reset(wire_task(sc.task))
-    m = veh.measure()
-    sm = sensor_messages(m)
+    sm = sensor_messages(veh.measure())
+    objs = [o.spec.cls(*o.spec.args(o.values)) for o in sm]  # the same as pymavlink objects
     data = plant.encode(sm)
-    from pymavlink.dialects.v20 import common as mav
-
     rx = mav.MAVLink(None)
-    p = packet_from_messages(sm, 10)
+    pk = ctl._parse(plant.encode(sm))
+    p = packet_from_messages(pk, 10)
     am = actuator_message(p.t_ms, 0.1, False)
-    mav = plant.mav
     first = data[1] + 12 + 13  # header + CRC + signature
     pkts = [data[:first], data[first:]]
+    fresh = iter(range(10**9))
+
+    def check(link: Link = ctl) -> list:
+        next(fresh)
+        return link._parse(plant.encode(sm))  # fresh timestamps: a repeat is a replay
+
     pieces = [
-        ("plant: measure + build ATTITUDE/LOCAL_POSITION_NED", lambda: sensor_messages(
+        ("plant: measure + sensor values (codec.Outgoing)", lambda: sensor_messages(
             veh.measure())),
         ("plant: encode + sign (2 msgs), auvlog.codec", lambda: plant.encode(sm)),
-        ("                               pymavlink", lambda: [m.pack(mav) for m in sm]),
-        ("controller: check + decode (2 msgs), Link", lambda: plant._parse(data)),
-        ("          decode (2 msgs), auvlog.codec", lambda: [codec.decode(k, rx) for k in pkts]),
-        ("                           pymavlink", lambda: rx.parse_buffer(data)),
+        ("                               pymavlink", lambda: [m.pack(plant.mav) for m in objs]),
+        ("controller: encode + check + unpack (2 msgs)", check),
+        ("          decode to pymavlink objects, codec", lambda: [codec.decode(k, rx)
+                                                              for k in pkts]),
+        ("                                   pymavlink", lambda: rx.parse_buffer(data)),
+        ("controller: SensorPacket from the packets", lambda: packet_from_messages(pk, 10)),
         ("controller: autopilot step", lambda: ap.step(p)),
-        ("controller: encode + sign HIL_ACTUATOR_CONTROLS", lambda: plant.encode([am])),
+        ("controller: encode + sign HIL_ACTUATOR_CONTROLS", lambda: ctl.encode([am])),
         ("plant: RK4 step", lambda: veh.plant.step(veh.state, 0.01, 0.01)),
     ]
     out = []
@@ -151,6 +200,23 @@ def step_costs(n: int = 5000) -> list[tuple[str, float]]:
     return out
 
 
+def _cases(n: int) -> dict[str, Callable[[], float]]:
+    cases: dict[str, Callable[[], float]] = {
+        "raw": lambda: raw_pingpong(n),
+        "raw_poll": lambda: raw_pingpong(n, poll=True),
+        "inproc": lambda: inproc(n),
+    }
+    for log in ("on", "off"):
+        for w, us in WAITS.items():
+            cases[f"{log}_{w}"] = lambda log=log, us=us: sil(n, log=log == "on", spin_us=us)
+    return cases
+
+
+def _loaded(n: int) -> dict[str, float]:
+    with Hog():
+        return {f"hog_{w}": sil(n, log=True, spin_us=us) for w, us in WAITS.items()}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=20000)
@@ -158,47 +224,64 @@ def main() -> None:
                     "(the machine is shared: single runs vary by 20-50 %%)")
     a = ap.parse_args()
     n = a.steps
-    cases: dict[str, Callable[[], float]] = {
-        "raw": lambda: raw_pingpong(n),
-        "raw_poll": lambda: raw_pingpong(n, poll=True),
-        "inproc": lambda: inproc(n),
-        "off": lambda: sil(n, log=False),
-        "on": lambda: sil(n, log=True),
-        "on_sleep": lambda: sil(n, log=True, spin_us=0),
-    }
-    runs: dict[str, list[float]] = {k: [] for k in cases}
-    ratios: dict[str, list[float]] = {"off": [], "on": [], "on_sleep": [], "cost": []}
+    cases = _cases(n)
+    runs: dict[str, list[float]] = {}
+    ratios: dict[str, list[float]] = {}
+    loads = [os.getloadavg()[0]]
+
+    def keep(d: dict[str, list[float]], k: str, v: float) -> None:
+        d.setdefault(k, []).append(v)
+
     for _ in range(a.repeat):  # interleaved, so that every ratio is of one round
         got = {k: f() for k, f in cases.items()}
+        got.update(_loaded(n))
+        loads.append(os.getloadavg()[0])
         for k, v in got.items():
-            runs[k].append(v)
-        for k in ("off", "on", "on_sleep"):
-            ratios[k].append(got[k] / got["raw"])
-        ratios["cost"].append(1 - got["on"] / got["off"])
+            keep(runs, k, v)
+        for w in WAITS:
+            keep(ratios, f"on_{w}/raw_poll", got[f"on_{w}"] / got["raw_poll"])
+            keep(ratios, f"on_{w}/raw", got[f"on_{w}"] / got["raw"])
+            keep(ratios, f"on_{w}/inproc", got[f"on_{w}"] / got["inproc"])
+            keep(ratios, f"cost_{w}", 1 - got[f"on_{w}"] / got[f"off_{w}"])
+            keep(ratios, f"hog_{w}/hog_sleep", got[f"hog_{w}"] / got["hog_sleep"])
+        keep(ratios, "raw_poll/raw", got["raw_poll"] / got["raw"])
+    _report(n, a.repeat, runs, ratios, loads)
+
+
+def _report(n: int, repeat: int, runs: dict[str, list[float]],
+            ratios: dict[str, list[float]], loads: list[float]) -> None:
     med = {k: statistics.median(v) for k, v in runs.items()}
-    rmed = {k: statistics.median(v) for k, v in ratios.items()}
 
-    def spread(k: str) -> str:
-        return f"[{min(ratios[k]):.2f}-{max(ratios[k]):.2f}]"
+    def r(k: str) -> str:
+        v = ratios[k]
+        return f"{statistics.median(v):.2f} [{min(v):.2f}-{max(v):.2f}]"
 
-    print(f"steps per run {n}, {a.repeat} rounds, medians (ratios: median [min-max] of the "
-          "rounds)")
-    print(f"raw UDP ping-pong        {med['raw']:9.0f} round trips/s (blocking recvfrom)")
-    print(f"  the same, polling      {med['raw_poll']:9.0f} round trips/s")
-    print(f"in-process closed loop   {med['inproc']:9.0f} steps/s")
-    print(f"SIL lockstep, no logging {med['off']:9.0f} steps/s   ratio to raw "
-          f"{rmed['off']:.2f} {spread('off')}  (target >= 0.50)")
-    print(f"SIL lockstep, logging    {med['on']:9.0f} steps/s   ratio to raw "
-          f"{rmed['on']:.2f} {spread('on')}")
-    print(f"  logging, --spin-us 0   {med['on_sleep']:9.0f} steps/s   ratio to raw "
-          f"{rmed['on_sleep']:.2f} {spread('on_sleep')}")
-    print(f"logging cost             {100 * rmed['cost']:8.1f} % [{100 * min(ratios['cost']):.1f}"
-          f"-{100 * max(ratios['cost']):.1f}]  (target < 30 %)")
-    print(f"SIL with logging vs the polling ping-pong: {med['on'] / med['raw_poll']:.2f}")
+    def rate(k: str) -> str:
+        v = runs[k]
+        return f"{med[k]:9.0f} [{min(v):.0f}-{max(v):.0f}]"
+
+    print(f"steps per run {n}, {repeat} rounds, medians [min-max of the rounds]; load "
+          f"average (1 min) {min(loads):.1f}-{max(loads):.1f} on {os.cpu_count()} CPUs")
+    print(f"raw UDP ping-pong, blocking   {rate('raw')} round trips/s")
+    print(f"raw UDP ping-pong, polling    {rate('raw_poll')} round trips/s   "
+          f"(x{r('raw_poll/raw')} blocking)")
+    print(f"in-process closed loop        {rate('inproc')} steps/s")
+    for log in ("off", "on"):
+        for w in WAITS:
+            print(f"SIL lockstep, logging {log:3s}, {w:5s} {rate(f'{log}_{w}')} steps/s")
+    for w in WAITS:
+        print(f"SIL logging, {w:5s}: vs polling ping-pong {r(f'on_{w}/raw_poll')}  vs blocking "
+              f"{r(f'on_{w}/raw')}  vs in-process {r(f'on_{w}/inproc')}  logging cost "
+              f"{r(f'cost_{w}')}")
+    print("target: SIL with logging >= 0.30 of the polling ping-pong")
+    print("loaded (a CPU hog pinned to CPU 0 beside the pair), logging on:")
+    for w in WAITS:
+        print(f"  {w:5s} {rate(f'hog_{w}')} steps/s   vs sleeping {r(f'hog_{w}/hog_sleep')}")
+    print("target: adaptive >= sleeping when loaded")
     print("where a step's CPU goes (us, one process, no sockets):")
     for label, us in step_costs():
         print(f"  {label:52s} {us:6.1f}")
-    print(f"  raw round trip for comparison                        {1e6 / med['raw']:6.1f}")
+    print(f"  raw polling round trip for comparison                {1e6 / med['raw_poll']:6.1f}")
 
 
 if __name__ == "__main__":

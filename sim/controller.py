@@ -172,32 +172,34 @@ class ControllerProcess:
     # ---------------------------------------------------------------- logging
     def log_step(self, p: SensorPacket, c: ControlStep) -> None:
         node, M = self.node, self._msgs
+        batch: list = []  # one write for the step's messages
         wall = time.time_ns()
         t = p.t_s
         mi = M["in"]
         mi.t_sim_s, mi.wall_time_ns, mi.step = t, wall, p.step
         mi.psi_rad, mi.r_radps, mi.v_mps, mi.x_m, mi.y_m = p.yaw, p.yawspeed, p.sway_mps, p.x, p.y
-        node.write("/controller/input", mi)
+        batch.append(("/controller/input", mi, None))
         cmd, g = c.command, c.command.guidance
         mc = M["cmd"]
         mc.t_sim_s, mc.wall_time_ns, mc.step = t, wall, p.step
         mc.nominal_rad, mc.switching_rad = cmd.nominal_rad, cmd.switching_rad
         mc.total_rad, mc.applied_rad, mc.sigma = cmd.rudder_rad, c.applied_rad, cmd.sigma
         mc.psi_ref_rad, mc.psi_ref_rate_radps = cmd.psi_ref_rad, cmd.psi_ref_rate_radps
-        node.write("/controller/command", mc)
+        batch.append(("/controller/command", mc, None))
         if cmd.estimate is not None:
             me = M["est"]
             me.t_sim_s, me.wall_time_ns = t, wall
             me.v_hat_mps, me.r_hat_radps, me.psi_hat_rad = cmd.estimate
             me.psi_err_rad = cmd.psi_err_rad
-            node.write("/controller/estimate", me)
+            batch.append(("/controller/estimate", me, None))
         if g is not None:
             mg = M["gd"]
             mg.t_sim_s, mg.wall_time_ns = t, wall
             mg.wp_index, mg.mode = g.wp_index, MODE_VALUES[g.mode]
             mg.xte_m, mg.along_track_m, mg.wp_dist_m = g.xte_m, g.along_track_m, g.wp_dist_m
             mg.psi_cmd_rad, mg.psi_track_rad, mg.sigma = cmd.psi_ref_rad, g.psi_track_rad, cmd.sigma
-            node.write("/controller/guidance", mg)
+            batch.append(("/controller/guidance", mg, None))
+        node.write_many(batch)
         if cmd.internals:
             self.log_internals(t, wall, p.step, cmd.internals)
         for e in cmd.events:

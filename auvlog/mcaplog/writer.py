@@ -27,7 +27,7 @@ import struct
 import threading
 import time
 import zlib
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from types import TracebackType
 
@@ -192,23 +192,34 @@ class McapLog:
         for Foxglove messages. The topic must be registered in :mod:`auvlog.channels` and
         ``message`` must be an instance of its class.
         """
-        ch = self._chans.get(topic)
-        if ch is None:
-            ch = self._register(topic, message)
-        if type(message) is not ch.cls:
-            raise TypeError(
-                f"{topic} takes {ch.cls.DESCRIPTOR.full_name}, "
-                f"got {type(message).__name__}"
-            )
-        if t_sim_s is None:
-            t_sim_s = message.t_sim_s  # type: ignore[attr-defined]
-        data = message.SerializeToString()
-        try:
-            t = self.run_epoch_ns + round(t_sim_s * 1e9)
-            head = _MSG.pack(_OP_MESSAGE, _MSG_FIXED + len(data), ch.id, next(ch.seq) & 0xFFFFFFFF,
-                             t, t)
-        except (ValueError, OverflowError, struct.error, TypeError) as exc:
-            raise ValueError(f"{topic}: bad sim time t_sim_s={t_sim_s!r}: {exc}") from None
+        self.write_many(((topic, message, t_sim_s),))
+
+    def write_many(self, items: Iterable[tuple[str, Message, float | None]]) -> None:
+        """Log (topic, message, t_sim_s) items as :meth:`write` does, in one go: one lock
+        and one chunk check for all of them (a step's messages). Each message is
+        serialised here: reusing one message object across items is fine."""
+        recs = []
+        for topic, message, t_sim_s in items:
+            ch = self._chans.get(topic)
+            if ch is None:
+                ch = self._register(topic, message)
+            if type(message) is not ch.cls:
+                raise TypeError(
+                    f"{topic} takes {ch.cls.DESCRIPTOR.full_name}, "
+                    f"got {type(message).__name__}"
+                )
+            if t_sim_s is None:
+                t_sim_s = message.t_sim_s  # type: ignore[attr-defined]
+            data = message.SerializeToString()
+            try:
+                t = self.run_epoch_ns + round(t_sim_s * 1e9)
+                head = _MSG.pack(_OP_MESSAGE, _MSG_FIXED + len(data), ch.id,
+                                 next(ch.seq) & 0xFFFFFFFF, t, t)
+            except (ValueError, OverflowError, struct.error, TypeError) as exc:
+                raise ValueError(f"{topic}: bad sim time t_sim_s={t_sim_s!r}: {exc}") from None
+            recs.append((ch, t, head, data))
+        if not recs:
+            return
         with self._lock:
             if self._closed:
                 raise ValueError(f"{self.path}: write after close")
@@ -216,15 +227,17 @@ class McapLog:
                 self._raise_once()
                 return
             buf = self._buf
-            ch.index += (t, len(buf))
-            buf += head
-            buf += data
-            self._nmsg_chunk += 1
-            if self._nmsg_chunk == 1:
+            for ch, t, head, data in recs:
+                ch.index += (t, len(buf))
+                buf += head
+                buf += data
+            first = self._nmsg_chunk == 0
+            self._nmsg_chunk += len(recs)
+            if first:
                 self._deadline = time.monotonic() + self._flush_interval
-                self._chunk_t0 = t
-            elif (len(buf) >= self._chunk_size or self._due
-                  or t - self._chunk_t0 >= self._flush_sim_ns):
+                self._chunk_t0 = recs[0][1]
+            if self._nmsg_chunk > 1 and (len(buf) >= self._chunk_size or self._due
+                                         or t - self._chunk_t0 >= self._flush_sim_ns):
                 self._close_chunk()
 
     def metadata(self, name: str, data: dict[str, str]) -> None:
