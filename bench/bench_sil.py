@@ -126,7 +126,11 @@ def sil(steps: int, log: bool, spin_us: str | None = None) -> float:
     """Steps/s of the plant loop, from its own wall-clock stamps (excludes start-up)."""
     with tempfile.TemporaryDirectory() as d:
         sc_path = Path(d) / "bench.toml"
-        base = load_scenario(SCENARIO).raw
+        import tomllib
+
+        from auvlog.scenario import builtin_scenarios
+
+        base = tomllib.loads(builtin_scenarios()[SCENARIO].read_text(encoding="utf-8"))
         base = {**base, "name": "bench", "duration_s": steps * 0.01,
                 "mission": {**base["mission"], "stop_on_complete": False}}
         import tomli_w
