@@ -14,8 +14,10 @@ the budget. While polls are cheap and the peer answers within the budget it poll
 poll costs more than :data:`SLOW_POLL_S` (another runnable job shares this CPU) or most
 spins run out without data (the peer is slower than the budget), it sleeps for a while
 (:data:`SLEEP_WAITS` waits, doubled each time a probe confirms it, up to
-:data:`MAX_SLEEP_WAITS`), then probes polling again for :data:`PROBE_WAITS` waits. The
-load average is not used: it lags by a minute and counts the pair's own spinning.
+:data:`MAX_SLEEP_WAITS`), then probes polling again for :data:`PROBE_WAITS` waits
+(one wait whose polls average over :data:`HANDOFF_S` decides at once: a probe on a
+hogged CPU costs one wait). The load average is not used: it lags by a minute and
+counts the pair's own spinning.
 
 Pure decision logic, no clock and no socket: the link times its polls and reports them
 (:meth:`AdaptiveSpin.record`), so the choices are testable with made-up measurements.
@@ -23,8 +25,17 @@ Pure decision logic, no clock and no socket: the link times its polls and report
 
 from __future__ import annotations
 
-__all__ = ["AUTO", "AUTO_BUDGET_S", "MAX_SLEEP_WAITS", "PROBE_WAITS", "SLEEP_WAITS",
-           "SLOW_POLL_S", "AdaptiveSpin", "parse_spin_us"]
+__all__ = [
+    "AUTO",
+    "AUTO_BUDGET_S",
+    "HANDOFF_S",
+    "MAX_SLEEP_WAITS",
+    "PROBE_WAITS",
+    "SLEEP_WAITS",
+    "SLOW_POLL_S",
+    "AdaptiveSpin",
+    "parse_spin_us",
+]
 
 #: The ``--spin-us`` value (and manifest ``spin_us``) that selects :class:`AdaptiveSpin`.
 AUTO = "auto"
@@ -35,6 +46,9 @@ AUTO_BUDGET_S = 1e-3
 SLOW_POLL_S = 5e-6
 #: Waits of a probe: polled and measured before a decision is made.
 PROBE_WAITS = 16
+#: Mean poll + yield time (s) of one wait that decides at once, without the rest of the
+#: probe: the yields handed the CPU to another job for whole time slices.
+HANDOFF_S = 100e-6
 #: Waits slept after a probe found polling not worth it (doubled on each repeat).
 SLEEP_WAITS = 256
 #: Longest run of sleeping waits between two probes.
@@ -74,7 +88,7 @@ class AdaptiveSpin:
         self._hits += got
         self._polls += max(polls, 1)
         self._spun_s += spun_s
-        if self._waits < PROBE_WAITS:
+        if self._waits < PROBE_WAITS and spun_s / max(polls, 1) <= HANDOFF_S:
             return
         slow = self._spun_s / self._polls > SLOW_POLL_S
         late = 2 * self._hits < self._waits

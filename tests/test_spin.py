@@ -46,16 +46,16 @@ def test_an_idle_machine_keeps_polling():
     assert a.polling and a.switches == 0
 
 
-@pytest.mark.parametrize("wait", [
-    HOGGED,
-    (50e-6, 2, True),  # data, but 25 us a poll: another job runs in every yield
-    (1e-3, 600, False),  # cheap polls, but the peer is slower than the budget
+@pytest.mark.parametrize(("wait", "probe"), [
+    (HOGGED, 1),  # 333 us a poll: whole time slices handed away, decided at once
+    ((50e-6, 2, True), PROBE_WAITS),  # data, but 25 us a poll: another job in every yield
+    ((1e-3, 600, False), PROBE_WAITS),  # cheap polls, but the peer is slower than the budget
 ])
-def test_a_shared_cpu_or_a_slow_peer_makes_it_sleep(wait):
+def test_a_shared_cpu_or_a_slow_peer_makes_it_sleep(wait, probe):
     a = AdaptiveSpin(1e-3)
-    budgets = feed(a, wait, PROBE_WAITS + SLEEP_WAITS)
+    budgets = feed(a, wait, probe + SLEEP_WAITS)
     # one probe polls, then it sleeps for SLEEP_WAITS waits
-    assert budgets == [1e-3] * PROBE_WAITS + [0.0] * SLEEP_WAITS
+    assert budgets == [1e-3] * probe + [0.0] * SLEEP_WAITS
     assert a.switches == 1 and a.budget() == 1e-3  # and then it probes again
 
 
@@ -78,13 +78,13 @@ def test_it_probes_again_backs_off_and_returns_to_polling_when_the_load_goes():
     # the load stays: every probe finds it, and the sleeps double up to the cap
     assert runs[:6] == [SLEEP_WAITS * 2 ** k for k in range(6)]
     assert set(runs[6:]) == {MAX_SLEEP_WAITS}
-    assert budgets.count(1e-3) == PROBE_WAITS * (len(runs) + 1)
+    assert budgets.count(1e-3) in (len(runs), len(runs) + 1)  # each probe: one wait
     # the load goes: the next probe polls, and it stays polling
     while not a.polling:
         a.budget()
     assert feed(a, IDLE, 4 * PROBE_WAITS) == [1e-3] * (4 * PROBE_WAITS)
     # a new slump is judged afresh: back to the shortest sleep
-    assert _runs(feed(a, HOGGED, PROBE_WAITS + SLEEP_WAITS + 1)) == [SLEEP_WAITS]
+    assert _runs(feed(a, HOGGED, 1 + SLEEP_WAITS + 1)) == [SLEEP_WAITS]
 
 
 def test_spin_us_values():
