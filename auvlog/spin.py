@@ -12,18 +12,23 @@ more loaded), and the pair runs slower than sleeping (27 % in issue 18's measure
 wait it polls: the mean wall time of one poll + yield, and whether the data came within
 the budget. While polls are cheap and the peer answers within the budget it polls; when a
 poll costs more than :data:`SLOW_POLL_S` (another runnable job shares this CPU) or most
-spins run out without data (the peer is slower than the budget), it sleeps for a while
+spins run out without data (the peer is slower than the budget), or more tasks are
+runnable than there are CPUs (the pair then shares a CPU with another job, whichever
+side it is), it sleeps for a while
 (:data:`SLEEP_WAITS` waits, doubled each time a probe confirms it, up to
 :data:`MAX_SLEEP_WAITS`), then probes polling again for :data:`PROBE_WAITS` waits
 (one wait whose polls average over :data:`HANDOFF_S` decides at once: a probe on a
-hogged CPU costs one wait). The load average is not used: it lags by a minute and
-counts the pair's own spinning.
+hogged CPU costs one wait). The load average itself is not used (it lags by a minute);
+the runnable count of /proc/loadavg is read once per decision.
 
-Pure decision logic, no clock and no socket: the link times its polls and reports them
+Decision logic with no clock and no socket: the link times its polls and reports them
 (:meth:`AdaptiveSpin.record`), so the choices are testable with made-up measurements.
 """
 
 from __future__ import annotations
+
+import os
+from collections.abc import Callable
 
 __all__ = [
     "AUTO",
@@ -55,15 +60,38 @@ SLEEP_WAITS = 256
 MAX_SLEEP_WAITS = 8192
 
 
+def runnable_now() -> int | None:
+    """Tasks runnable on the machine right now (the 4th field of /proc/loadavg, this one
+    included), or None where it cannot be read."""
+    try:
+        with open("/proc/loadavg", "rb") as f:
+            return int(f.read().split()[3].split(b"/")[0])
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def _cpus() -> int:
+    aff = getattr(os, "sched_getaffinity", None)
+    return len(aff(0)) if aff is not None else (os.cpu_count() or 1)
+
+
 class AdaptiveSpin:
     """The polling budget of each wait of one link, chosen from what past waits measured.
 
     ``budget_s``: the longest poll of one wait (s). Call :meth:`budget` before a wait
-    (0.0: sleep at once) and :meth:`record` after each wait that polled.
+    (0.0: sleep at once) and :meth:`record` after each wait that polled. ``runnable``
+    and ``cpus``: tasks runnable now and CPUs this process may use; while it polls, a
+    pair needs a CPU each, so more runnable tasks than CPUs means a polling side pushes
+    its peer (or itself) onto a CPU shared with another job, even when its own polls
+    look cheap (the side on the free CPU sees only a slow peer): it sleeps then too.
     """
 
-    def __init__(self, budget_s: float = AUTO_BUDGET_S) -> None:
+    def __init__(self, budget_s: float = AUTO_BUDGET_S,
+                 runnable: Callable[[], int | None] = runnable_now,
+                 cpus: int | None = None) -> None:
         self.budget_s = float(budget_s)
+        self._runnable = runnable
+        self._ncpu = cpus if cpus is not None else _cpus()
         #: True while polling (probing or chosen), False while sleeping.
         self.polling = True
         #: How many times polling was given up / taken up again (for the run's end record).
@@ -92,6 +120,9 @@ class AdaptiveSpin:
             return
         slow = self._spun_s / self._polls > SLOW_POLL_S
         late = 2 * self._hits < self._waits
+        if not (slow or late):
+            n = self._runnable()
+            slow = n is not None and n > self._ncpu
         self._waits = self._hits = self._polls = 0
         self._spun_s = 0.0
         if slow or late:

@@ -40,8 +40,19 @@ def feed(a: AdaptiveSpin, wait: tuple[float, int, bool], n: int) -> list[float]:
     return out
 
 
+def spin(runnable: int = 2) -> AdaptiveSpin:
+    """An AdaptiveSpin on 2 CPUs that sees ``runnable`` tasks (the pair polling: 2)."""
+    return AdaptiveSpin(1e-3, runnable=lambda: runnable, cpus=2)
+
+
+def test_a_crowded_machine_makes_it_sleep_even_when_its_own_polls_look_cheap():
+    # the side on the free CPU: cheap polls, data in time, but a third job is runnable
+    a = spin(runnable=3)
+    assert feed(a, IDLE, PROBE_WAITS + SLEEP_WAITS) == [1e-3] * PROBE_WAITS + [0.0] * SLEEP_WAITS
+
+
 def test_an_idle_machine_keeps_polling():
-    a = AdaptiveSpin(1e-3)
+    a = spin()
     assert feed(a, IDLE, 10 * PROBE_WAITS) == [1e-3] * (10 * PROBE_WAITS)
     assert a.polling and a.switches == 0
 
@@ -52,7 +63,7 @@ def test_an_idle_machine_keeps_polling():
     ((1e-3, 600, False), PROBE_WAITS),  # cheap polls, but the peer is slower than the budget
 ])
 def test_a_shared_cpu_or_a_slow_peer_makes_it_sleep(wait, probe):
-    a = AdaptiveSpin(1e-3)
+    a = spin()
     budgets = feed(a, wait, probe + SLEEP_WAITS)
     # one probe polls, then it sleeps for SLEEP_WAITS waits
     assert budgets == [1e-3] * probe + [0.0] * SLEEP_WAITS
@@ -72,7 +83,7 @@ def _runs(budgets: list[float]) -> list[int]:
 
 
 def test_it_probes_again_backs_off_and_returns_to_polling_when_the_load_goes():
-    a = AdaptiveSpin(1e-3)
+    a = spin()
     budgets = feed(a, HOGGED, 40_000)
     runs = _runs(budgets)
     # the load stays: every probe finds it, and the sleeps double up to the cap
