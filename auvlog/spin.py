@@ -98,6 +98,7 @@ class AdaptiveSpin:
         self.switches = 0
         self._sleep_for = SLEEP_WAITS
         self._left = 0  # sleeping waits left before the next probe
+        self._crowded = False  # the last decision saw more runnable tasks than CPUs
         self._waits = self._hits = self._polls = 0
         self._spun_s = 0.0
 
@@ -121,8 +122,12 @@ class AdaptiveSpin:
         slow = self._spun_s / self._polls > SLOW_POLL_S
         late = 2 * self._hits < self._waits
         if not (slow or late):
+            # crowded at two decisions in a row: a task that was runnable for a moment
+            # (a kernel thread, the launcher's progress reader) is no reason to sleep
             n = self._runnable()
-            slow = n is not None and n > self._ncpu
+            crowded = n is not None and n > self._ncpu
+            slow = crowded and self._crowded
+            self._crowded = crowded
         self._waits = self._hits = self._polls = 0
         self._spun_s = 0.0
         if slow or late:

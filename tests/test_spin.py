@@ -48,7 +48,12 @@ def spin(runnable: int = 2) -> AdaptiveSpin:
 def test_a_crowded_machine_makes_it_sleep_even_when_its_own_polls_look_cheap():
     # the side on the free CPU: cheap polls, data in time, but a third job is runnable
     a = spin(runnable=3)
-    assert feed(a, IDLE, PROBE_WAITS + SLEEP_WAITS) == [1e-3] * PROBE_WAITS + [0.0] * SLEEP_WAITS
+    budgets = feed(a, IDLE, 2 * PROBE_WAITS + SLEEP_WAITS)  # crowded twice in a row
+    assert budgets == [1e-3] * 2 * PROBE_WAITS + [0.0] * SLEEP_WAITS
+    # crowded once, for a moment: it keeps polling
+    seen = iter([3] + [2] * 100)
+    b = AdaptiveSpin(1e-3, runnable=lambda: next(seen), cpus=2)
+    assert feed(b, IDLE, 6 * PROBE_WAITS) == [1e-3] * 6 * PROBE_WAITS
 
 
 def test_an_idle_machine_keeps_polling():
