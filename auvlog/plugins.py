@@ -3,7 +3,7 @@
 ``controller.type`` in a scenario (and a campaign case) is one of
 
 * a registered name: the thesis' ``smc``, ``observer_smc``, ``waypoint``, or any class
-  decorated with ``sim.control.register`` in a module already imported;
+  decorated with ``auvlog.sim.control.register`` in a module already imported;
 * an installed plugin: a name in the ``auvlog.controllers`` entry-point group
   (``[project.entry-points."auvlog.controllers"] pid = "mypkg.heading:PidHeading"``);
 * an import path ``"package.module:Class"`` (the module importable by the controller
@@ -11,7 +11,7 @@
 * a file ``"path/to/file.py:Class"``, relative to the scenario's folder; the record keeps
   the absolute path, so both processes and every reader find the same file.
 
-Each resolves to a ``sim.control.Controller`` subclass, or a ``PluginError`` with one
+Each resolves to a ``auvlog.sim.control.Controller`` subclass, or a ``PluginError`` with one
 line naming the type and what is wrong.
 """
 
@@ -24,7 +24,7 @@ import importlib.util
 import sys
 from pathlib import Path
 
-from sim.control import Controller, controller_types
+from auvlog.sim.control import Controller, controller_types
 
 #: The entry-point group installed packages register their controllers in.
 ENTRY_POINT_GROUP = "auvlog.controllers"

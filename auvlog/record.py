@@ -24,11 +24,11 @@ from typing import Any
 
 from auvlog.faults import FaultSpec
 from auvlog.files import write_text_atomic
-from sim.control import DesignContext, Task
-from sim.model import Actuator, PlantState
-from sim.params import AriesParams
-from sim.sensors import SensorNoise
-from sim.waypoints import Waypoint
+from auvlog.sim.control import DesignContext, Task
+from auvlog.sim.model import Actuator, PlantState
+from auvlog.sim.params import AriesParams
+from auvlog.sim.sensors import SensorNoise
+from auvlog.sim.waypoints import Waypoint
 
 #: Version of the record's JSON layout; bump it on any change of meaning or shape.
 SCHEMA_VERSION = 1
@@ -64,7 +64,7 @@ class ControllerSpec:
     params: Any
     """The controller's parameter dataclass (``Controller.Params``), every default filled."""
     sensors: str
-    """Sensor set it subscribes to (``sim.wire.SENSOR_SETS``): all the plant sends."""
+    """Sensor set it subscribes to (``auvlog.sim.wire.SENSOR_SETS``): all the plant sends."""
     design: dict[str, Any] = field(default_factory=dict)
     """Its design on the nominal model (K, S, L, poles ...), for manifests and reports."""
 

@@ -24,12 +24,12 @@ from auvlog.faults import FaultSpec
 from auvlog.plugins import PluginError, absolute_type, resolve_controller
 from auvlog.record import ControllerSpec, ParamChange, PlantSpec, RunRecord, Seeds
 from auvlog.tomltable import Table, is_number
-from sim.control import WAYPOINT_TASK, Controller, Task
-from sim.model import DEFAULT_RUDDER_LIMIT_RAD, DEFAULT_RUDDER_RATE_RADPS, Actuator, PlantState
-from sim.params import PERTURBABLE, AriesParams, random_factors
-from sim.reference import HeadingProfile
-from sim.sensors import SensorNoise
-from sim.waypoints import Waypoint, mission_problem, rounded_polyline
+from auvlog.sim.control import WAYPOINT_TASK, Controller, Task
+from auvlog.sim.model import DEFAULT_RUDDER_LIMIT_RAD, DEFAULT_RUDDER_RATE_RADPS, Actuator, PlantState
+from auvlog.sim.params import PERTURBABLE, AriesParams, random_factors
+from auvlog.sim.reference import HeadingProfile
+from auvlog.sim.sensors import SensorNoise
+from auvlog.sim.waypoints import Waypoint, mission_problem, rounded_polyline
 
 
 class ScenarioError(ValueError):
@@ -240,7 +240,7 @@ def _task(top: Table, cls: type[Controller], kind: str, file: Path) -> tuple[Tas
 def _design_summary(kind: str, params: Any, dt_s: float, actuator: Actuator,
                     rudder_norm_rad: float) -> dict[str, Any]:
     """The controller's nominal design, once per distinct set of gains (campaigns)."""
-    from sim.control import DesignContext
+    from auvlog.sim.control import DesignContext
 
     ctx = DesignContext(AriesParams(), dt_s, actuator, rudder_norm_rad)
     return resolve_controller(kind)(ctx, params).design_summary()

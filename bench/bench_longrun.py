@@ -9,8 +9,8 @@ over ``--repeat`` rounds; the best time and the largest peak are kept:
 - ``bare_all``: the same over every channel;
 - ``metrics_read``: :func:`auvlog.mcaplog.read_run` of the metric topics (what
   ``auvlog metrics`` reads);
-- ``metrics``: :func:`replay.metrics.compute` (read + every metric);
-- ``replay_read``: :func:`replay.runs.load_run` (what ``auvlog replay`` reads: every
+- ``metrics``: :func:`auvlog.replay.metrics.compute` (read + every metric);
+- ``replay_read``: :func:`auvlog.replay.runs.load_run` (what ``auvlog replay`` reads: every
   channel but the raw MAVLink datagrams);
 - ``imports``: the imports alone (the RSS baseline).
 
@@ -35,8 +35,8 @@ CHILD = r"""
 import json, resource, sys, time, warnings
 warnings.simplefilter("ignore")
 what, run = sys.argv[1], sys.argv[2]
-from replay.metrics.inputs import TOPICS
-import auvlog.mcaplog, replay.metrics, replay.runs, mcap.reader  # the imports, all cases
+from auvlog.replay.metrics.inputs import TOPICS
+import auvlog.mcaplog, auvlog.replay.metrics, auvlog.replay.runs, mcap.reader  # the imports, all cases
 t0 = time.perf_counter()
 n = 0
 if what in ("bare", "bare_all"):

@@ -7,7 +7,7 @@ The run: the rounded-rectangle mission (thesis fig 4-17) with ``dt_s = 0.02``,
 
 * ``iterate``: :func:`auvlog.mcaplog.iter_messages` over plant.mcap and controller.mcap
   (decode every message, do nothing with it), in this process;
-* ``compute``: :func:`replay.metrics.compute` (read + all metrics), in this process;
+* ``compute``: :func:`auvlog.replay.metrics.compute` (read + all metrics), in this process;
 * ``cli``: ``auvlog metrics RUN --format json`` as a subprocess (interpreter start and
   imports included), next to a subprocess that only iterates the messages.
 
@@ -78,7 +78,7 @@ def main() -> int:
 
     sys.path.insert(0, str(ROOT))
     from auvlog.mcaplog import iter_messages
-    from replay.metrics import compute
+    from auvlog.replay.metrics import compute
 
     def iterate() -> int:
         n = 0

@@ -5,7 +5,7 @@ The run is the rounded-rectangle mission flown for an hour (``dt_s = 0.02``, ``d
 under /tmp and reused on the next call. Then, each ``--repeat`` times (best kept):
 
 - read: :func:`auvlog.mcaplog.read_run` alone (both files to pandas);
-- replay: :func:`replay.rerun_export.write_rrd` (read + build + send_columns + .rrd).
+- replay: :func:`auvlog.replay.rerun_export.write_rrd` (read + build + send_columns + .rrd).
 
 Prints both times, the ratio replay / read (target: <= 1.5), the samples sent and the
 rate. Usage: ``python bench/bench_replay.py [--run RUN] [--repeat R] [--cache DIR]``.
@@ -26,7 +26,7 @@ sys.path.insert(0, str(ROOT))
 
 from auvlog.mcaplog import McapReadWarning, read_run  # noqa: E402
 from bench.longrun import DEFAULT_CACHE, ensure_run  # noqa: E402
-from replay.rerun_export import replay  # noqa: E402
+from auvlog.replay.rerun_export import replay  # noqa: E402
 
 
 def best(fn, repeat: int) -> tuple[float, object]:

@@ -33,7 +33,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from auvlog.scenario import load_scenario
-from sim.closedloop import run_in_process
+from auvlog.sim.closedloop import run_in_process
 
 SCENARIO = "fig4-17-waypoints-rectangle"
 #: The SIL wait strategies compared (``--spin-us`` values).
@@ -158,8 +158,8 @@ def step_costs(n: int = 5000) -> list[tuple[str, float]]:
 
     from auvlog import codec
     from auvlog.link import Link
-    from sim.closedloop import Vehicle, autopilot_for, wire_task
-    from sim.messages import actuator_message, packet_from_messages, sensor_messages
+    from auvlog.sim.closedloop import Vehicle, autopilot_for, wire_task
+    from auvlog.sim.messages import actuator_message, packet_from_messages, sensor_messages
 
     sc = load_scenario(SCENARIO)
     key = os.urandom(32)

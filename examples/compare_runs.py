@@ -24,7 +24,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from auvlog import read_run
-from replay.metrics import compute
+from auvlog.replay.metrics import compute
 
 DONE = 4  # auvlog.channels.MODE_VALUES["DONE"]
 

@@ -7,13 +7,13 @@ eq. 12.108-12.110, on the leg waypoints[i-1] -> waypoints[i]:
     psi_d     = pi_p - atan(Kp (y_e + sigma y_int)),      Kp = 1 / Delta
     y_int_dot = Delta y_e / (Delta^2 + (y_e + sigma y_int)^2)
 
-pi_p the leg's direction, y_e the cross-track error (``sim.guidance.track_geometry``:
+pi_p the leg's direction, y_e the cross-track error (``auvlog.sim.guidance.track_geometry``:
 + to starboard), Delta the lookahead distance (m) and sigma (Fossen's kappa) the
 integral gain. The integral term builds up the crab angle a current (or the sway drift)
 needs, so a straight leg is held without the steady offset a plain LOS has. The
 integrator is reset to 0 at each new leg (its crab angle belongs to the leg direction).
 
-Leg switching as ``sim.guidance.WaypointGuidance``: a waypoint counts as reached inside
+Leg switching as ``auvlog.sim.guidance.WaypointGuidance``: a waypoint counts as reached inside
 its watch radius or once the along-track distance to go is <= 0; after the last one the
 mode is "DONE", ``done`` is set, and the last leg's direction is held.
 
@@ -39,8 +39,8 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from sim.angles import wrap_angle
-from sim.control import (
+from auvlog.sim.angles import wrap_angle
+from auvlog.sim.control import (
     WAYPOINT_TASK,
     Command,
     Controller,
@@ -49,8 +49,8 @@ from sim.control import (
     Measurement,
     Task,
 )
-from sim.guidance import track_geometry
-from sim.waypoints import Waypoint
+from auvlog.sim.guidance import track_geometry
+from auvlog.sim.waypoints import Waypoint
 
 
 @dataclass(frozen=True)

@@ -39,9 +39,9 @@ from typing import Any
 import numpy as np
 from scipy.linalg import solve_continuous_are
 
-from sim.angles import wrap_angle
-from sim.control import Command, Controller, DesignContext, Measurement, Task
-from sim.reference import HeadingProfile
+from auvlog.sim.angles import wrap_angle
+from auvlog.sim.control import Command, Controller, DesignContext, Measurement, Task
+from auvlog.sim.reference import HeadingProfile
 
 
 @dataclass(frozen=True)

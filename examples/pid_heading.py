@@ -47,9 +47,9 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from sim.angles import wrap_angle
-from sim.control import Command, Controller, DesignContext, Measurement, Task
-from sim.reference import HeadingProfile
+from auvlog.sim.angles import wrap_angle
+from auvlog.sim.control import Command, Controller, DesignContext, Measurement, Task
+from auvlog.sim.reference import HeadingProfile
 
 
 @dataclass(frozen=True)

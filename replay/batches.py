@@ -15,10 +15,10 @@ import numpy as np
 import pandas as pd
 import rerun as rr
 
-from replay.blueprint import MAP
+from auvlog.replay.blueprint import MAP
 
 if TYPE_CHECKING:
-    from replay.runs import ReplayRun
+    from auvlog.replay.runs import ReplayRun
 
 __all__ = ["RGB", "SIM_TIME", "WALL_TIME", "Batch", "BatchWriter", "Topics"]
 

@@ -29,8 +29,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from replay.campaign_table import META, ROWS, TABLE, assemble_table, worst_order
-from replay.report import html_page, markdown_blocks
+from auvlog.replay.campaign_table import META, ROWS, TABLE, assemble_table, worst_order
+from auvlog.replay.report import html_page, markdown_blocks
 
 __all__ = ["CampaignReport", "CampaignReportError", "failure_correlation", "load_table",
            "success_rates", "wilson", "write_campaign_report"]
@@ -162,7 +162,7 @@ def failure_correlation(g: pd.DataFrame) -> pd.DataFrame:
 
 
 def _limit_names(limits: list[str]) -> list[str]:
-    from replay.metrics import parse_check
+    from auvlog.replay.metrics import parse_check
 
     names = []
     for e in limits:
@@ -216,7 +216,7 @@ def _histogram(g: pd.DataFrame, metric: str, limits: list[str], path: Path, titl
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from replay.metrics import METRICS, parse_check
+    from auvlog.replay.metrics import METRICS, parse_check
 
     x = pd.to_numeric(g[metric], errors="coerce").to_numpy(float)
     fin = x[np.isfinite(x)]
@@ -352,7 +352,7 @@ def _case_section(case: Any, g: pd.DataFrame, meta: dict[str, Any], figdir: Path
 
 def _quantile_rows(g: pd.DataFrame, mets: list[str]) -> list[list[Any]]:
     """Per metric: name, unit, the QUANTILES, mean (of the finite values) and NaN count."""
-    from replay.metrics import METRICS
+    from auvlog.replay.metrics import METRICS
 
     rows = []
     for m in mets:

@@ -1,7 +1,7 @@
 """Reading a campaign folder: its layout, the per-run rows, the results table, worst runs.
 
 The campaign (``auvlog.campaign``) writes the folder, the report
-(``replay.campaign_report``) reads it; both take the layout and the table from here, so a
+(``auvlog.replay.campaign_report``) reads it; both take the layout and the table from here, so a
 reader never depends on the application that wrote the folder.
 
 Layout: ``spec.toml`` (copy of the spec), ``campaign.json`` (spec hash, mode, counts, wall
@@ -73,7 +73,7 @@ def worst_order(rows: Iterable[Mapping[str, Any]], by: str, worst_is: str
 
 def max_rel_diff(a: Mapping[str, Any], b: Mapping[str, Any]) -> float:
     """Largest relative difference of the metrics two rows share (SIL-only ones aside)."""
-    from replay.metrics import METRICS
+    from auvlog.replay.metrics import METRICS
 
     worst = 0.0
     for k in METRICS:

@@ -3,7 +3,7 @@
 
 A separate process (this one) tails the run's growing MCAP files with
 :class:`auvlog.mcaplog.McapTail` and, every ``poll_s``, sends the new rows through the
-same per-channel code and entity paths as the offline replay (:mod:`replay.rerun_export`);
+same per-channel code and entity paths as the offline replay (:mod:`auvlog.replay.rerun_export`);
 the plant and controller loops are not touched. The blueprint is sent once the manifest
 and the first rows are known, and again only when a new panel or entity appears. The
 follower stops when the launcher records ``exit_status`` in ``manifest.json`` (or the
@@ -28,9 +28,9 @@ import rerun as rr
 
 from auvlog.mcaplog import RUN_FILES, McapTail
 from auvlog.record import read_record
-from replay.blueprint import build_blueprint
-from replay.rerun_export import ReplayRun, _RunBuilder, run_labels
-from replay.sinks import new_recording, open_sinks, send_header
+from auvlog.replay.blueprint import build_blueprint
+from auvlog.replay.rerun_export import ReplayRun, _RunBuilder, run_labels
+from auvlog.replay.sinks import new_recording, open_sinks, send_header
 
 __all__ = ["FollowResult", "follow", "run_over"]
 

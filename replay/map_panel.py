@@ -13,8 +13,8 @@ import pandas as pd
 import rerun as rr
 
 from auvlog.channels import MODE_VALUES
-from replay.batches import RGB, BatchWriter, _cat, _t, _wall
-from replay.blueprint import MAP, MapBounds
+from auvlog.replay.batches import RGB, BatchWriter, _cat, _t, _wall
+from auvlog.replay.blueprint import MAP, MapBounds
 
 __all__ = ["HEADING_TRAJ_COLOR", "MODE_COLORS", "MapPanel", "grid_step_m"]
 

@@ -17,10 +17,10 @@ import rerun as rr
 
 from auvlog.channels import MODE_VALUES, wrap_angles
 from auvlog.internals import TOPIC as INTERNALS_TOPIC
-from replay.batches import RGB, BatchWriter, Topics, _cat, _Pending, _rows, _shade, _t, _wall
-from replay.blueprint import MapBounds, RunPanels
-from replay.map_panel import MapPanel
-from replay.runs import ReplayRun
+from auvlog.replay.batches import RGB, BatchWriter, Topics, _cat, _Pending, _rows, _shade, _t, _wall
+from auvlog.replay.blueprint import MapBounds, RunPanels
+from auvlog.replay.map_panel import MapPanel
+from auvlog.replay.runs import ReplayRun
 
 __all__ = ["LOG_LEVELS", "_RunBuilder"]
 

@@ -1,7 +1,7 @@
 """Markdown + HTML report of one or more SIL runs: metric tables and thesis-style figures.
 
 :func:`write_report` ``(run_dirs, out_dir) -> Path`` computes the metrics
-(:func:`replay.metrics.compute`) and writes ``report.md``, ``report.html`` and
+(:func:`auvlog.replay.metrics.compute`) and writes ``report.md``, ``report.html`` and
 ``figures/<run>-<figure>.png`` (matplotlib, Agg backend). Figures, all from the MCAP files:
 
 * ``trajectory``: north-east map with the waypoints, their watch circles, the planned
@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from replay.metrics import (
+from auvlog.replay.metrics import (
     DEG,
     LEG_METRICS,
     MODE_CTE,
@@ -219,7 +219,7 @@ def plot_modes(r: RunMetrics, path: Path) -> Path | None:
 def plot_estimation(r: RunMetrics, path: Path) -> Path | None:
     """Estimation errors truth - estimate: psi - psi_hat (deg), v - v_hat (m/s),
     r - r_hat (deg/s) against t (s) (fig 4-12)."""
-    from replay.metrics import match_times, wrap_rad
+    from auvlog.replay.metrics import match_times, wrap_rad
 
     est = _frame(r, "/controller/estimate")
     st = _frame(r, "/plant/state")

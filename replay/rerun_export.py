@@ -4,7 +4,7 @@ Both MCAP files of a run are read with :func:`auvlog.mcaplog.read_run` and lined
 time (the ``t_sim_s`` index; both files share ``run_epoch_ns``). Every series goes to Rerun
 through one ``send_columns`` call per entity (never a loop of ``rr.log`` per sample); the
 static map furniture (track lines, waypoints, watch circles, trajectory, current) is logged
-once as static data. A default blueprint (see :mod:`replay.blueprint`) comes with the data.
+once as static data. A default blueprint (see :mod:`auvlog.replay.blueprint`) comes with the data.
 
 Timelines: ``sim_time`` (duration, s since the run's start; all runs of a comparison share
 it) and ``wall_time`` (timestamp, from each message's ``wall_time_ns``; the wall clock of
@@ -13,13 +13,13 @@ the events for the event log).
 Entity tree: every run lives under ``/runs/<label>/`` (label: the run folder's name, made
 unique), so several runs go side by side in one recording. See ``docs/replay.md``.
 
-The work is split by concept: :mod:`replay.runs` (run folders, labels, checks),
-:mod:`replay.batches` (frames to column batches), :mod:`replay.map_panel` and
-:mod:`replay.panels` (what each panel shows; ``_RunBuilder``), :mod:`replay.sinks` (where
+The work is split by concept: :mod:`auvlog.replay.runs` (run folders, labels, checks),
+:mod:`auvlog.replay.batches` (frames to column batches), :mod:`auvlog.replay.map_panel` and
+:mod:`auvlog.replay.panels` (what each panel shows; ``_RunBuilder``), :mod:`auvlog.replay.sinks` (where
 the recording goes). This module keeps the drivers and re-exports the names other code
 imports from it.
 
-Map frame and angle units: see :mod:`replay.map_panel` and :mod:`replay.panels`.
+Map frame and angle units: see :mod:`auvlog.replay.map_panel` and :mod:`auvlog.replay.panels`.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ import rerun as rr
 
 from auvlog.addresses import LOOPBACK
 from auvlog.progress import Progress
-from replay.batches import (  # noqa: F401  (re-exported)
+from auvlog.replay.batches import (  # noqa: F401  (re-exported)
     RGB,
     SIM_TIME,
     WALL_TIME,
@@ -49,10 +49,10 @@ from replay.batches import (  # noqa: F401  (re-exported)
     _t,
     _wall,
 )
-from replay.blueprint import RunPanels, build_blueprint
-from replay.map_panel import HEADING_TRAJ_COLOR, MODE_COLORS  # noqa: F401  (re-exported)
-from replay.panels import LOG_LEVELS, _RunBuilder  # noqa: F401  (re-exported)
-from replay.runs import (  # noqa: F401  (re-exported)
+from auvlog.replay.blueprint import RunPanels, build_blueprint
+from auvlog.replay.map_panel import HEADING_TRAJ_COLOR, MODE_COLORS  # noqa: F401  (re-exported)
+from auvlog.replay.panels import LOG_LEVELS, _RunBuilder  # noqa: F401  (re-exported)
+from auvlog.replay.runs import (  # noqa: F401  (re-exported)
     ReplayRun,
     _manifest,
     _safe_part,
@@ -61,7 +61,7 @@ from replay.runs import (  # noqa: F401  (re-exported)
     load_runs,
     run_labels,
 )
-from replay.sinks import (  # noqa: F401  (re-exported)
+from auvlog.replay.sinks import (  # noqa: F401  (re-exported)
     APP_ID,
     _rerun_executable,
     check_display,

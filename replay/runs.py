@@ -24,7 +24,7 @@ import pandas as pd
 from auvlog.mcaplog import RAW_TOPICS, McapReadWarning, RunData, read_run
 from auvlog.record import RunRecord, read_record
 from auvlog.runfolder import MANIFEST, read_manifest
-from replay.metrics.inputs import mission_waypoints
+from auvlog.replay.metrics.inputs import mission_waypoints
 
 __all__ = ["ReplayRun", "check_run_folder", "load_run", "load_runs", "run_labels"]
 
@@ -33,7 +33,7 @@ __all__ = ["ReplayRun", "check_run_folder", "load_run", "load_runs", "run_labels
 class ReplayRun:
     """One run folder read for replay: both MCAP files, the run record and the manifest.
 
-    ``data`` is None for a run followed live (:mod:`replay.live`): its rows come poll by
+    ``data`` is None for a run followed live (:mod:`auvlog.replay.live`): its rows come poll by
     poll, and ``notes`` holds the follower's warnings."""
 
     path: Path
@@ -56,7 +56,7 @@ class ReplayRun:
 
     def waypoints(self, mission: pd.DataFrame | None = None) -> np.ndarray | None:
         """Mission waypoints as an (N, 3) array [x_m north, y_m east, watch_radius_m], as
-        the metrics take them (:func:`replay.metrics.mission_waypoints`); ``mission``: the
+        the metrics take them (:func:`auvlog.replay.metrics.mission_waypoints`); ``mission``: the
         ``/controller/mission`` rows read so far (default: the run's)."""
         if mission is None or not len(mission):
             mission = self.topic("/controller/mission")

@@ -1,11 +1,11 @@
 """Batch screening engine: many perturbed runs of one scenario stepped at once as arrays.
 
-The same computation as the scalar in-process loop (``sim.closedloop.run_in_process``),
+The same computation as the scalar in-process loop (``auvlog.sim.closedloop.run_in_process``),
 run by run, with every quantity an array over the runs: the plant RK4 of eq. 2.40-2.42
-(``sim.model``), the float32 wire rounding of the sensors and the rudder (``sim.wire``),
+(``auvlog.sim.model``), the float32 wire rounding of the sensors and the rudder (``auvlog.sim.wire``),
 the servo, and the thesis' three controllers: state-feedback SMC (eq. 3.17,
-``sim.smc``), observer-based SMC (eq. 3.24/3.28, ``sim.observer``) and LOS/CTE waypoint
-tracking (eq. 3.38-3.50, ``sim.guidance``) with per-run masks for its mode and waypoint
+``auvlog.sim.smc``), observer-based SMC (eq. 3.24/3.28, ``auvlog.sim.observer``) and LOS/CTE waypoint
+tracking (eq. 3.38-3.50, ``auvlog.sim.guidance``) with per-run masks for its mode and waypoint
 index. Gains are never computed here: a batch controller is built from the designed
 scalar controller object (``BatchController.from_scalar``), so K, S, L and the guidance
 gains come from the same design code.
@@ -30,26 +30,26 @@ from functools import cached_property
 
 import numpy as np
 
-from sim.angles import wrap_angle
-from sim.control import Controller, Task
-from sim.controllers import ObserverSmc, StateFeedbackSmc, WaypointTracker
-from sim.guidance import WaypointGuidance
-from sim.model import Actuator, PlantState
-from sim.observer import LuenbergerObserver
-from sim.params import LinearModel
-from sim.wire import SENSOR_SETS
+from auvlog.sim.angles import wrap_angle
+from auvlog.sim.control import Controller, Task
+from auvlog.sim.controllers import ObserverSmc, StateFeedbackSmc, WaypointTracker
+from auvlog.sim.guidance import WaypointGuidance
+from auvlog.sim.model import Actuator, PlantState
+from auvlog.sim.observer import LuenbergerObserver
+from auvlog.sim.params import LinearModel
+from auvlog.sim.wire import SENSOR_SETS
 
 __all__ = ["BatchController", "BatchPlant", "BatchResult", "StepView", "f32", "run_batch",
            "unsupported", "wrap"]
 
-#: Guidance modes as array codes (``sim.guidance`` names: LOS, CTE, DONE).
+#: Guidance modes as array codes (``auvlog.sim.guidance`` names: LOS, CTE, DONE).
 LOS, CTE, DONE = 0, 1, 2
 
 _TWO_PI = 2.0 * math.pi
 
 
 def wrap(a: np.ndarray) -> np.ndarray:
-    """``sim.angles.wrap_angle`` element by element (the same fmod arithmetic; fmod is
+    """``auvlog.sim.angles.wrap_angle`` element by element (the same fmod arithmetic; fmod is
     the identity below one turn, so only the angles beyond it pay for it)."""
     w = a + math.pi
     big = np.abs(w) >= _TWO_PI
@@ -60,7 +60,7 @@ def wrap(a: np.ndarray) -> np.ndarray:
 
 
 def f32(a: np.ndarray) -> np.ndarray:
-    """``sim.wire.f32`` element by element: round to float32 (a MAVLink float field;
+    """``auvlog.sim.wire.f32`` element by element: round to float32 (a MAVLink float field;
     beyond its range +/-inf; ``run_batch`` silences numpy's overflow warning)."""
     return a.astype(np.float32).astype(np.float64)
 
@@ -70,7 +70,7 @@ def f32(a: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class BatchPlant:
-    """The per-run plants: SI coefficients of ``sim.model.Plant`` as arrays (N,)."""
+    """The per-run plants: SI coefficients of ``auvlog.sim.model.Plant`` as arrays (N,)."""
 
     coef: tuple[np.ndarray, ...]
     """a00, a01, a10, a11, b0, b1, u0."""
@@ -136,7 +136,7 @@ class BatchPlant:
         return (*new, *((x, y)[n - 3:]), d)
 
     def measure(self, st: tuple[np.ndarray, ...], fields: tuple[str, ...]) -> dict:
-        """``sim.sensors.Sensors.measure`` without noise: the float32 packet fields."""
+        """``auvlog.sim.sensors.Sensors.measure`` without noise: the float32 packet fields."""
         v, r, psi, x, y, _ = st
         out: dict[str, np.ndarray] = {}
         if "heading" in fields:
@@ -158,7 +158,7 @@ class BatchPlant:
 
 @dataclass
 class Out:
-    """One step of a batch controller (arrays (N,); ``sim.control.Command`` fields)."""
+    """One step of a batch controller (arrays (N,); ``auvlog.sim.control.Command`` fields)."""
 
     total: np.ndarray
     nominal: np.ndarray
@@ -171,7 +171,7 @@ class Out:
 
 
 class _Observer:
-    """``sim.controllers._ObserverFeed`` over the runs: Phi and Gamma of the designed
+    """``auvlog.sim.controllers._ObserverFeed`` over the runs: Phi and Gamma of the designed
     scalar observer (ZOH of eq. 3.24), started on the first heading measured."""
 
     def __init__(self, feed) -> None:
@@ -261,7 +261,7 @@ def unsupported(cls: type[Controller]) -> str | None:
 
 
 class _Guidance:
-    """``sim.guidance.WaypointGuidance`` over the runs: index and mode per run."""
+    """``auvlog.sim.guidance.WaypointGuidance`` over the runs: index and mode per run."""
 
     def __init__(self, g: WaypointGuidance) -> None:
         self.g = g
@@ -341,7 +341,7 @@ class _Guidance:
                    idx.copy(), xte)
 
     def _cte(self, r, psi, psi_t, xte):
-        """``sim.guidance.cte_rudder`` (eq. 3.50): (nominal, switching)."""
+        """``auvlog.sim.guidance.cte_rudder`` (eq. 3.50): (nominal, switching)."""
         g, u0, gamma1, gamma2 = self.g.cte, self.g.u0, self.g.gamma1, self.g.gamma2
         e = wrap(psi - psi_t)
         c, s = np.cos(e), np.sin(e)
@@ -388,9 +388,9 @@ def run_batch(plant: BatchPlant, ctl: BatchController, actuator: Actuator, dt_ms
               steps: int, rudder_norm_rad: float, stop_on_complete: bool,
               on_step: Callable[[StepView], None] | None = None,
               kinematics: bool = True) -> BatchResult:
-    """``sim.closedloop.run_in_process`` for every run at once (see the module).
+    """``auvlog.sim.closedloop.run_in_process`` for every run at once (see the module).
     ``kinematics=False`` leaves x, y at their initial values (``BatchPlant.step``)."""
-    with np.errstate(over="ignore"):  # float32 overflow is +/-inf, as ``sim.wire.f32``
+    with np.errstate(over="ignore"):  # float32 overflow is +/-inf, as ``auvlog.sim.wire.f32``
         return _loop(plant, ctl, actuator, dt_ms, steps, rudder_norm_rad,
                      stop_on_complete, on_step, kinematics)
 

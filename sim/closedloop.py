@@ -2,7 +2,7 @@
 
 ``Vehicle`` is the plant side of one step (measure, then integrate with the received
 rudder); ``run_in_process`` closes the loop with the run's controller (through the
-controller interface, ``sim.control``) in the same process, passing the float32 wire
+controller interface, ``auvlog.sim.control``) in the same process, passing the float32 wire
 quantisation at the same boundary as the SIL link, so its trajectory equals the lockstep
 SIL run's. Both read the run record only.
 """
@@ -15,12 +15,12 @@ from typing import TYPE_CHECKING
 
 from auvlog.plugins import resolve_controller
 from auvlog.record import RunRecord
-from sim.angles import wrap_angle
-from sim.control import Autopilot, ControlStep, Task
-from sim.guidance import HEADING as HEADING_MODE
-from sim.model import Plant, PlantState
-from sim.sensors import Sensors
-from sim.wire import SensorPacket, mission_roundtrip, rudder_from_wire, rudder_to_wire
+from auvlog.sim.angles import wrap_angle
+from auvlog.sim.control import Autopilot, ControlStep, Task
+from auvlog.sim.guidance import HEADING as HEADING_MODE
+from auvlog.sim.model import Plant, PlantState
+from auvlog.sim.sensors import Sensors
+from auvlog.sim.wire import SensorPacket, mission_roundtrip, rudder_from_wire, rudder_to_wire
 
 if TYPE_CHECKING:
     import pandas as pd

@@ -13,7 +13,7 @@ command that carries its parts for the logs::
 
 The same object runs in the in-process loop and in the controller process; it does no
 I/O and keeps its state explicit. The three controllers of the thesis
-(``sim.controllers``) implement it, and so can a user's own class.
+(``auvlog.sim.controllers``) implement it, and so can a user's own class.
 
 Units: SI and radians throughout; a ``Measurement`` is the wire's ``SensorPacket``
 (float32 values, NaN where a sensor is not subscribed).
@@ -30,15 +30,15 @@ from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Any, ClassVar, Protocol
 
-from sim.model import Actuator
-from sim.params import AriesParams, LinearModel
-from sim.reference import HeadingProfile
-from sim.waypoints import Waypoint
-from sim.wire import SensorPacket, rudder_roundtrip
+from auvlog.sim.model import Actuator
+from auvlog.sim.params import AriesParams, LinearModel
+from auvlog.sim.reference import HeadingProfile
+from auvlog.sim.waypoints import Waypoint
+from auvlog.sim.wire import SensorPacket, rudder_roundtrip
 
 NAN = math.nan
 
-#: One step's measurements (see ``sim.wire.SensorPacket``).
+#: One step's measurements (see ``auvlog.sim.wire.SensorPacket``).
 Measurement = SensorPacket
 
 #: What a controller can be asked to do.
@@ -168,7 +168,7 @@ class Controller(ABC):
     @classmethod
     @abstractmethod
     def sensors(cls, params: Any) -> str:
-        """The sensor set it subscribes to (a key of ``sim.wire.SENSOR_SETS``)."""
+        """The sensor set it subscribes to (a key of ``auvlog.sim.wire.SENSOR_SETS``)."""
 
     @abstractmethod
     def __init__(self, ctx: DesignContext, params: Any) -> None:
@@ -247,7 +247,7 @@ def register(name: str) -> Callable[[type[Controller]], type[Controller]]:
 
 
 def _load_builtins() -> None:
-    import sim.controllers  # noqa: F401 (registers the thesis controllers)
+    import auvlog.sim.controllers  # noqa: F401 (registers the thesis controllers)
 
 
 def controller_types() -> dict[str, type[Controller]]:

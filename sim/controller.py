@@ -35,18 +35,18 @@ from auvlog.plugins import resolve_controller
 from auvlog.progress import say
 from auvlog.proto import auvlog_pb2 as pb
 from auvlog.record import RunRecord
-from sim.closedloop import autopilot_for
-from sim.control import WAYPOINT_TASK, ControlStep, Task
-from sim.gcs import GroundStation
-from sim.messages import (
+from auvlog.sim.closedloop import autopilot_for
+from auvlog.sim.control import WAYPOINT_TASK, ControlStep, Task
+from auvlog.sim.gcs import GroundStation
+from auvlog.sim.messages import (
     CONTROLLER_COMPID,
     PLANT_COMPID,
     VEHICLE_SYSID,
     actuator_message,
     packet_from_messages,
 )
-from sim.waypoints import Waypoint, mission_problem
-from sim.wire import SENSOR_SETS, SensorPacket, packet_fields, rudder_to_wire
+from auvlog.sim.waypoints import Waypoint, mission_problem
+from auvlog.sim.wire import SENSOR_SETS, SensorPacket, packet_fields, rudder_to_wire
 
 #: Plausible magnitudes of received fields (rad, m): beyond them a bundle is rejected.
 MAX_ABS = {"yaw": math.pi + 1e-3, "yawspeed": 10.0, "x": 1e7, "y": 1e7, "vx": 100.0,

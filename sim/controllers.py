@@ -1,4 +1,4 @@
-"""The three controllers of the thesis on the controller interface (``sim.control``).
+"""The three controllers of the thesis on the controller interface (``auvlog.sim.control``).
 
 * ``smc``: state-feedback heading SMC (section 3.1.1, eq. 3.17), measures v, r, psi;
 * ``observer_smc``: the same law on Luenberger estimates (section 3.1.2, eq. 3.24/3.28),
@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from sim.angles import wrap_angle
-from sim.control import (
+from auvlog.sim.angles import wrap_angle
+from auvlog.sim.control import (
     WAYPOINT_TASK,
     Command,
     Controller,
@@ -30,8 +30,8 @@ from sim.control import (
     Task,
     register,
 )
-from sim.design import design_observer, design_poles, equivalent_gain, worst_case_margin
-from sim.guidance import (
+from auvlog.sim.design import design_observer, design_poles, equivalent_gain, worst_case_margin
+from auvlog.sim.guidance import (
     DONE,
     HEADING,
     CteGains,
@@ -40,10 +40,10 @@ from sim.guidance import (
     WaypointGuidance,
     los_rudder,
 )
-from sim.observer import OBSERVER_DESIGNS, KalmanNoise, LuenbergerObserver, ObserverGains
-from sim.params import FT_TO_M
-from sim.reference import HeadingProfile
-from sim.smc import HeadingSmc, SmcGains, design_smc
+from auvlog.sim.observer import OBSERVER_DESIGNS, KalmanNoise, LuenbergerObserver, ObserverGains
+from auvlog.sim.params import FT_TO_M
+from auvlog.sim.reference import HeadingProfile
+from auvlog.sim.smc import HeadingSmc, SmcGains, design_smc
 
 # ---------------------------------------------------------------- parameters
 
@@ -184,7 +184,7 @@ def _smc_summary(law: HeadingSmc, thesis_design: Any) -> dict[str, Any]:
 class _ObserverFeed:
     """The Luenberger observer of a controller: started on the first heading it sees,
     updated with the rudder the plant applies and the heading measured (eq. 3.24).
-    L from ``sim.design.design_observer`` (robust / poles / Kalman) for the SMC ``smc``."""
+    L from ``auvlog.sim.design.design_observer`` (robust / poles / Kalman) for the SMC ``smc``."""
 
     def __init__(self, ctx: DesignContext, p: ObserverParams, smc: SmcGains = SmcGains()
                  ) -> None:

@@ -16,8 +16,8 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from sim.guidance import CteGains, LosGains, SwitchGains
-from sim.observer import (
+from auvlog.sim.guidance import CteGains, LosGains, SwitchGains
+from auvlog.sim.observer import (
     C,
     ObserverGains,
     kalman_gain,
@@ -25,8 +25,8 @@ from sim.observer import (
     observer_gains,
     observer_poles,
 )
-from sim.params import APPENDIX_L, PERTURBABLE, AriesParams, random_factors
-from sim.smc import SmcGains, design_smc
+from auvlog.sim.params import APPENDIX_L, PERTURBABLE, AriesParams, random_factors
+from auvlog.sim.smc import SmcGains, design_smc
 
 
 def _c(z: np.ndarray) -> list[list[float]]:

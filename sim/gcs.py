@@ -4,7 +4,7 @@ Joins the parts of ``auvlog.mission``: the link (:mod:`~auvlog.mission.gcslink`:
 bound station, rate limit, counts), commands and custom modes
 (:mod:`~auvlog.mission.commands`), parameters (:mod:`~auvlog.mission.params`) and
 telemetry (:mod:`~auvlog.mission.telemetry`), around the controller process (``proc``,
-a ``sim.controller.ControllerProcess``) that owns the autopilot and the mission. What a
+a ``auvlog.sim.controller.ControllerProcess``) that owns the autopilot and the mission. What a
 command changes takes effect at the next control step; every accepted command and
 parameter change is an event in controller.mcap (docs/mavlink.md has the table).
 """
@@ -28,9 +28,9 @@ from auvlog.mission.commands import (
 from auvlog.mission.gcslink import GCS_LINK_TOPIC, GcsAddress, GcsLink
 from auvlog.mission.params import ParamServer
 from auvlog.mission.telemetry import IDS, Snapshot, Telemetry
-from sim.control import ControlStep, Task
-from sim.reference import HeadingProfile
-from sim.wire import SensorPacket, rudder_to_wire
+from auvlog.sim.control import ControlStep, Task
+from auvlog.sim.reference import HeadingProfile
+from auvlog.sim.wire import SensorPacket, rudder_to_wire
 
 M = mavlink2
 #: Sent at once to a ground station that has just been bound (a late joiner learns the

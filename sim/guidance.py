@@ -20,9 +20,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from sim.angles import wrap_angle
-from sim.smc import RudderParts
-from sim.waypoints import MIN_LEG_M, Waypoint
+from auvlog.sim.angles import wrap_angle
+from auvlog.sim.smc import RudderParts
+from auvlog.sim.waypoints import MIN_LEG_M, Waypoint
 
 
 @dataclass(frozen=True)

@@ -45,7 +45,7 @@ from auvlog.runfolder import (
     write_key,
 )
 from auvlog.spin import AUTO
-from sim.messages import CONTROLLER_COMPID, GCS_COMPID, GCS_SYSID, VEHICLE_SYSID
+from auvlog.sim.messages import CONTROLLER_COMPID, GCS_COMPID, GCS_SYSID, VEHICLE_SYSID
 
 READY_TIMEOUT_S = 30.0
 

@@ -1,6 +1,6 @@
 """The MAVLink messages of one SIL step: sensors out of the plant, the rudder back.
 
-The values are those of ``sim.wire`` (float32 fields, rudder normalised by the rudder
+The values are those of ``auvlog.sim.wire`` (float32 fields, rudder normalised by the rudder
 limit); the message table with units and rates is in docs/mavlink.md. They are built as
 :class:`auvlog.codec.Outgoing` values and read from :class:`auvlog.codec.Packet` s: a
 lockstep step makes no pymavlink message object on either side.
@@ -13,7 +13,7 @@ import math
 from pymavlink.dialects.v20 import common as _common
 
 from auvlog.codec import Outgoing, Packet, spec_of
-from sim.wire import SensorPacket
+from auvlog.sim.wire import SensorPacket
 
 # Ids (docs/mavlink.md): the controller is the vehicle's autopilot, the plant a simulator
 # component of the same vehicle, the launcher a ground station.

@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from sim.params import LinearModel
+from auvlog.sim.params import LinearModel
 
 #: Typical AUV rudder limits (REMUS-class vehicles): 0.4 rad (~23 deg) and 0.35 rad/s.
 DEFAULT_RUDDER_LIMIT_RAD = 0.4

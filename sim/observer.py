@@ -5,10 +5,10 @@
 The appendix gain L = [-10.3271, -98.5824, 0] is exactly 10 K and makes A - L C unstable
 (eigenvalues about -0.148, -9.98, +9.87): the Lyapunov argument of eq. 3.35 does not hold
 for it (``test_appendix_observer_gain_is_unstable``). Three designs of L (``ObserverGains``,
-scenario key ``controller.observer_design``; ``sim.design.design_observer`` picks one):
+scenario key ``controller.observer_design``; ``auvlog.sim.design.design_observer`` picks one):
 
 * ``"robust"`` (default): poles searched so that the linearised loop of plant, observer
-  and SMC stays stable over the whole +/-20 % box (``sim.design``): the step the thesis
+  and SMC stays stable over the whole +/-20 % box (``auvlog.sim.design``): the step the thesis
   describes after eq. 3.35 (observer gains *chosen* so its beta terms stay positive over
   the 20 % region) and that a bare pole placement skips;
 * ``"poles"``: pole placement at given poles, e.g. [-0.9, -1.0, -1.1] rad/s (about 3x the
@@ -29,8 +29,8 @@ from typing import ClassVar
 
 import numpy as np
 
-from sim.angles import wrap_angle
-from sim.params import LinearModel
+from auvlog.sim.angles import wrap_angle
+from auvlog.sim.params import LinearModel
 
 C = np.array([0.0, 0.0, 1.0])
 DEFAULT_OBSERVER_POLES = (-0.9, -1.0, -1.1)

@@ -36,9 +36,9 @@ from auvlog.node import Failed, Node, PeerLost
 from auvlog.progress import say
 from auvlog.proto import auvlog_pb2 as pb
 from auvlog.record import RunRecord
-from sim.angles import wrap_angle
-from sim.closedloop import Vehicle
-from sim.messages import (
+from auvlog.sim.angles import wrap_angle
+from auvlog.sim.closedloop import Vehicle
+from auvlog.sim.messages import (
     CONTROLLER_COMPID,
     FLAG_MISSION_COMPLETE,
     PLANT_COMPID,

@@ -12,9 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim.angles import wrap_angle
-from sim.model import PlantState
-from sim.wire import SENSOR_SETS, SensorPacket, f32
+from auvlog.sim.angles import wrap_angle
+from auvlog.sim.model import PlantState
+from auvlog.sim.wire import SENSOR_SETS, SensorPacket, f32
 
 
 @dataclass(frozen=True)

@@ -24,8 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim.angles import wrap_angle
-from sim.params import FT_TO_M, LinearModel
+from auvlog.sim.angles import wrap_angle
+from auvlog.sim.params import FT_TO_M, LinearModel
 
 APPENDIX_POLES = (0.0, -0.3, -0.5)
 

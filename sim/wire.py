@@ -1,6 +1,6 @@
 """What crosses the plant/controller boundary, and its float32 quantisation.
 
-Plain data and arithmetic only (the MAVLink messages that carry it: ``sim.messages``).
+Plain data and arithmetic only (the MAVLink messages that carry it: ``auvlog.sim.messages``).
 
 The SIL link carries MAVLink float32 fields (ATTITUDE.yaw, LOCAL_POSITION_NED.x, ...,
 HIL_ACTUATOR_CONTROLS.controls[0]). The in-process closed loop passes the same
@@ -14,7 +14,7 @@ import math
 import struct
 from dataclasses import dataclass
 
-from sim.waypoints import Waypoint
+from auvlog.sim.waypoints import Waypoint
 
 NAN = float("nan")
 

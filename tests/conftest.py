@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from auvlog.scenario import load_scenario
-from sim.closedloop import Result, run_in_process
+from auvlog.sim.closedloop import Result, run_in_process
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:

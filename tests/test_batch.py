@@ -1,7 +1,7 @@
 """The batch screening engine against the scalar in-process loop it stands in for.
 
-Run by run (``sim.batch`` vs ``sim.closedloop.run_in_process``): the heading within
-1e-9 rad at every step, and the batch metrics (``replay.metrics.batch``) equal to the
+Run by run (``auvlog.sim.batch`` vs ``auvlog.sim.closedloop.run_in_process``): the heading within
+1e-9 rad at every step, and the batch metrics (``auvlog.replay.metrics.batch``) equal to the
 per-run metric functions with the same pass/fail; then a small campaign with ``--batch``
 gives the in-process campaign's table. Short runs: the draws of the thesis campaign
 (seed 20, +/-20 % on every coefficient) on shortened scenarios.
@@ -18,11 +18,11 @@ from auvlog.campaign import generate, parse_spec, run_campaign
 from auvlog.campaign.batch import case_fallback, run_group
 from auvlog.campaign.worker import _judge, frame_inputs
 from auvlog.scenario import load_scenario
-from replay.metrics import METRICS, compute_inputs
-from replay.metrics.batch import BATCH_METRICS
-from sim.angles import wrap_angles
-from sim.batch import wrap
-from sim.closedloop import run_in_process
+from auvlog.replay.metrics import METRICS, compute_inputs
+from auvlog.replay.metrics.batch import BATCH_METRICS
+from auvlog.sim.angles import wrap_angles
+from auvlog.sim.batch import wrap
+from auvlog.sim.closedloop import run_in_process
 
 SPEC = """
 name = "batch-check"

@@ -22,8 +22,8 @@ import pytest
 
 from auvlog.campaign import SpecError, load_spec, parse_spec, run_campaign
 from auvlog.cli import main as auvlog_main
-from replay.campaign_report import failure_correlation, write_campaign_report
-from sim.params import PERTURBABLE
+from auvlog.replay.campaign_report import failure_correlation, write_campaign_report
+from auvlog.sim.params import PERTURBABLE
 
 HEADING_SPEC = """
 name = "{name}"

@@ -8,9 +8,9 @@ from dataclasses import dataclass
 import pytest
 
 from auvlog.scenario import parse_scenario
-from sim.angles import wrap_angle
-from sim.closedloop import run_in_process
-from sim.control import (
+from auvlog.sim.angles import wrap_angle
+from auvlog.sim.closedloop import run_in_process
+from auvlog.sim.control import (
     Command,
     Controller,
     DesignContext,

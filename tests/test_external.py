@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from auvlog.mcaplog import read_file
-from sim.launcher import EXTERNAL_PREFIX
+from auvlog.sim.launcher import EXTERNAL_PREFIX
 from tests.conftest import auvlog_cmd
 
 pytestmark = pytest.mark.e2e  # real processes over UDP

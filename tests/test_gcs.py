@@ -19,8 +19,8 @@ import pytest
 from auvlog.link import Link, mavlink2
 from auvlog.mcaplog import read_run
 from auvlog.mission import upload_mission
-from sim.launcher import end_process
-from sim.waypoints import Waypoint
+from auvlog.sim.launcher import end_process
+from auvlog.sim.waypoints import Waypoint
 from tests.conftest import manifest_entry
 
 pytestmark = pytest.mark.e2e  # real SIL processes over UDP

@@ -23,12 +23,12 @@ from auvlog.mission.gcslink import GcsAddress, GcsLink, read_gcs_key
 from auvlog.mission.params import ParamServer, changed, tunables
 from auvlog.record import ParamChange
 from auvlog.scenario import ScenarioError, parse_scenario
-from replay.metrics import compute
-from replay.metrics.heading import SEG_COLUMNS, split_segments
-from sim.closedloop import run_in_process
-from sim.controllers import SmcParams, WaypointParams
-from sim.guidance import track_geometry
-from sim.waypoints import Waypoint, mission_problem
+from auvlog.replay.metrics import compute
+from auvlog.replay.metrics.heading import SEG_COLUMNS, split_segments
+from auvlog.sim.closedloop import run_in_process
+from auvlog.sim.controllers import SmcParams, WaypointParams
+from auvlog.sim.guidance import track_geometry
+from auvlog.sim.waypoints import Waypoint, mission_problem
 
 M = mavlink2
 

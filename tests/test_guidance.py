@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from sim.guidance import (
+from auvlog.sim.guidance import (
     CTE,
     LOS,
     CteGains,
@@ -18,9 +18,9 @@ from sim.guidance import (
     los_rudder,
     track_geometry,
 )
-from sim.model import Actuator, Plant, PlantState
-from sim.params import AriesParams
-from sim.waypoints import rounded_polyline
+from auvlog.sim.model import Actuator, Plant, PlantState
+from auvlog.sim.params import AriesParams
+from auvlog.sim.waypoints import rounded_polyline
 
 
 def test_track_geometry_eq_3_38_to_3_44():

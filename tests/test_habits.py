@@ -17,10 +17,10 @@ import pandas as pd
 import pytest
 
 from auvlog.cli import main
-from replay.export import export_run, with_unwrapped_headings
-from replay.report import html_page, markdown_blocks
-from sim.angles import wrap_angles
-from sim.launcher import PlantProgress
+from auvlog.replay.export import export_run, with_unwrapped_headings
+from auvlog.replay.report import html_page, markdown_blocks
+from auvlog.sim.angles import wrap_angles
+from auvlog.sim.launcher import PlantProgress
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / "examples" / "two-waypoints.toml"

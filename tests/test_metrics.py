@@ -21,8 +21,8 @@ import auvlog.cli as cli
 from auvlog.mcaplog import McapLog
 from auvlog.proto import auvlog_pb2 as pb
 from auvlog.record import read_record
-from replay import metrics as rm
-from replay.report import write_report
+from auvlog.replay import metrics as rm
+from auvlog.replay.report import write_report
 from tests.conftest import cached_run
 
 D = math.pi / 180.0

@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from sim.angles import wrap_angle
-from sim.model import Actuator, Plant, PlantState
-from sim.params import APPENDIX_A, APPENDIX_B, FT_TO_M, AriesParams, LinearModel, random_factors
+from auvlog.sim.angles import wrap_angle
+from auvlog.sim.model import Actuator, Plant, PlantState
+from auvlog.sim.params import APPENDIX_A, APPENDIX_B, FT_TO_M, AriesParams, LinearModel, random_factors
 
 
 def test_appendix_A_B_reproduced_within_half_percent():

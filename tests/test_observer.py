@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from sim.observer import C, LuenbergerObserver, observer_gain, observer_poles
-from sim.params import APPENDIX_K, APPENDIX_L, AriesParams
+from auvlog.sim.observer import C, LuenbergerObserver, observer_gain, observer_poles
+from auvlog.sim.params import APPENDIX_K, APPENDIX_L, AriesParams
 
 
 def test_appendix_observer_gain_is_ten_K_and_unstable():
@@ -74,7 +74,7 @@ def test_observer_smc_tracks_within_2x_of_state_feedback(run_of):
 
 def test_observer_smc_receives_heading_only():
     from auvlog.scenario import load_scenario
-    from sim.wire import SENSOR_SETS
+    from auvlog.sim.wire import SENSOR_SETS
 
     rec = load_scenario("fig4-12-observer-estimation-error")
     assert SENSOR_SETS[rec.controller.sensors] == ("heading",)
@@ -89,7 +89,7 @@ def test_pole_placement_observer_loses_a_20_percent_weaker_rudder_the_robust_one
     import math
 
     from auvlog.scenario import load_scenario
-    from sim.closedloop import run_in_process
+    from auvlog.sim.closedloop import run_in_process
 
     weak = {"vehicle": {"perturb": {"factors": {"N_delta": 0.8}}}}
     poles = {**weak, "controller": {"observer_design": "poles"}}

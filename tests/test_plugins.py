@@ -10,10 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import replay.metrics as rm
+import auvlog.replay.metrics as rm
 from auvlog.mcaplog import read_file, read_run
 from auvlog.scenario import ScenarioError, load_scenario
-from sim.closedloop import run_in_process
+from auvlog.sim.closedloop import run_in_process
 from tests.conftest import auvlog_cmd
 
 PLUGIN = Path(__file__).resolve().parent / "plugins" / "heading_plugins.py"
@@ -91,7 +91,7 @@ def test_a_plugin_as_a_sil_pair_equals_in_process_and_shows_everywhere(tmp_path)
     assert m["heading_settle_s"] < 30.0
     j = json.loads(auvlog_cmd("metrics", str(out), "--format", "json").stdout)
     assert j["runs"][0]["name"] == "PdPlugin"  # compared by controller, not by folder
-    from replay.rerun_export import replay
+    from auvlog.replay.rerun_export import replay
 
     res = replay([out], rrd=tmp_path / "r.rrd")
     assert any(k.endswith("internals/d_term") for k in res.counts)

@@ -13,12 +13,12 @@ from pathlib import Path
 import pytest
 import tomli_w
 
-import replay.metrics as rm
+import auvlog.replay.metrics as rm
 from auvlog.mcaplog import read_file
 from auvlog.record import read_record, write_record
 from auvlog.scenario import builtin_scenarios
-from replay.rerun_export import replay
-from replay.runs import load_run
+from auvlog.replay.rerun_export import replay
+from auvlog.replay.runs import load_run
 from tests.conftest import auvlog_cmd
 
 pytestmark = pytest.mark.e2e

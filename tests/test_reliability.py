@@ -301,7 +301,7 @@ def test_realtime_with_20_percent_loss_and_50_ms_delay_still_completes(tmp_path,
                   "--fault", "both:loss=0.2,delay_s=0.05,seed=3")
     _, err = p.communicate(timeout=300)
     assert p.returncode == 0, err
-    from replay.metrics import compute
+    from auvlog.replay.metrics import compute
 
     m = compute(out).values
     assert m["wp_all_reached"] == 1 and m["mission_complete"] == 1

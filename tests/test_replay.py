@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 from auvlog.mcaplog import read_run
-from replay.blueprint import panel_keys
+from auvlog.replay.blueprint import panel_keys
 
 RECT = "fig4-17-waypoints-rectangle"
 OBS = "fig4-12-observer-estimation-error"
@@ -111,7 +111,7 @@ def test_rrd_has_one_sample_per_step_and_every_event(rect_replayed, rect):
 
 
 def test_two_runs_side_by_side(rect, sil_run, tmp_path):
-    from replay.rerun_export import replay
+    from auvlog.replay.rerun_export import replay
 
     obs = sil_run(OBS)
     out = tmp_path / "both.rrd"
@@ -133,7 +133,7 @@ def test_two_runs_side_by_side(rect, sil_run, tmp_path):
 
 
 def test_same_folder_names_get_scenario_labels(sil_run):
-    from replay.rerun_export import run_labels
+    from auvlog.replay.rerun_export import run_labels
 
     paths = [Path("/a/run"), Path("/b/run")]
     assert run_labels(paths, [RECT, OBS]) == [RECT, OBS]

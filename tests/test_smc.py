@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from auvlog.scenario import load_scenario
-from sim.closedloop import run_in_process
-from sim.params import (
+from auvlog.sim.closedloop import run_in_process
+from auvlog.sim.params import (
     APPENDIX_A,
     APPENDIX_B,
     APPENDIX_K,
@@ -18,7 +18,7 @@ from sim.params import (
     AriesParams,
     LinearModel,
 )
-from sim.smc import HeadingSmc, SmcGains, design_smc
+from auvlog.sim.smc import HeadingSmc, SmcGains, design_smc
 
 
 def sig4(x: float) -> float:

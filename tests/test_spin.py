@@ -22,7 +22,7 @@ from auvlog.spin import (
     AdaptiveSpin,
     parse_spin_us,
 )
-from sim.launcher import default_spin_us
+from auvlog.sim.launcher import default_spin_us
 
 IDLE = (60e-6, 40, True)  # a lockstep wait on an idle machine: 40 polls of 1.5 us, data
 HOGGED = (1e-3, 3, False)  # a CPU hog beside it: each yield gives away a slice

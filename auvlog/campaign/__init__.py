@@ -19,7 +19,7 @@ in flight), pruning run folders per the keep policy, and assembling ``results.pa
 
 Layout of a campaign folder: ``spec.toml`` (copy of the spec), ``campaign.json`` (spec hash,
 mode, counts, wall time), ``rows/`` (one JSON row per finished run), ``runs/<run_id>/``
-(kept SIL run folders), ``results.parquet``; it is read through ``replay.campaign_table``.
+(kept SIL run folders), ``results.parquet``; it is read through ``auvlog.replay.campaign_table``.
 
 Modules, one concept each: ``spec`` (the spec's types and parser), ``draw`` (``RunTask``,
 the seeded draws, ``generate``), ``worker`` (one run, in-process or SIL, judged into a

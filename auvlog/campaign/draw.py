@@ -15,9 +15,9 @@ import numpy as np
 
 from auvlog.campaign.spec import CampaignSpec, SpecError, merge
 from auvlog.record import RunRecord
-from replay.campaign_table import RUNS
-from sim.design import design_margin
-from sim.params import PERTURBABLE
+from auvlog.replay.campaign_table import RUNS
+from auvlog.sim.design import design_margin
+from auvlog.sim.params import PERTURBABLE
 
 __all__ = ["RunTask", "generate"]
 

@@ -20,7 +20,7 @@ from auvlog.campaign.spec import CampaignSpec, SpecError
 from auvlog.campaign.table import atomic_json, keep_set, prune, write_row
 from auvlog.campaign.worker import execute
 from auvlog.progress import Progress
-from replay.campaign_table import (
+from auvlog.replay.campaign_table import (
     META,
     ROWS,
     RUNS,
@@ -80,9 +80,9 @@ def _warm() -> None:
     """Pool worker start-up: import what a run needs once, not in the first run."""
     import scipy.signal  # noqa: F401 (the controller design imports it when it runs)
 
-    import replay.metrics  # noqa: F401
-    import sim.closedloop
-    import sim.launcher  # noqa: F401
+    import auvlog.replay.metrics  # noqa: F401
+    import auvlog.sim.closedloop
+    import auvlog.sim.launcher  # noqa: F401
 
 
 #: One job of the pool: a task, or a chunk of one case's tasks for the batch engine.
@@ -293,7 +293,7 @@ def run_campaign(spec: CampaignSpec, out: Path, *, workers: int = 2,
     ``workers``: local process pool size (ignored with ``dask_address``, where the
     scheduler's worker threads are used). ``resume``: reuse ``out`` and skip runs whose
     row exists (the spec must be the same). ``in_process``: the fast screening path
-    (``sim.closedloop.run_in_process``, metrics through the same functions); its kept runs
+    (``auvlog.sim.closedloop.run_in_process``, metrics through the same functions); its kept runs
     are then re-run as SIL pairs unless ``sil_rerun`` (default: the spec's keep policy)
     is false. ``batch``: the batch screening engine (``auvlog.campaign.batch``: each
     case's runs stepped together as arrays, the limits judged on the batch metrics), its

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from auvlog.tomltable import Table, is_number
-from sim.params import PERTURBABLE
+from auvlog.sim.params import PERTURBABLE
 
 __all__ = ["FAULT_KEYS", "NONNEG_INPUTS", "PROBABILITY_KEYS", "SCALAR_INPUTS", "CampaignSpec",
            "CaseSpec", "Dist", "KeepPolicy", "Perturb", "SpecError", "load_spec", "merge",
@@ -218,7 +218,7 @@ def parse_spec(text: str, file: str | Path) -> CampaignSpec:
 
 def _limits(t: Table) -> list[str]:
     """The ``limits`` list of ``t``, each a valid check of a known metric."""
-    from replay.metrics import parse_check
+    from auvlog.replay.metrics import parse_check
 
     limits = t.strings("limits")
     for i, expr in enumerate(limits):
@@ -230,7 +230,7 @@ def _limits(t: Table) -> list[str]:
 
 
 def _check_metric(t: Table, key: str, name: str) -> None:
-    from replay.metrics import known_metric
+    from auvlog.replay.metrics import known_metric
 
     if name and not known_metric(name):
         t.fail_key(key, f"unknown metric {name!r} (see docs/metrics.md)")

@@ -1,7 +1,7 @@
 """The campaign folder as the campaign writes it: result rows on disk, the keep policy and
 pruning, the results table.
 
-Reading the folder (layout, rows, table, worst-first order) is ``replay.campaign_table``,
+Reading the folder (layout, rows, table, worst-first order) is ``auvlog.replay.campaign_table``,
 shared with the report; this module adds what only the writer does.
 """
 
@@ -14,7 +14,7 @@ from typing import Any
 
 from auvlog.campaign.spec import KeepPolicy
 from auvlog.files import write_json_atomic
-from replay.campaign_table import ROWS, assemble_table, read_rows, worst_order
+from auvlog.replay.campaign_table import ROWS, assemble_table, read_rows, worst_order
 
 __all__ = ["assemble_table", "atomic_json", "keep_set", "prune", "read_rows", "write_row"]
 

@@ -29,7 +29,7 @@ CHILD_MODULE = "auvlog.campaign"
 
 
 def frame_inputs(result: Any) -> Any:
-    """``replay.metrics.RunInputs`` from an in-process ``sim.closedloop.Result``: the frame
+    """``auvlog.replay.metrics.RunInputs`` from an in-process ``auvlog.sim.closedloop.Result``: the frame
     mapped onto the MCAP channel fields (``/plant/state`` with the final state appended,
     ``/controller/command``, ``/controller/guidance``, ``/controller/estimate``,
     ``/controller/mission``) with the run record, so the same pure metric functions give
@@ -38,10 +38,10 @@ def frame_inputs(result: Any) -> Any:
 
     from auvlog.channels import MODE_VALUES
     from auvlog.internals import TOPIC as INTERNALS_TOPIC
-    from replay.metrics import RunInputs
-    from sim.angles import wrap_angle
-    from sim.closedloop import INTERNAL_COLUMN
-    from sim.wire import mission_roundtrip
+    from auvlog.replay.metrics import RunInputs
+    from auvlog.sim.angles import wrap_angle
+    from auvlog.sim.closedloop import INTERNAL_COLUMN
+    from auvlog.sim.wire import mission_roundtrip
 
     rec, f = result.record, result.frame
     u0 = float(rec.plant.params.linear_model().to_si().u0)
@@ -80,7 +80,7 @@ def frame_inputs(result: Any) -> Any:
 
 def _judge(flat: Mapping[str, float], limits: Iterable[str]) -> list[str]:
     """The limits that do not hold (a metric the run lacks is NaN)."""
-    from replay.metrics import parse_check
+    from auvlog.replay.metrics import parse_check
 
     fails = []
     for e in limits:
@@ -110,12 +110,12 @@ def _run_metrics(task: RunTask, rec: Any, row: dict[str, Any]) -> tuple[Any, int
     """(metrics, exit code) of the run record ``rec`` run the task's way; a SIL run
     records its folder in ``row``."""
     if task.mode == "in-process":
-        from replay.metrics import compute_inputs
-        from sim.closedloop import run_in_process
+        from auvlog.replay.metrics import compute_inputs
+        from auvlog.sim.closedloop import run_in_process
 
         return compute_inputs(frame_inputs(run_in_process(rec))), 0
-    from replay.metrics import compute
-    from sim.launcher import run_sil
+    from auvlog.replay.metrics import compute
+    from auvlog.sim.launcher import run_sil
 
     run_dir = Path(task.run_dir)
     if run_dir.exists():

@@ -132,7 +132,7 @@ def cmd_campaign(args: argparse.Namespace) -> int:
 def cmd_campaign_report(args: argparse.Namespace) -> int:
     """Handler of ``auvlog campaign-report``: writes the report, prints the summary."""
     from auvlog.errors import CliError
-    from replay.campaign_report import CampaignReportError, write_campaign_report
+    from auvlog.replay.campaign_report import CampaignReportError, write_campaign_report
 
     try:
         rep = write_campaign_report(Path(args.dir), Path(args.out) if args.out else None,

@@ -48,7 +48,7 @@ def _field_docs(cls: type) -> dict[str, str]:
 
 def cmd_controllers(args: argparse.Namespace) -> int:
     from auvlog.plugins import available, resolve_controller
-    from sim.control import Controller
+    from auvlog.sim.control import Controller
 
     rows = {}
     for name, where in sorted(available().items()):

@@ -1,6 +1,6 @@
 """``auvlog export RUN [--topics T ...] --format csv|parquet [--out DIR]``: a run's topics
 as CSV or Parquet files, one per topic, with unwrapped heading columns next to the
-wrapped ones (:mod:`replay.export`; pyulog's ``ulog2csv`` habit).
+wrapped ones (:mod:`auvlog.replay.export`; pyulog's ``ulog2csv`` habit).
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ def register(subparsers: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     """Handler of ``auvlog export``."""
     from auvlog.mcaplog import McapFormatError, RunFileMissingError
-    from replay.export import export_run
+    from auvlog.replay.export import export_run
 
     run_dir = Path(args.run)
     if not run_dir.is_dir():

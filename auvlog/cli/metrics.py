@@ -52,7 +52,7 @@ def register(subparsers: Any) -> None:
 def _compute_all(runs: list[str]) -> list[Any]:
     from auvlog.errors import CliError
     from auvlog.mcaplog import McapFormatError, RunFileMissingError
-    from replay.metrics import compute
+    from auvlog.replay.metrics import compute
 
     out = []
     for d in runs:
@@ -76,7 +76,7 @@ def _warn(results: list[Any]) -> None:
 def run_metrics(args: argparse.Namespace) -> int:
     """Handler of ``auvlog metrics``: prints to stdout, returns the exit code (0/1)."""
     from auvlog.errors import CliError
-    from replay.metrics import check_limits, format_metrics, load_limits, parse_check
+    from auvlog.replay.metrics import check_limits, format_metrics, load_limits, parse_check
 
     try:
         limits = [parse_check(c) for c in args.check]
@@ -102,7 +102,7 @@ def run_metrics(args: argparse.Namespace) -> int:
 
 def run_report(args: argparse.Namespace) -> int:
     """Handler of ``auvlog report``: writes the report, prints its path."""
-    from replay.report import write_report_for
+    from auvlog.replay.report import write_report_for
 
     results = _compute_all(args.runs)
     _warn(results)

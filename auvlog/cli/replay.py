@@ -3,7 +3,7 @@
 Both MCAP files of each run are merged on sim time and sent to Rerun with a default
 blueprint (map, thesis time series, event log); several runs go side by side under
 ``/runs/<name>/``. Writes ``RUN/replay.rrd`` unless told otherwise (see docs/replay.md).
-``--follow`` streams one run while it is still running (:mod:`replay.live`).
+``--follow`` streams one run while it is still running (:mod:`auvlog.replay.live`).
 """
 
 from __future__ import annotations
@@ -85,7 +85,7 @@ def _follow(args: argparse.Namespace, runs: list[Path]) -> int:
         raise CliError("--follow needs --connect URL, --spawn or --rrd OUT.rrd")
     if not args.poll > 0:
         raise CliError(f"--poll {args.poll}: must be > 0 s")
-    from replay.live import follow
+    from auvlog.replay.live import follow
 
     if args.nice:
         os.nice(args.nice)  # (a spawned viewer inherits it)
@@ -123,7 +123,7 @@ def run(args: argparse.Namespace) -> int:
     streaming = bool(args.spawn or args.serve_web or args.connect)
     from auvlog.mcaplog import McapFormatError, RunFileMissingError
     from auvlog.record import RecordError
-    from replay.rerun_export import default_rrd_path, replay
+    from auvlog.replay.rerun_export import default_rrd_path, replay
 
     rrd = args.rrd if args.rrd is not None else (None if streaming else default_rrd_path(runs))
     if rrd is not None and rrd.exists() and rrd.is_dir():

@@ -38,7 +38,7 @@ from auvlog.mission.items import LOCAL_INT_SCALE as LOCAL_INT_SCALE
 from auvlog.mission.items import SUPPORTED_FRAMES as SUPPORTED_FRAMES
 from auvlog.mission.qgc import read_qgc_wpl, write_qgc_wpl
 from auvlog.mission.vehicle import MissionServer
-from sim.waypoints import Waypoint
+from auvlog.sim.waypoints import Waypoint
 
 __all__ = [
     "GLOBAL_FRAMES",

@@ -24,7 +24,7 @@ from auvlog.mission.items import (
     item_to_msg,
     waypoints_to_items,
 )
-from sim.waypoints import Waypoint
+from auvlog.sim.waypoints import Waypoint
 
 __all__ = ["MissionUploader", "UploadResult", "download_mission", "upload_mission"]
 

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 from auvlog.link import MAVLinkMessage, mavlink2
 from auvlog.mission.geodesy import GeoOrigin, global_to_local, local_to_global
-from sim.waypoints import Waypoint
+from auvlog.sim.waypoints import Waypoint
 
 __all__ = [
     "GLOBAL_FRAMES",

@@ -26,7 +26,7 @@ from auvlog.mission.items import (
     item_to_msg,
     items_to_waypoints,
 )
-from sim.waypoints import Waypoint
+from auvlog.sim.waypoints import Waypoint
 
 __all__ = ["MissionServer"]
 

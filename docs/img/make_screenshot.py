@@ -9,7 +9,7 @@ chromium``) and Playwright's Python package in the venv (``pip install playwrigh
 /work/shared/notes/rerun-in-a-browser.md:
 
 1. a real SIL run of ``fig4-17-waypoints-rectangle`` (``auvlog sil``), unless ``--run``;
-2. ``replay.rerun_export.write_rrd`` -> ``replay.rrd`` with the default blueprint;
+2. ``auvlog.replay.rerun_export.write_rrd`` -> ``auvlog.replay.rrd`` with the default blueprint;
 3. ``rerun --serve-web`` serves it on loopback (HOME = a scratch folder, analytics off);
 4. Chromium (software rendering, swiftshader) opens the viewer URL, waits until the
    wasm viewer is up (polls for its canvas, then waits a fixed settle time), and saves
@@ -72,7 +72,7 @@ def screenshot(rrd: Path, png: Path, *, width: int = 1600, height: int = 1000,
     """Serve ``rrd`` with the Rerun web viewer and screenshot it in headless Chromium."""
     from playwright.sync_api import sync_playwright
 
-    from sim.launcher import end_process
+    from auvlog.sim.launcher import end_process
 
     rerun = str(Path(sys.executable).parent / "rerun")
     web_port, grpc_port = _free_port(), _free_port()
@@ -127,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="where to put the time cursor, as a fraction of the run (default "
                          "0.56: the vehicle on the south leg); negative: leave it at 0")
     args = ap.parse_args(argv)
-    from replay.rerun_export import write_rrd
+    from auvlog.replay.rerun_export import write_rrd
 
     with tempfile.TemporaryDirectory(prefix="auvlog-shot-") as tmp:
         run = args.run or make_run(Path(tmp) / "rect")

@@ -21,7 +21,7 @@ The pure functions (``heading_*``, ``cross_track``, ``leg_metrics``, ``waypoint_
 DataFrames with the channel column names, indexed by ``t_sim_s`` (s), and are vectorised
 (no Python loop per sample; at most one per waypoint or segment).
 
-Modules (each name is importable from ``replay.metrics`` itself):
+Modules (each name is importable from ``auvlog.replay.metrics`` itself):
 
 * ``catalogue``: metric names, units and meanings, table columns, :class:`MetricOptions`;
 * ``signals``: small vectorised helpers (angle wrap, :func:`match_times`,
@@ -39,42 +39,42 @@ from __future__ import annotations
 
 # ``name as name``: not in __all__, but importable from replay.metrics as when it was one
 # module (replay.report, sim.campaign and the tests import some of them).
-from replay.metrics.actuation import link_metrics, mode_metrics, observer_metrics, rudder_metrics
-from replay.metrics.catalogue import DEG as DEG
-from replay.metrics.catalogue import (
+from auvlog.replay.metrics.actuation import link_metrics, mode_metrics, observer_metrics, rudder_metrics
+from auvlog.replay.metrics.catalogue import DEG as DEG
+from auvlog.replay.metrics.catalogue import (
     LEG_METRICS,
     METRICS,
     SEGMENT_METRICS,
     WAYPOINT_METRICS,
     MetricOptions,
 )
-from replay.metrics.catalogue import MODE_CTE as MODE_CTE
-from replay.metrics.catalogue import MODE_DONE as MODE_DONE
-from replay.metrics.catalogue import MODE_HEADING as MODE_HEADING
-from replay.metrics.catalogue import MODE_LOS as MODE_LOS
-from replay.metrics.formats import _fmt as _fmt
-from replay.metrics.formats import folder_labels as folder_labels
-from replay.metrics.formats import format_metrics
-from replay.metrics.formats import markdown_table as markdown_table
-from replay.metrics.formats import metrics_rows as metrics_rows
-from replay.metrics.formats import run_labels as run_labels
-from replay.metrics.formats import text_table as text_table
-from replay.metrics.heading import SEG_COLUMNS as SEG_COLUMNS
-from replay.metrics.heading import (
+from auvlog.replay.metrics.catalogue import MODE_CTE as MODE_CTE
+from auvlog.replay.metrics.catalogue import MODE_DONE as MODE_DONE
+from auvlog.replay.metrics.catalogue import MODE_HEADING as MODE_HEADING
+from auvlog.replay.metrics.catalogue import MODE_LOS as MODE_LOS
+from auvlog.replay.metrics.formats import _fmt as _fmt
+from auvlog.replay.metrics.formats import folder_labels as folder_labels
+from auvlog.replay.metrics.formats import format_metrics
+from auvlog.replay.metrics.formats import markdown_table as markdown_table
+from auvlog.replay.metrics.formats import metrics_rows as metrics_rows
+from auvlog.replay.metrics.formats import run_labels as run_labels
+from auvlog.replay.metrics.formats import text_table as text_table
+from auvlog.replay.metrics.heading import SEG_COLUMNS as SEG_COLUMNS
+from auvlog.replay.metrics.heading import (
     heading_error,
     heading_metrics,
     heading_segment_metrics,
     segments_from_breakpoints,
     segments_from_command,
 )
-from replay.metrics.inputs import TOPICS as TOPICS
-from replay.metrics.inputs import MetricsError, RunInputs, load_run
-from replay.metrics.inputs import mission_waypoints as mission_waypoints
-from replay.metrics.limits import Limit, check_limits, load_limits, parse_check
-from replay.metrics.limits import known_metric as known_metric
-from replay.metrics.mission import cross_track, leg_metrics, waypoint_metrics
-from replay.metrics.run import RunMetrics, compute, compute_inputs
-from replay.metrics.signals import match_times, settling_time, wrap_rad
+from auvlog.replay.metrics.inputs import TOPICS as TOPICS
+from auvlog.replay.metrics.inputs import MetricsError, RunInputs, load_run
+from auvlog.replay.metrics.inputs import mission_waypoints as mission_waypoints
+from auvlog.replay.metrics.limits import Limit, check_limits, load_limits, parse_check
+from auvlog.replay.metrics.limits import known_metric as known_metric
+from auvlog.replay.metrics.mission import cross_track, leg_metrics, waypoint_metrics
+from auvlog.replay.metrics.run import RunMetrics, compute, compute_inputs
+from auvlog.replay.metrics.signals import match_times, settling_time, wrap_rad
 
 #: The public API, as before the split into modules.
 __all__ = [

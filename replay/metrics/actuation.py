@@ -12,8 +12,8 @@ import math
 import numpy as np
 import pandas as pd
 
-from replay.metrics.catalogue import DEG, METRICS, MODE_CTE, MODE_DONE, MODE_LOS, MetricOptions
-from replay.metrics.signals import _absmax, _hold_dt, _rms, match_times, settling_time, wrap_rad
+from auvlog.replay.metrics.catalogue import DEG, METRICS, MODE_CTE, MODE_DONE, MODE_LOS, MetricOptions
+from auvlog.replay.metrics.signals import _absmax, _hold_dt, _rms, match_times, settling_time, wrap_rad
 
 
 def rudder_metrics(

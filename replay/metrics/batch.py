@@ -1,6 +1,6 @@
 """Campaign metrics of many runs at once, accumulated step by step (the batch engine).
 
-The batch screening engine (``sim.batch``, driven by ``auvlog.campaign.batch``) steps
+The batch screening engine (``auvlog.sim.batch``, driven by ``auvlog.campaign.batch``) steps
 thousands of runs together and keeps no per-run frames; this module computes, from the
 arrays of each step, the metrics a campaign judges its runs by, with the definitions
 (and the float operations) of the per-run functions: ``heading_segment_metrics`` /
@@ -23,9 +23,9 @@ from collections.abc import Iterable, Sequence
 
 import numpy as np
 
-from replay.metrics.catalogue import DEG, MetricOptions
-from replay.metrics.heading import _segment_ids, segments_from_breakpoints
-from replay.metrics.signals import wrap_rad
+from auvlog.replay.metrics.catalogue import DEG, MetricOptions
+from auvlog.replay.metrics.heading import _segment_ids, segments_from_breakpoints
+from auvlog.replay.metrics.signals import wrap_rad
 
 __all__ = ["BATCH_METRICS", "BatchMetrics"]
 

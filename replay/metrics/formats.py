@@ -16,8 +16,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from replay.metrics.catalogue import LEG_METRICS, METRICS, SEGMENT_METRICS, WAYPOINT_METRICS
-from replay.metrics.run import RunMetrics
+from auvlog.replay.metrics.catalogue import LEG_METRICS, METRICS, SEGMENT_METRICS, WAYPOINT_METRICS
+from auvlog.replay.metrics.run import RunMetrics
 
 
 def _fmt(v: float) -> str:

@@ -14,8 +14,8 @@ from collections.abc import Sequence
 import numpy as np
 import pandas as pd
 
-from replay.metrics.catalogue import DEG, SEGMENT_METRICS, MetricOptions
-from replay.metrics.signals import _absmax, _rms, _trapz, match_times, settling_time, wrap_rad
+from auvlog.replay.metrics.catalogue import DEG, SEGMENT_METRICS, MetricOptions
+from auvlog.replay.metrics.signals import _absmax, _rms, _trapz, match_times, settling_time, wrap_rad
 
 
 def heading_error(command: pd.DataFrame, state: pd.DataFrame, tol_s: float = 1e-6

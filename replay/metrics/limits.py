@@ -15,8 +15,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from replay.metrics.catalogue import LEG_METRICS, METRICS, SEGMENT_METRICS, WAYPOINT_METRICS
-from replay.metrics.run import RunMetrics
+from auvlog.replay.metrics.catalogue import LEG_METRICS, METRICS, SEGMENT_METRICS, WAYPOINT_METRICS
+from auvlog.replay.metrics.run import RunMetrics
 
 _OPS: dict[str, Callable[[float, float], bool]] = {
     "<=": operator.le, ">=": operator.ge, "==": operator.eq, "!=": operator.ne,

@@ -14,8 +14,8 @@ import math
 import numpy as np
 import pandas as pd
 
-from replay.metrics.catalogue import DEG, LEG_METRICS, MODE_DONE, MetricOptions
-from replay.metrics.signals import _hold_dt, _rms, match_times
+from auvlog.replay.metrics.catalogue import DEG, LEG_METRICS, MODE_DONE, MetricOptions
+from auvlog.replay.metrics.signals import _hold_dt, _rms, match_times
 
 
 def _mission_frame(state: pd.DataFrame, guidance: pd.DataFrame, tol_s: float) -> pd.DataFrame:

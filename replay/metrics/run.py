@@ -17,7 +17,7 @@ import numpy as np
 import pandas as pd
 
 from auvlog.record import RunRecord
-from replay.metrics.actuation import (
+from auvlog.replay.metrics.actuation import (
     INTERNAL_PREFIX,
     internals_metrics,
     link_metrics,
@@ -25,7 +25,7 @@ from replay.metrics.actuation import (
     observer_metrics,
     rudder_metrics,
 )
-from replay.metrics.catalogue import (
+from auvlog.replay.metrics.catalogue import (
     DEG,
     LEG_METRICS,
     METRICS,
@@ -33,15 +33,15 @@ from replay.metrics.catalogue import (
     WAYPOINT_METRICS,
     MetricOptions,
 )
-from replay.metrics.heading import (
+from auvlog.replay.metrics.heading import (
     heading_error,
     heading_metrics,
     segments_from_breakpoints,
     segments_from_command,
     split_segments,
 )
-from replay.metrics.inputs import RunInputs, load_run, mission_waypoints
-from replay.metrics.mission import cross_track, leg_metrics, waypoint_metrics
+from auvlog.replay.metrics.inputs import RunInputs, load_run, mission_waypoints
+from auvlog.replay.metrics.mission import cross_track, leg_metrics, waypoint_metrics
 
 #: A topic's frame, or None when the run lacks it (:meth:`RunInputs.get`).
 Frame = pd.DataFrame | None

@@ -15,7 +15,7 @@ import numpy as np
 
 from auvlog.channels import wrap_angles
 
-#: Angles (rad) wrapped to (-pi, pi], vectorised: the one wrap (``sim.angles``).
+#: Angles (rad) wrapped to (-pi, pi], vectorised: the one wrap (``auvlog.sim.angles``).
 wrap_rad = wrap_angles
 
 

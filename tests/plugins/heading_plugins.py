@@ -1,13 +1,13 @@
 """Controllers a user would write, for tests/test_plugins.py: plain modules that import
-only ``sim.control`` (and ``sim.angles``), named by ``FILE.py:CLASS`` in a scenario."""
+only ``auvlog.sim.control`` (and ``auvlog.sim.angles``), named by ``FILE.py:CLASS`` in a scenario."""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
 
-from sim.angles import wrap_angle
-from sim.control import Command, Controller, DesignContext, Measurement, Task
+from auvlog.sim.angles import wrap_angle
+from auvlog.sim.control import Command, Controller, DesignContext, Measurement, Task
 
 
 @dataclass(frozen=True)
