@@ -24,12 +24,12 @@ import socket
 import time
 import warnings
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mavlink2
 
 from auvlog.addresses import LOOPBACK, is_loopback
-from auvlog.codec import pack
+from auvlog.codec import Outgoing, Packet, pack
 from auvlog.faults import FaultSpec
 from auvlog.heartbeat import Heartbeat
 
@@ -43,6 +43,7 @@ from auvlog.rxcheck import (
     RxChecker,
     signing_timestamp_now,
 )
+from auvlog.spin import AUTO, AUTO_BUDGET_S, AdaptiveSpin
 
 __all__ = [
     "DEFAULT_MAX_DATAGRAM",
@@ -106,18 +107,28 @@ class LinkError(RuntimeError):
 class Datagram:
     """One received UDP datagram.
 
-    ``messages`` are the accepted, decoded packets in wire order; ``data`` the raw bytes;
-    ``peer`` the sender (host, port); ``wall_time_ns`` ``time.time_ns()`` at receipt;
-    ``accepted`` whether at least one packet was accepted.
+    ``packets`` are the accepted packets in wire order (:class:`auvlog.codec.Packet`:
+    fields unpacked, no pymavlink object: the hot path reads them); ``messages`` the same
+    as pymavlink message objects (built on first use); ``data`` the raw bytes; ``peer``
+    the sender (host, port); ``wall_time_ns`` ``time.time_ns()`` at receipt; ``accepted``
+    whether at least one packet was accepted.
     """
 
-    messages: list[MAVLinkMessage]
+    packets: list[Packet]
     data: bytes
     peer: tuple[str, int]
     wall_time_ns: int
     accepted: bool
     #: Why nothing in it was accepted (a :class:`Rejected` reason), "" when accepted.
     reason: str = ""
+    _messages: list[MAVLinkMessage] | None = field(default=None, repr=False, compare=False)
+
+    @property
+    def messages(self) -> list[MAVLinkMessage]:
+        """The accepted packets as pymavlink message objects, in wire order."""
+        if self._messages is None:
+            self._messages = [p.message() for p in self.packets]
+        return self._messages
 
 
 @dataclass(frozen=True, slots=True)
@@ -172,7 +183,8 @@ class Link:
     :data:`DatagramHook`), called for every datagram sent and received, except that a
     received datagram with no accepted packet goes to on_rejected instead when that is set
     (a :class:`Rejected` summary: a logger then never sees an outsider's bytes whole).
-    spin_s: how long (wall s) :meth:`recv` polls before it sleeps (see :attr:`spin_s`).
+    spin_s: how long (wall s) :meth:`recv` polls before it sleeps (see :attr:`spin_s`), or
+    "auto": up to 1 ms, polling or sleeping as :class:`auvlog.spin.AdaptiveSpin` chooses.
     reject_own_ids: refuse received packets that carry this link's own ids (an echo).
     peer_ids, peer_types: what counts as life of the peer (:attr:`last_peer_monotonic`):
     accepted packets from these (sysid, compid) senders of these message types (None: any).
@@ -193,13 +205,18 @@ class Link:
         on_rejected: RejectHook | None = None,
         rcvbuf_bytes: int = 1 << 20,
         faults: FaultSpec | None = None,
-        spin_s: float = 0.0,
+        spin_s: float | str = 0.0,
         reject_own_ids: bool = True,
         peer_ids: frozenset[tuple[int, int]] | None = None,
         peer_types: frozenset[str] | None = None,
     ) -> None:
         _check_args(signing_key, link_id, system_id, component_id, max_datagram)
         self.stats = LinkStats()
+        #: Chooses, wait by wait, whether to poll (``spin_s`` = "auto"), or None.
+        self.adaptive: AdaptiveSpin | None = None
+        if spin_s == AUTO:
+            self.adaptive = AdaptiveSpin(AUTO_BUDGET_S)
+            spin_s = AUTO_BUDGET_S
         #: Wall seconds :meth:`recv` polls the socket (yielding the CPU between polls)
         #: before it sleeps; 0 = sleep at once. See docs/link.md ("Waiting").
         self.spin_s = float(spin_s)
@@ -297,10 +314,11 @@ class Link:
         return self._sock.fileno()
 
     # -- send -----------------------------------------------------------------------------
-    def encode(self, msgs: Sequence[MAVLinkMessage]) -> bytes:
+    def encode(self, msgs: Sequence[MAVLinkMessage | Outgoing]) -> bytes:
         """Pack msgs into one datagram's bytes (consumes sequence numbers and, when signing,
-        timestamps) without sending it. Raises TypeError for messages that are not
-        MAVLink 2 (``pymavlink.dialects.v20``) classes."""
+        timestamps) without sending it. A message is a MAVLink 2
+        (``pymavlink.dialects.v20``) object or an :class:`auvlog.codec.Outgoing` (its
+        values, no object: the hot path); anything else raises TypeError."""
         mav = self.mav
         if self._key is not None:
             now = signing_timestamp_now()
@@ -308,7 +326,7 @@ class Link:
                 mav.signing.timestamp = now
         parts = []
         for m in msgs:
-            if not isinstance(m, MAVLinkMessage):
+            if type(m) is not Outgoing and not isinstance(m, MAVLinkMessage):
                 raise TypeError(
                     f"{type(m).__module__}.{type(m).__name__} is not a pymavlink.dialects."
                     "v20.common message (mavutil.mavlink is MAVLink 1 unless MAVLINK20=1)"
@@ -317,7 +335,8 @@ class Link:
             mav.seq = (mav.seq + 1) & 0xFF
         return b"".join(parts)
 
-    def send(self, msgs: Sequence[MAVLinkMessage], peer: tuple[str, int] | None = None) -> bytes:
+    def send(self, msgs: Sequence[MAVLinkMessage | Outgoing],
+             peer: tuple[str, int] | None = None) -> bytes:
         """Send msgs as ONE datagram to peer (default :attr:`peer`); return its bytes."""
         dest = peer if peer is not None else self.peer
         if dest is None:
@@ -381,15 +400,21 @@ class Link:
 
     def _recv_once(self, timeout_s: float | None) -> Datagram | None:
         got = None
-        if self.spin_s > 0.0 and timeout_s != 0.0:
+        adaptive = self.adaptive
+        spin = self.spin_s if adaptive is None or timeout_s == 0.0 else adaptive.budget()
+        if spin > 0.0 and timeout_s != 0.0:
             # Poll before sleeping: a process that blocks pays the wake-up of an idle CPU
             # (tens of us here, more than a lockstep step's work), one that polls does not.
-            spin = self.spin_s if timeout_s is None else min(self.spin_s, timeout_s)
+            spin = spin if timeout_s is None else min(spin, timeout_s)
             t0 = time.perf_counter()
             end = t0 + spin
             recvfrom, yield_cpu, clock = self._recvfrom, os.sched_yield, time.perf_counter
+            polls = 0
             while (got := recvfrom(0.0)) is None and clock() < end:
                 yield_cpu()  # a runnable peer on this CPU gets it
+                polls += 1
+            if adaptive is not None:  # what this wait says about polling (auvlog.spin)
+                adaptive.record(clock() - t0, polls, got is not None)
             if got is None and timeout_s is not None:
                 timeout_s = max(timeout_s - (clock() - t0), 0.0)
         if got is None:
@@ -405,7 +430,7 @@ class Link:
         peer = (addr[0], addr[1])
         if n > self.max_datagram:
             st.oversize += 1
-            msgs: list[MAVLinkMessage] = []
+            msgs: list[Packet] = []
             reason = "oversize"
         else:
             msgs = self._parse(data)
@@ -426,14 +451,14 @@ class Link:
             hook(RX, data, wall_ns, f"{peer[0]}:{peer[1]}", accepted)
         return Datagram(msgs, data, peer, wall_ns, accepted, reason)
 
-    def _alive(self, msgs: list[MAVLinkMessage]) -> bool:
+    def _alive(self, msgs: list[Packet]) -> bool:
         """Whether msgs prove the peer lives: one from its ids, of a type it must send."""
         ids, types = self.peer_ids, self.peer_types
         if ids is None and types is None:
             return True
-        return any((ids is None or (m._header.srcSystem, m._header.srcComponent) in ids)
-                   and (types is None or m.get_type() in types) for m in msgs)
+        return any((ids is None or (m.sysid, m.compid) in ids)
+                   and (types is None or m.name in types) for m in msgs)
 
-    def _parse(self, data: bytes) -> list[MAVLinkMessage]:
-        """Split a datagram into packets, check and decode them; count every rejection."""
+    def _parse(self, data: bytes) -> list[Packet]:
+        """Split a datagram into packets, check and unpack them; count every rejection."""
         return self._check.parse(data)
