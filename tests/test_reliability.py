@@ -172,8 +172,19 @@ def _hostile_packets(rng: random.Random) -> list[bytes]:
     return out
 
 
-def test_fuzz_10000_datagrams_to_each_process_changes_nothing(tmp_path, record):
-    name = "fig4-17-waypoints-rectangle"
+@pytest.fixture(scope="module")
+def rectangle_50hz(tmp_path_factory) -> str:
+    """The rectangle mission (the thesis' longest, every leg and turn) at 50 Hz: half the
+    steps of the 100 Hz scenario, for the tests that fly it under attack in lockstep."""
+    sc = tmp_path_factory.mktemp("rect50") / "fig4-17-waypoints-rectangle-50hz.toml"
+    sc.write_text((SCENARIOS / "fig4-17-waypoints-rectangle.toml").read_text().replace(
+        "dt_s = 0.01", "dt_s = 0.02", 1))
+    return str(sc)
+
+
+def test_fuzz_10000_datagrams_to_each_process_changes_nothing(tmp_path, record,
+                                                              rectangle_50hz):
+    name = rectangle_50hz
     rng = random.Random(7)
     valid = _hostile_packets(rng)
     # unsigned: the hostile-but-valid packets get past the link to the value checks
@@ -195,7 +206,7 @@ def test_fuzz_10000_datagrams_to_each_process_changes_nothing(tmp_path, record):
                     except OSError:
                         pass
             # ~20,000 datagrams/s in all: 10k to each side take about 1 s, well within a run
-            # of the rectangle mission even at the lockstep pair's full speed (5-7 s here)
+            # of the rectangle mission even at the lockstep pair's full speed (2-4 s at 50 Hz)
             time.sleep(0.02)
         _, err = p.communicate(timeout=300)
     finally:
@@ -227,8 +238,9 @@ def test_fuzz_10000_datagrams_to_each_process_changes_nothing(tmp_path, record):
                                       "rejected_summaries": len(rej)})
 
 
-def test_attacker_with_forged_and_replayed_packets_changes_nothing(tmp_path, record):
-    name = "fig4-17-waypoints-rectangle"
+def test_attacker_with_forged_and_replayed_packets_changes_nothing(tmp_path, record,
+                                                                  rectangle_50hz):
+    name = rectangle_50hz
     p, out = start_sil(tmp_path, name)  # signing on (default)
     ports = manifest_entry(out, "ports")
     stop = threading.Event()
