@@ -21,8 +21,9 @@ TESTS = [
      "Real time (10x), 20 % loss and 50 ms extra delay in both directions (fig 4-13 "
      "mission, 50 Hz)", "The plant holds the last rudder it received."),
     ("test_fuzz_10000_datagrams_to_each_process_changes_nothing",
-     "Fuzz: >= 10,000 hostile datagrams to each process during a lockstep run (signing "
-     "off, so valid packets with NaN / inf / out-of-range values reach the value checks)",
+     "Fuzz: >= 10,000 hostile datagrams to each process during a lockstep run of the fig "
+     "4-17 rectangle at 50 Hz (signing off, so valid packets with NaN / inf / "
+     "out-of-range values reach the value checks)",
      "Random bytes, truncated and bit-flipped packets, bad CRC, unknown or wrong message "
      "ids, oversize datagrams (5-65 kB), ATTITUDE / HIL_ACTUATOR_CONTROLS with NaN, inf, "
      "1e9. Every rejected datagram is counted; it is logged only as a bounded summary on "
@@ -31,7 +32,8 @@ TESTS = [
      "datagrams grew plant.mcap by ~9 MB/s)."),
     ("test_attacker_with_forged_and_replayed_packets_changes_nothing",
      "Attack: unsigned and wrongly signed HIL_ACTUATOR_CONTROLS (hard-over rudder) and "
-     "replays of captured signed packets, during a signed lockstep run", ""),
+     "replays of captured signed packets, during a signed lockstep run of the fig 4-17 "
+     "rectangle at 50 Hz", ""),
     ("test_kill_9_in_realtime_loses_under_a_second_and_the_other_log_is_complete[controller]",
      "kill -9 of the controller mid-run (real time, 2x)", ""),
     ("test_kill_9_in_realtime_loses_under_a_second_and_the_other_log_is_complete[plant]",
