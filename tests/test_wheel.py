@@ -1,7 +1,7 @@
 """The wheel: built from the source tree, installed into a fresh venv, and run from there
-(``auvlog --version``, ``python -m auvlog``, the built-in scenarios it ships, a short
-lockstep ``auvlog sil`` whose plant and controller processes are the wheel's, and whose
-progress ends at 100 %).
+(``auvlog --version``, ``python -m auvlog``, the built-in scenarios it ships, and the main
+job ``auvlog demo`` on a short mission: a lockstep SIL run whose plant and controller
+processes are the wheel's and whose progress ends at 100 %, its metrics, report and .rrd).
 
 Offline and fast: the wheel is built without build isolation (``--no-deps``), and the
 fresh venv reaches the test venv's installed dependencies through one ``.pth`` line (a
@@ -68,8 +68,14 @@ def test_wheel_installs_into_a_fresh_venv_and_flies(tmp_path: Path) -> None:
     assert version.startswith("auvlog ")
 
     run_dir = tmp_path / "run"
-    sil = _run(venv / "bin" / "auvlog", "sil", SCENARIO, "--out", run_dir, env=env)
+    demo = _run(venv / "bin" / "auvlog", "demo", "--scenario", SCENARIO, "--out", run_dir,
+                env=env)
     assert (run_dir / "plant.mcap").stat().st_size > 0
     assert (run_dir / "controller.mcap").stat().st_size > 0
-    progress = [ln for ln in sil.stderr.splitlines() if ln.startswith("sim ")]
-    assert progress[-1].endswith("(100.0 %)  completed"), sil.stderr
+    progress = [ln for ln in demo.stderr.splitlines() if ln.startswith("sim ")]
+    assert progress[-1].endswith("(100.0 %)  completed"), demo.stderr
+    # the main job's other outputs, made by the installed readers
+    assert "wp_all_reached" in demo.stdout and "mission_complete" in demo.stdout
+    for out in ("report/report.md", "report/report.html", "replay.rrd"):
+        assert (run_dir / out).stat().st_size > 0, out
+    assert list((run_dir / "report" / "figures").glob("*.png"))
