@@ -11,15 +11,25 @@ more loaded), and the pair runs slower than sleeping (27 % in issue 18's measure
 :class:`AdaptiveSpin` (``--spin-us auto``, the lockstep default) measures that on every
 wait it polls: the mean wall time of one poll + yield, and whether the data came within
 the budget. While polls are cheap and the peer answers within the budget it polls; when a
-poll costs more than :data:`SLOW_POLL_S` (another runnable job shares this CPU) or most
-spins run out without data (the peer is slower than the budget), or more tasks are
-runnable than there are CPUs (the pair then shares a CPU with another job, whichever
-side it is), it sleeps for a while
+poll costs more than :data:`SLOW_FACTOR` times this host's own idle poll (another runnable
+job shares this CPU) or most spins run out without data (the peer is slower than the
+budget), or more tasks are runnable than there are CPUs (the pair then shares a CPU with
+another job, whichever side it is), it sleeps for a while
 (:data:`SLEEP_WAITS` waits, doubled each time a probe confirms it, up to
 :data:`MAX_SLEEP_WAITS`), then probes polling again for :data:`PROBE_WAITS` waits
 (one wait whose polls average over :data:`HANDOFF_S` decides at once: a probe on a
 hogged CPU costs one wait). The load average itself is not used (it lags by a minute);
 the runnable count of /proc/loadavg is read once per decision.
+
+"Cheap" is relative to the host: a poll + yield is two system calls, and what they cost
+differs between machines (about 1-2 µs on bare metal, 3.5-7.5 µs on the 2-core VM of
+issue 18, where a raw ``sendto`` costs 7 µs), so no absolute threshold fits them all.
+The host's idle cost is the cheapest wait this link has timed (its mean over the wait's
+polls, of waits that yielded at least :data:`MIN_POLLS` times): even beside a CPU hog
+some waits run while the hog is on the other CPU (measured on the VM: cheapest wait
+3.4-3.7 µs quiet and hogged alike), so it is found on a loaded machine too. A probe is
+slow when its mean exceeds :data:`SLOW_FACTOR` times that, and never below
+:data:`SLOW_POLL_S` (a poll that cheap had no other job in its yield on any host).
 
 Decision logic with no clock and no socket: the link times its polls and reports them
 (:meth:`AdaptiveSpin.record`), so the choices are testable with made-up measurements.
@@ -35,8 +45,10 @@ __all__ = [
     "AUTO_BUDGET_S",
     "HANDOFF_S",
     "MAX_SLEEP_WAITS",
+    "MIN_POLLS",
     "PROBE_WAITS",
     "SLEEP_WAITS",
+    "SLOW_FACTOR",
     "SLOW_POLL_S",
     "AdaptiveSpin",
     "parse_spin_us",
@@ -46,9 +58,19 @@ __all__ = [
 AUTO = "auto"
 #: Longest poll per wait (s) when adaptive: a lockstep peer answers within tens of µs.
 AUTO_BUDGET_S = 1e-3
-#: Mean wall time of one poll + sched_yield (s) above which the CPU is taken to be shared
-#: with another runnable job (idle: about 1-2 µs here, loaded: 8 µs and more).
+#: A probe whose mean poll + sched_yield costs more than this many times the host's idle
+#: cost (the cheapest wait seen) shares its CPU with another runnable job. Measured on the
+#: VM of issue 18: quiet probes average up to 2.1 x the cheapest wait (7.6 µs against
+#: 3.6 µs: the two vCPUs differ), probes beside a CPU hog 20 x and more (70 µs).
+SLOW_FACTOR = 3.0
+#: Absolute floor (s) of the slow-poll threshold: a mean poll + yield this cheap had no
+#: other job run in its yields, whatever the host (a context switch there and back alone
+#: costs more). Also the threshold while no idle cost is known yet.
 SLOW_POLL_S = 5e-6
+#: Fewest yields of a wait that times the host's idle poll: a wait whose data came at once
+#: timed one recv and no yield (cheaper than a poll + yield), one that yielded once or
+#: twice is mostly its last recv.
+MIN_POLLS = 4
 #: Waits of a probe: polled and measured before a decision is made.
 PROBE_WAITS = 16
 #: Mean poll + yield time (s) of one wait that decides at once, without the rest of the
@@ -94,8 +116,14 @@ class AdaptiveSpin:
         self._ncpu = cpus if cpus is not None else _cpus()
         #: True while polling (probing or chosen), False while sleeping.
         self.polling = True
-        #: How many times polling was given up / taken up again (for the run's end record).
+        #: Decisions that gave polling up (a probe that finds it still not worth it counts
+        #: too): for the run's end record.
         self.switches = 0
+        #: Waits that polled (:meth:`record`) and that slept at once (budget 0), all told.
+        self.waits_polled = self.waits_slept = 0
+        #: This host's idle cost of one poll + yield (s): the cheapest mean of a wait that
+        #: yielded at least :data:`MIN_POLLS` times; None until one did.
+        self.idle_poll_s: float | None = None
         self._sleep_for = SLEEP_WAITS
         self._left = 0  # sleeping waits left before the next probe
         self._crowded = False  # the last decision saw more runnable tasks than CPUs
@@ -106,6 +134,7 @@ class AdaptiveSpin:
         """Polling budget (s) of the next wait: ``budget_s`` or 0.0 (sleep)."""
         if self.polling:
             return self.budget_s
+        self.waits_slept += 1
         self._left -= 1
         if self._left <= 0:
             self.polling = True  # probe again: the load may have gone
@@ -113,13 +142,17 @@ class AdaptiveSpin:
 
     def record(self, spun_s: float, polls: int, got: bool) -> None:
         """One polled wait: spun_s wall seconds over ``polls`` polls, ``got`` data."""
+        self.waits_polled += 1
+        if polls >= MIN_POLLS and (self.idle_poll_s is None
+                                   or spun_s < polls * self.idle_poll_s):
+            self.idle_poll_s = spun_s / polls
         self._waits += 1
         self._hits += got
         self._polls += max(polls, 1)
         self._spun_s += spun_s
         if self._waits < PROBE_WAITS and spun_s / max(polls, 1) <= HANDOFF_S:
             return
-        slow = self._spun_s / self._polls > SLOW_POLL_S
+        slow = self._spun_s / self._polls > self.slow_poll_s()
         late = 2 * self._hits < self._waits
         if not (slow or late):
             # crowded at two decisions in a row: a task that was runnable for a moment
@@ -138,6 +171,18 @@ class AdaptiveSpin:
             self._sleep_for = min(2 * self._sleep_for, MAX_SLEEP_WAITS)
         else:
             self._sleep_for = SLEEP_WAITS  # polling pays: the next slump is judged afresh
+
+    def slow_poll_s(self) -> float:
+        """Mean poll + yield time (s) above which a probe shares its CPU with another job:
+        :data:`SLOW_FACTOR` x the host's idle cost, at least :data:`SLOW_POLL_S`."""
+        idle = self.idle_poll_s
+        return SLOW_POLL_S if idle is None else max(SLOW_POLL_S, SLOW_FACTOR * idle)
+
+    def summary(self) -> dict[str, float | int | None]:
+        """What this wait did, for the run's end record (JSON-ready; SI units)."""
+        return {"switches": self.switches, "waits_polled": self.waits_polled,
+                "waits_slept": self.waits_slept, "idle_poll_s": self.idle_poll_s,
+                "slow_poll_s": self.slow_poll_s()}
 
 
 def parse_spin_us(text: str) -> float | str:

@@ -18,8 +18,11 @@ from auvlog.sim.launcher import default_spin_us
 from auvlog.spin import (
     AUTO,
     MAX_SLEEP_WAITS,
+    MIN_POLLS,
     PROBE_WAITS,
     SLEEP_WAITS,
+    SLOW_FACTOR,
+    SLOW_POLL_S,
     AdaptiveSpin,
     parse_spin_us,
 )
@@ -124,3 +127,52 @@ def test_an_adaptive_link_receives_what_a_fixed_one_does():
             dg = a.recv(1.0)
             got.append(dg is not None and dg.accepted and dg.packets[0].seq == k)
         assert all(got) and a.stats.rx_packets == 3 * PROBE_WAITS
+
+
+# The VM of issue 18: a poll + yield costs 7 us there even when the machine is idle.
+SLOW_HOST = (70e-6, 10, True)  # a quiet lockstep wait there: 10 polls of 7 us, data
+
+
+def test_a_host_with_slow_system_calls_keeps_polling_when_quiet():
+    # 7 us a poll is above the absolute 5 us, but it is this host's idle cost: it polls
+    a = spin()
+    assert feed(a, SLOW_HOST, 10 * PROBE_WAITS) == [1e-3] * (10 * PROBE_WAITS)
+    assert a.polling and a.switches == 0
+    assert a.idle_poll_s == pytest.approx(7e-6) and a.slow_poll_s() == pytest.approx(21e-6)
+    # quiet probes that average 2 x its cheapest wait (the other vCPU) poll too
+    b = spin()
+    feed(b, (36e-6, 10, True), 1)
+    assert feed(b, SLOW_HOST, 10 * PROBE_WAITS) == [1e-3] * (10 * PROBE_WAITS)
+
+
+def test_the_same_host_sleeps_when_its_polls_cost_several_times_its_idle_cost():
+    a = spin()
+    feed(a, SLOW_HOST, PROBE_WAITS)
+    # another job in every yield: 30 us a poll (over 3 x its 7 us), data all the same
+    budgets = feed(a, (120e-6, 4, True), PROBE_WAITS + SLEEP_WAITS)
+    assert budgets == [1e-3] * PROBE_WAITS + [0.0] * SLEEP_WAITS
+    assert a.switches == 1
+    assert a.idle_poll_s == pytest.approx(7e-6)  # the slow waits did not raise it
+
+
+def test_the_idle_cost_is_the_cheapest_wait_that_yielded_enough():
+    a = spin()
+    assert a.idle_poll_s is None and a.slow_poll_s() == SLOW_POLL_S
+    a.record(2e-6, 0, True)  # data at once: one recv, no yield
+    a.record(9e-6, 1, True)  # one yield: mostly the last recv
+    assert a.idle_poll_s is None
+    a.record(40e-6, 5, True)
+    a.record(30e-6, MIN_POLLS, True)  # 7.5 us: not cheaper
+    a.record(1e-3, 250, False)  # a whole budget of 4 us polls
+    assert a.idle_poll_s == pytest.approx(4e-6)
+    # a fast host: its threshold is the absolute floor, not 3 x 1.5 us
+    b = spin()
+    feed(b, IDLE, 1)
+    assert b.slow_poll_s() == SLOW_POLL_S == max(SLOW_POLL_S, SLOW_FACTOR * 1.5e-6)
+
+
+def test_the_summary_counts_the_waits():
+    a = spin()
+    feed(a, HOGGED, 1 + SLEEP_WAITS + 1)  # a probe of one wait, a sleep, a probe again
+    assert a.summary() == {"switches": 2, "waits_polled": 2, "waits_slept": SLEEP_WAITS,
+                           "idle_poll_s": None, "slow_poll_s": SLOW_POLL_S}
