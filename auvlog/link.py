@@ -406,15 +406,20 @@ class Link:
             # Poll before sleeping: a process that blocks pays the wake-up of an idle CPU
             # (tens of us here, more than a lockstep step's work), one that polls does not.
             spin = spin if timeout_s is None else min(spin, timeout_s)
-            t0 = time.perf_counter()
+            t0 = now = time.perf_counter()
             end = t0 + spin
             recvfrom, yield_cpu, clock = self._recvfrom, os.sched_yield, time.perf_counter
             polls = 0
-            while (got := recvfrom(0.0)) is None and clock() < end:
+            while (got := recvfrom(0.0)) is None:
                 yield_cpu()  # a runnable peer on this CPU gets it
                 polls += 1
-            if adaptive is not None:  # what this wait says about polling (auvlog.spin)
-                adaptive.record(clock() - t0, polls, got is not None)
+                if (now := clock()) >= end:
+                    break
+            if adaptive is not None:
+                # what this wait says about polling (auvlog.spin): the time of its polls
+                # that found nothing, each with its yield; the recv that got the datagram
+                # (3 x an empty one here) is no cost of polling
+                adaptive.record(now - t0, polls, got is not None)
             if got is None and timeout_s is not None:
                 timeout_s = max(timeout_s - (clock() - t0), 0.0)
         if got is None:

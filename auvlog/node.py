@@ -36,6 +36,7 @@ from auvlog.mcaplog import LogWriteError, McapLog
 from auvlog.progress import say
 from auvlog.proto import auvlog_pb2 as pb
 from auvlog.record import RECORD_METADATA, RunRecord, record_metadata
+from auvlog.spin import AdaptiveSpin
 
 #: At most this many /<name>/rejected summaries are logged per wall second: a flood of
 #: hostile datagrams costs bounded disk (the rest are counted, see RejectedDatagram).
@@ -48,6 +49,13 @@ FLUSH_SIM_S = 0.5
 _PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
 LEVELS = {"debug": Log.DEBUG, "info": Log.INFO, "warning": Log.WARNING, "error": Log.ERROR}
+
+
+def spin_record(adaptive: AdaptiveSpin | None) -> dict[str, str]:
+    """The end record's ``spin`` field: what the adaptive wait did (JSON of
+    :meth:`AdaptiveSpin.summary`: switches, waits polled / slept, the host's idle poll +
+    yield cost it measured); none for a fixed ``--spin-us``."""
+    return {} if adaptive is None else {"spin": json.dumps(adaptive.summary())}
 
 
 def manifest_metadata(manifest: dict[str, Any]) -> dict[str, dict[str, str]]:
@@ -356,6 +364,7 @@ class Node:
                     "exit_code": "" if code is None else str(code), "reason": why,
                     "end_wall_ns": str(time.time_ns()),
                     "link_stats": json.dumps(self.stats().as_dict()),
+                    **spin_record(self.link.adaptive),
                     "faults_injected": json.dumps(
                         asdict(self.link.faults.counts) if self.link.faults else {}),
                 })

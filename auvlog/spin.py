@@ -9,21 +9,23 @@ its CPU with the other job instead of leaving that CPU to it while it waits, eve
 more loaded), and the pair runs slower than sleeping (27 % in issue 18's measurement).
 
 :class:`AdaptiveSpin` (``--spin-us auto``, the lockstep default) measures that on every
-wait it polls: the mean wall time of one poll + yield, and whether the data came within
-the budget. While polls are cheap and the peer answers within the budget it polls; when a
-poll costs more than :data:`SLOW_FACTOR` times this host's own idle poll (another runnable
-job shares this CPU) or most spins run out without data (the peer is slower than the
-budget), or more tasks are runnable than there are CPUs (the pair then shares a CPU with
-another job, whichever side it is), it sleeps for a while
-(:data:`SLEEP_WAITS` waits, doubled each time a probe confirms it, up to
+wait it polls: the mean wall time of one poll + yield (of the polls that found nothing:
+the recv that gets the datagram is no cost of polling, and it costs 3 x an empty poll
+here), and whether the data came within the budget. While polls are cheap and the peer
+answers within the budget it polls; when a poll costs more than :data:`SLOW_FACTOR`
+times this host's own idle poll (another runnable job shares this CPU) or most spins run
+out without data (the peer is slower than the budget), or more tasks are runnable than
+there are CPUs (the pair then shares a CPU with another job, whichever side it is), it
+sleeps for a while (:data:`SLEEP_WAITS` waits, doubled each time a probe confirms it, up to
 :data:`MAX_SLEEP_WAITS`), then probes polling again for :data:`PROBE_WAITS` waits
 (one wait whose polls average over :data:`HANDOFF_S` decides at once: a probe on a
 hogged CPU costs one wait). The load average itself is not used (it lags by a minute);
 the runnable count of /proc/loadavg is read once per decision.
 
 "Cheap" is relative to the host: a poll + yield is two system calls, and what they cost
-differs between machines (about 1-2 µs on bare metal, 3.5-7.5 µs on the 2-core VM of
-issue 18, where a raw ``sendto`` costs 7 µs), so no absolute threshold fits them all.
+differs between machines (1-2 µs in the first measurements of issue 18, 3.5-7.5 µs on
+the 2-core VM it is measured on now, where a raw ``sendto`` costs 7 µs), so no absolute
+threshold fits them all.
 The host's idle cost is the cheapest wait this link has timed (its mean over the wait's
 polls, of waits that yielded at least :data:`MIN_POLLS` times): even beside a CPU hog
 some waits run while the hog is on the other CPU (measured on the VM: cheapest wait
@@ -67,9 +69,8 @@ SLOW_FACTOR = 3.0
 #: other job run in its yields, whatever the host (a context switch there and back alone
 #: costs more). Also the threshold while no idle cost is known yet.
 SLOW_POLL_S = 5e-6
-#: Fewest yields of a wait that times the host's idle poll: a wait whose data came at once
-#: timed one recv and no yield (cheaper than a poll + yield), one that yielded once or
-#: twice is mostly its last recv.
+#: Fewest polls of a wait that times the host's idle poll: the mean of several, not one
+#: poll's luck (the cheapest of thousands of single polls is below what idle polls cost).
 MIN_POLLS = 4
 #: Waits of a probe: polled and measured before a decision is made.
 PROBE_WAITS = 16
@@ -141,18 +142,19 @@ class AdaptiveSpin:
         return 0.0
 
     def record(self, spun_s: float, polls: int, got: bool) -> None:
-        """One polled wait: spun_s wall seconds over ``polls`` polls, ``got`` data."""
+        """One polled wait: ``polls`` polls found nothing (each followed by a yield) in
+        spun_s wall seconds, then ``got`` data (False: the budget ran out)."""
         self.waits_polled += 1
         if polls >= MIN_POLLS and (self.idle_poll_s is None
                                    or spun_s < polls * self.idle_poll_s):
             self.idle_poll_s = spun_s / polls
         self._waits += 1
         self._hits += got
-        self._polls += max(polls, 1)
+        self._polls += polls
         self._spun_s += spun_s
         if self._waits < PROBE_WAITS and spun_s / max(polls, 1) <= HANDOFF_S:
             return
-        slow = self._spun_s / self._polls > self.slow_poll_s()
+        slow = self._polls > 0 and self._spun_s / self._polls > self.slow_poll_s()
         late = 2 * self._hits < self._waits
         if not (slow or late):
             # crowded at two decisions in a row: a task that was runnable for a moment

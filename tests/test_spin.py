@@ -158,8 +158,8 @@ def test_the_same_host_sleeps_when_its_polls_cost_several_times_its_idle_cost():
 def test_the_idle_cost_is_the_cheapest_wait_that_yielded_enough():
     a = spin()
     assert a.idle_poll_s is None and a.slow_poll_s() == SLOW_POLL_S
-    a.record(2e-6, 0, True)  # data at once: one recv, no yield
-    a.record(9e-6, 1, True)  # one yield: mostly the last recv
+    a.record(0.0, 0, True)  # data at once: no poll timed
+    a.record(3e-6, 1, True)  # one poll: its luck, not the host's cost
     assert a.idle_poll_s is None
     a.record(40e-6, 5, True)
     a.record(30e-6, MIN_POLLS, True)  # 7.5 us: not cheaper
@@ -176,3 +176,18 @@ def test_the_summary_counts_the_waits():
     feed(a, HOGGED, 1 + SLEEP_WAITS + 1)  # a probe of one wait, a sleep, a probe again
     assert a.summary() == {"switches": 2, "waits_polled": 2, "waits_slept": SLEEP_WAITS,
                            "idle_poll_s": None, "slow_poll_s": SLOW_POLL_S}
+
+
+def test_a_link_times_only_the_polls_that_found_nothing():
+    with Link(spin_s=AUTO) as a, Link(peer=a.address, system_id=2) as b:
+        seen: list[tuple[float, int, bool]] = []
+        record = a.adaptive.record
+        a.adaptive.record = lambda *wait: (seen.append(wait), record(*wait))
+        b.send([HEARTBEAT])  # on loopback it is in a's buffer when send returns
+        assert a.recv(1.0).accepted
+        assert a.recv(0.05) is None  # nothing comes: the whole 1 ms budget polls
+        (spun0, polls0, got0), (spun1, polls1, got1) = seen
+        # the datagram's own recv is not timed: no poll found nothing
+        assert (spun0, polls0, got0) == (0.0, 0, True)
+        assert spun1 >= 1e-3 and polls1 >= 1 and not got1
+        assert a.adaptive.waits_polled == 2 and a.adaptive.waits_slept == 0
