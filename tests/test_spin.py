@@ -2,21 +2,24 @@
 
 The decisions are fed made-up measurements (deterministic, no clock); one test runs a
 real Link with ``spin_s="auto"`` to show that the choice changes how it waits, never what
-it receives.
+it receives, and one reads what a real SIL pair's waits did from its MCAP end records.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import time
 
 import pytest
 
 from auvlog.cli.sil import _spin_us
 from auvlog.link import Link, mavlink2
+from auvlog.mcaplog import read_file
 from auvlog.sim.launcher import default_spin_us
 from auvlog.spin import (
     AUTO,
+    AUTO_BUDGET_S,
     MAX_SLEEP_WAITS,
     MIN_POLLS,
     PROBE_WAITS,
@@ -26,6 +29,7 @@ from auvlog.spin import (
     AdaptiveSpin,
     parse_spin_us,
 )
+from tests.conftest import auvlog_cmd
 
 IDLE = (60e-6, 40, True)  # a lockstep wait on an idle machine: 40 polls of 1.5 us, data
 HOGGED = (1e-3, 3, False)  # a CPU hog beside it: each yield gives away a slice
@@ -191,3 +195,30 @@ def test_a_link_times_only_the_polls_that_found_nothing():
         assert (spun0, polls0, got0) == (0.0, 0, True)
         assert spun1 >= 1e-3 and polls1 >= 1 and not got1
         assert a.adaptive.waits_polled == 2 and a.adaptive.waits_slept == 0
+
+
+def _end(run_dir, side: str) -> dict[str, str]:
+    return read_file(run_dir / f"{side}.mcap", topics=()).metadata[f"auvlog.{side}.end"]
+
+
+@pytest.mark.e2e
+def test_the_end_record_says_what_the_adaptive_wait_did(sil_run):
+    run_dir = sil_run("fig4-01-constant-heading")  # lockstep: --spin-us auto
+    steps = 6000  # 60 s at 10 ms
+    for side in ("plant", "controller"):
+        spin = json.loads(_end(run_dir, side)["spin"])
+        assert set(spin) == {"switches", "waits_polled", "waits_slept", "idle_poll_s",
+                             "slow_poll_s"}
+        # each side waits for its peer at least once a step, and each wait polled or slept
+        assert spin["waits_polled"] + spin["waits_slept"] >= steps
+        assert spin["waits_polled"] >= 1  # it starts polling
+        assert 0 <= spin["switches"] <= spin["waits_polled"]  # a switch ends a polled wait
+        idle = spin["idle_poll_s"]
+        assert idle is None or 0.0 < idle < AUTO_BUDGET_S
+        assert spin["slow_poll_s"] == (SLOW_POLL_S if idle is None
+                                       else max(SLOW_POLL_S, SLOW_FACTOR * idle))
+    shown = auvlog_cmd("inspect", str(run_dir), check=True).stdout
+    assert shown.count(", spin={\"switches\": ") == 2  # both end records, as written
+    # a fixed --spin-us chose nothing: no spin field
+    fixed = sil_run("fig4-01-constant-heading", "--spin-us", "0")
+    assert all("spin" not in _end(fixed, side) for side in ("plant", "controller"))
