@@ -25,13 +25,14 @@ the runnable count of /proc/loadavg is read once per decision.
 "Cheap" is relative to the host: a poll + yield is two system calls, and what they cost
 differs between machines (1-2 µs in the first measurements of issue 18, 3.5-7.5 µs on
 the 2-core VM it is measured on now, where a raw ``sendto`` costs 7 µs), so no absolute
-threshold fits them all.
-The host's idle cost is the cheapest wait this link has timed (its mean over the wait's
-polls, of waits that yielded at least :data:`MIN_POLLS` times): even beside a CPU hog
-some waits run while the hog is on the other CPU (measured on the VM: cheapest wait
-3.4-3.7 µs quiet and hogged alike), so it is found on a loaded machine too. A probe is
-slow when its mean exceeds :data:`SLOW_FACTOR` times that, and never below
-:data:`SLOW_POLL_S` (a poll that cheap had no other job in its yield on any host).
+threshold fits them all. The host's idle cost is the cheapest wait this link has timed
+(its mean over the wait's polls, of waits that polled at least :data:`MIN_POLLS` times;
+two adaptive links ping-ponging on the VM: 3.8-4.0 µs). A probe is slow when its mean
+exceeds :data:`SLOW_FACTOR` times that, and never below :data:`SLOW_POLL_S` (a poll that
+cheap had no other job in its yield on any host). A side that shares its CPU with a hog
+from its first wait on may time no cheap wait (cheapest 7.7 µs on the hog's free CPU, 117
+µs on its own, in one run): its polls are then judged against a loaded cost, and the
+hand-off (:data:`HANDOFF_S`) and the runnable count are what make it sleep.
 
 Decision logic with no clock and no socket: the link times its polls and reports them
 (:meth:`AdaptiveSpin.record`), so the choices are testable with made-up measurements.
@@ -62,8 +63,8 @@ AUTO = "auto"
 AUTO_BUDGET_S = 1e-3
 #: A probe whose mean poll + sched_yield costs more than this many times the host's idle
 #: cost (the cheapest wait seen) shares its CPU with another runnable job. Measured on the
-#: VM of issue 18: quiet probes average up to 2.1 x the cheapest wait (7.6 µs against
-#: 3.6 µs: the two vCPUs differ), probes beside a CPU hog 20 x and more (70 µs).
+#: VM of issue 18: quiet probes average up to 2 x the cheapest wait (p90 7.3-7.8 µs against
+#: 3.8-4.0 µs: the two vCPUs differ), probes beside a CPU hog 18 x and more (70-80 µs).
 SLOW_FACTOR = 3.0
 #: Absolute floor (s) of the slow-poll threshold: a mean poll + yield this cheap had no
 #: other job run in its yields, whatever the host (a context switch there and back alone
