@@ -35,6 +35,7 @@ from auvlog.plugins import resolve_controller
 from auvlog.progress import say
 from auvlog.proto import auvlog_pb2 as pb
 from auvlog.record import RunRecord
+from auvlog.sidelines import ready_line
 from auvlog.sim.closedloop import autopilot_for
 from auvlog.sim.control import WAYPOINT_TASK, ControlStep, Task
 from auvlog.sim.gcs import GroundStation
@@ -384,7 +385,7 @@ def run(run_dir: Path, rec: RunRecord, *, port: int, key: bytes | None, peer_tim
     c = ControllerProcess(rec, node, peer_timeout_s, ground, wait_plant_s)
     if ground is not None:
         ground.attach(c)
-    say(f"READY {node.link.address[0]}:{node.link.address[1]}")
+    say(ready_line(node.link.address))
     node.event(f"controller start: {rec.name}, {rec.controller.type}")
     try:
         body = c.run if ground is None else lambda: _with_stats(c, ground)

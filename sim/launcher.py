@@ -29,7 +29,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from auvlog import exitcodes
+from auvlog import exitcodes, sidelines
 from auvlog.node import PARENT_ENV
 from auvlog.progress import Progress
 from auvlog.record import RECORD_FILE, RunRecord, write_record
@@ -74,14 +74,13 @@ class Side:
 
     def _read(self) -> None:
         assert self.proc.stdout is not None
-        for line in self.proc.stdout:
-            line = line.strip()
-            if line.startswith("READY "):
-                host, _, port = line[6:].rpartition(":")
-                self.address = (host, int(port))
+        for raw in self.proc.stdout:
+            line = sidelines.parse(raw)
+            if line.kind == "ready":
+                self.address = line.address
                 self.ready.set()
             elif self._on_line is not None:
-                self._on_line(line)
+                self._on_line(line.text)
         self.ready.set()
 
     def wait_ready(self) -> tuple[str, int]:

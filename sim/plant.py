@@ -36,6 +36,7 @@ from auvlog.node import Failed, Node, PeerLost
 from auvlog.progress import say
 from auvlog.proto import auvlog_pb2 as pb
 from auvlog.record import RunRecord
+from auvlog.sidelines import ready_line
 from auvlog.sim.angles import wrap_angle
 from auvlog.sim.closedloop import Vehicle
 from auvlog.sim.messages import (
@@ -305,7 +306,7 @@ def run(run_dir: Path, rec: RunRecord, *, peer: tuple[str, int] | None, port: in
                 component_id=PLANT_COMPID, mav_type=mavlink2.MAV_TYPE_SUBMARINE,
                 log_enabled=log, faults=rec.faults.get("to_controller"), spin_s=spin_s,
                 peer_ids=frozenset({CONTROLLER_IDS}), peer_types=CONTROLLER_LIFE)
-    say(f"READY {node.link.address[0]}:{node.link.address[1]}")
+    say(ready_line(node.link.address))
     p = PlantProcess(rec, node, mode=mode, speed=speed, peer_timeout_s=peer_timeout_s,
                      resend_s=resend_s, progress=progress)
     node.event(f"plant start: {rec.name}, {mode}, dt = {rec.dt_s} s")

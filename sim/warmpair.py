@@ -25,13 +25,12 @@ import sys
 import threading
 from collections.abc import Callable
 
+from auvlog import sidelines
 from auvlog.node import PARENT_ENV
 from auvlog.sim.launcher import READY_TIMEOUT_S, LaunchError, end_process
 
 #: The module each side runs (``python -m``).
 SERVER_MODULE = "auvlog.cli.warm"
-EXIT_PREFIX = "EXIT "  # auvlog.cli.warm.EXIT_PREFIX (layer 5: not imported here)
-READY_PREFIX = "READY "
 
 
 class WarmRun:
@@ -111,21 +110,20 @@ class WarmSide:
 
     def _read(self) -> None:
         assert self.proc.stdout is not None
-        for line in self.proc.stdout:
-            line = line.strip()
+        for raw in self.proc.stdout:
             run = self.current
             if run is None:
                 continue
-            if line.startswith(READY_PREFIX):
-                host, _, port = line[len(READY_PREFIX):].rpartition(":")
-                run.address = (host, int(port))
+            line = sidelines.parse(raw)
+            if line.kind == "ready":
+                run.address = line.address
                 run.ready.set()
-            elif line.startswith(EXIT_PREFIX):
-                run.code = int(line[len(EXIT_PREFIX):])
+            elif line.kind == "exit":
+                run.code = line.code
                 run.ready.set()
                 run.done.set()
             elif run.on_line is not None:
-                run.on_line(line)
+                run.on_line(line.text)
         self._eof.set()
         if self.current is not None:
             self.current.ready.set()

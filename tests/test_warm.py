@@ -154,3 +154,17 @@ def test_a_side_killed_mid_run_fails_that_run_only(tmp_path: Path):
     finally:
         campaign_worker.close_pair()
         pair.close()
+
+
+def test_side_lines_are_one_protocol_for_cold_and_warm_sides():
+    """The cold launcher and the warm pair read READY / EXIT through one parser; a
+    malformed READY is passed on as text, not a crash of the reader thread."""
+    from auvlog import sidelines
+
+    ready = sidelines.parse(sidelines.ready_line(("127.0.0.1", 40123)) + "\n")
+    assert (ready.kind, ready.address) == ("ready", ("127.0.0.1", 40123))
+    ended = sidelines.parse(sidelines.exit_line(-9))
+    assert (ended.kind, ended.code) == ("exit", -9)
+    for text in ("READY 127.0.0.1:port", "EXIT three", "progress 1.00 60.00 3000"):
+        got = sidelines.parse(text)
+        assert (got.kind, got.text, got.address, got.code) == ("other", text, None, None)

@@ -26,9 +26,8 @@ import signal
 import sys
 
 from auvlog.progress import say
+from auvlog.sidelines import exit_line
 
-#: The line that ends a run's output; its field is the run's exit code.
-EXIT_PREFIX = "EXIT "
 SIDES = ("plant", "controller")
 
 
@@ -64,7 +63,7 @@ def serve(side: str, lines=None) -> int:
             break
         code = main([side, *json.loads(line)], parser)
         _default_signals()  # the run's Node handlers end with the run
-        if not say(f"{EXIT_PREFIX}{code}"):
+        if not say(exit_line(code)):
             return 0  # the worker is gone
     return 0
 

@@ -1,0 +1,56 @@
+"""The lines a SIL side process prints on stdout for whoever started it.
+
+A plant or controller process (``auvlog plant|controller``, cold or warm) tells its
+launcher two things by line: ``READY host:port`` once its socket is bound (and, for the
+controller, its gains designed), and, on a warm side (``auvlog.cli.warm``), ``EXIT code``
+when a run is over (the exit code a cold process would have ended with). Every other
+line (``progress ...``, ``done ...``) is passed on as it is. Both the cold launcher
+(``auvlog.sim.launcher.Side``) and the warm pair (``auvlog.sim.warmpair``) read them with
+:func:`parse`, so the two cannot drift apart.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+__all__ = ["EXIT_PREFIX", "READY_PREFIX", "SideLine", "exit_line", "parse", "ready_line"]
+
+#: The line a side prints once it can take packets; its field is the bound address.
+READY_PREFIX = "READY "
+#: The line that ends a warm side's run; its field is the run's exit code.
+EXIT_PREFIX = "EXIT "
+
+
+class SideLine(NamedTuple):
+    """One line of a side: ``kind`` "ready" (``address`` set), "exit" (``code`` set) or
+    "other" (``text``, stripped)."""
+
+    kind: str
+    text: str
+    address: tuple[str, int] | None = None
+    code: int | None = None
+
+
+def ready_line(address: tuple[str, int]) -> str:
+    """The READY line of a side bound to ``address`` (host, port)."""
+    return f"{READY_PREFIX}{address[0]}:{address[1]}"
+
+
+def exit_line(code: int) -> str:
+    """The EXIT line of a warm side's run that ended with exit code ``code``."""
+    return f"{EXIT_PREFIX}{code}"
+
+
+def parse(line: str) -> SideLine:
+    """What one line of a side says (a READY or EXIT line that does not parse is "other":
+    its text then reaches the launcher's log, not a traceback in a reader thread)."""
+    text = line.strip()
+    try:
+        if text.startswith(READY_PREFIX):
+            host, _, port = text[len(READY_PREFIX):].rpartition(":")
+            return SideLine("ready", text, address=(host, int(port)))
+        if text.startswith(EXIT_PREFIX):
+            return SideLine("exit", text, code=int(text[len(EXIT_PREFIX):]))
+    except ValueError:
+        pass
+    return SideLine("other", text)
