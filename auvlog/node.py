@@ -196,6 +196,10 @@ class Node:
         for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
             signal.signal(sig, self._on_signal)
         self.parent_watch = die_with_parent()
+        #: Process CPU time (s, user + sys, all threads) when :meth:`run` began: the end
+        #: record's ``run_cpu_s`` is the CPU of the run itself, without the start-up
+        #: (imports, the controller's design).
+        self.cpu_at_run = time.process_time()
 
     def _on_signal(self, signum: int, frame: object) -> None:
         self._stopping = True
@@ -303,6 +307,7 @@ class Node:
         an event and a closed log (footer written where the disk allows). Returns (exit
         code, status); ``lost()`` says what was lost. An unexpected exception is recorded
         as "crashed" (never "completed") and re-raised: a bug shows its traceback."""
+        self.cpu_at_run = time.process_time()
         try:
             outcome = self._outcome(body, lost)
         except BaseException as exc:
@@ -351,6 +356,7 @@ class Node:
             if self.log is not None and not self.log.closed:
                 self.flush_datagrams()
                 self.log_stats()
+                cpu = time.process_time()
                 self.log.metadata(f"auvlog.{self.name}.end", {
                     "status": status, "t_sim_s": repr(self.t_sim_s),
                     "exit_code": "" if code is None else str(code), "reason": why,
@@ -358,6 +364,8 @@ class Node:
                     "link_stats": json.dumps(self.stats().as_dict()),
                     "faults_injected": json.dumps(
                         asdict(self.link.faults.counts) if self.link.faults else {}),
+                    "cpu_s": repr(cpu),
+                    "run_cpu_s": repr(cpu - self.cpu_at_run),
                 })
                 self.log.close()
         finally:

@@ -13,6 +13,12 @@ Reports, per round (rounds interleaved; medians and [min-max] of the rounds):
            process pinned to CPU 0 runs beside it (issue 18: polling was 27 % slower than
            sleeping there; the adaptive wait must be >= sleeping);
 and the ratios. Issue 18 target 3: SIL with logging >= 0.3 of the polling ping-pong.
+Each SIL round also gives the CPU time per step of the plant and of the controller (user +
+sys, from their end records' ``run_cpu_s``: start-up excluded), far less dependent on the
+scheduler than wall time; when each side waits for the other no longer than it takes to
+get the CPU, a pair steps at 1 / max(CPU per step) at best: that bound against the polling
+ping-pong is printed beside target 3 (from the sleeping rounds, whose CPU is the work
+alone: a polling wait spends CPU on waiting).
 The load average the run saw is printed (the machine is shared).
 Usage: ``python bench/bench_sil.py [--steps N] [--repeat R]``.
 """
@@ -30,8 +36,10 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
+from auvlog.mcaplog import read_file
 from auvlog.scenario import load_scenario
 from auvlog.sim.closedloop import run_in_process
 
@@ -122,8 +130,30 @@ def inproc(steps: int) -> float:
     return len(r.frame) / (time.perf_counter() - t0)
 
 
-def sil(steps: int, log: bool, spin_us: str | None = None) -> float:
-    """Steps/s of the plant loop, from its own wall-clock stamps (excludes start-up)."""
+@dataclass(frozen=True)
+class SilRound:
+    """One SIL run: plant steps per wall second and each side's CPU us per step."""
+
+    rate: float
+    plant_us: float
+    controller_us: float
+
+    @property
+    def bound(self) -> float:
+        """Steps/s the pair could reach at best with this CPU per step (1 / the slower)."""
+        return 1e6 / max(self.plant_us, self.controller_us)
+
+
+def _run_cpu_us(mcap: Path, side: str, steps: int) -> float:
+    """CPU us per step of one side's run (its end record's run_cpu_s)."""
+    end = read_file(mcap, topics=()).metadata[f"auvlog.{side}.end"]
+    return 1e6 * float(end["run_cpu_s"]) / steps
+
+
+def sil(steps: int, log: bool, spin_us: str | None = None) -> SilRound:
+    """Steps/s of the plant loop, from its own wall-clock stamps (excludes start-up), and
+    the CPU per step of each side (from its end record; logging on only: ``--no-log``
+    writes no file)."""
     with tempfile.TemporaryDirectory() as d:
         sc_path = Path(d) / "bench.toml"
         import tomllib
@@ -148,7 +178,10 @@ def sil(steps: int, log: bool, spin_us: str | None = None) -> float:
         wall = time.perf_counter() - t0
         m = json.loads((out / "manifest.json").read_text())
         rate = m.get("plant_steps_per_s")
-        return float(rate) if rate else steps / wall
+        nan = float("nan")
+        cpu = [_run_cpu_us(out / f"{side}.mcap", side, steps) if log else nan
+               for side in ("plant", "controller")]
+        return SilRound(float(rate) if rate else steps / wall, *cpu)
 
 
 def step_costs(n: int = 5000) -> list[tuple[str, float]]:
@@ -204,8 +237,8 @@ def step_costs(n: int = 5000) -> list[tuple[str, float]]:
     return out
 
 
-def _cases(n: int) -> dict[str, Callable[[], float]]:
-    cases: dict[str, Callable[[], float]] = {
+def _cases(n: int) -> dict[str, Callable[[], float | SilRound]]:
+    cases: dict[str, Callable[[], float | SilRound]] = {
         "raw": lambda: raw_pingpong(n),
         "raw_poll": lambda: raw_pingpong(n, poll=True),
         "inproc": lambda: inproc(n),
@@ -216,7 +249,7 @@ def _cases(n: int) -> dict[str, Callable[[], float]]:
     return cases
 
 
-def _loaded(n: int) -> dict[str, float]:
+def _loaded(n: int) -> dict[str, SilRound]:
     with Hog():
         return {f"hog_{w}": sil(n, log=True, spin_us=us) for w, us in WAITS.items()}
 
@@ -231,29 +264,40 @@ def main() -> None:
     cases = _cases(n)
     runs: dict[str, list[float]] = {}
     ratios: dict[str, list[float]] = {}
+    cpu: dict[str, list[float]] = {}  # "<case> plant" / "<case> controller": us per step
     loads = [os.getloadavg()[0]]
 
     def keep(d: dict[str, list[float]], k: str, v: float) -> None:
         d.setdefault(k, []).append(v)
 
     for _ in range(a.repeat):  # interleaved, so that every ratio is of one round
-        got = {k: f() for k, f in cases.items()}
+        got: dict[str, float | SilRound] = {k: f() for k, f in cases.items()}
         got.update(_loaded(n))
         loads.append(os.getloadavg()[0])
+        rate: dict[str, float] = {}
         for k, v in got.items():
+            if isinstance(v, SilRound):
+                keep(cpu, f"{k} plant", v.plant_us)
+                keep(cpu, f"{k} controller", v.controller_us)
+                v = v.rate
+            rate[k] = v
             keep(runs, k, v)
         for w in WAITS:
-            keep(ratios, f"on_{w}/raw_poll", got[f"on_{w}"] / got["raw_poll"])
-            keep(ratios, f"on_{w}/raw", got[f"on_{w}"] / got["raw"])
-            keep(ratios, f"on_{w}/inproc", got[f"on_{w}"] / got["inproc"])
-            keep(ratios, f"cost_{w}", 1 - got[f"on_{w}"] / got[f"off_{w}"])
-            keep(ratios, f"hog_{w}/hog_sleep", got[f"hog_{w}"] / got["hog_sleep"])
-        keep(ratios, "raw_poll/raw", got["raw_poll"] / got["raw"])
-    _report(n, a.repeat, runs, ratios, loads)
+            keep(ratios, f"on_{w}/raw_poll", rate[f"on_{w}"] / rate["raw_poll"])
+            keep(ratios, f"on_{w}/raw", rate[f"on_{w}"] / rate["raw"])
+            keep(ratios, f"on_{w}/inproc", rate[f"on_{w}"] / rate["inproc"])
+            keep(ratios, f"cost_{w}", 1 - rate[f"on_{w}"] / rate[f"off_{w}"])
+            keep(ratios, f"hog_{w}/hog_sleep", rate[f"hog_{w}"] / rate["hog_sleep"])
+        keep(ratios, "raw_poll/raw", rate["raw_poll"] / rate["raw"])
+        sleep = got["on_sleep"]
+        assert isinstance(sleep, SilRound)
+        keep(ratios, "bound/raw_poll", sleep.bound / rate["raw_poll"])
+    _report(n, a.repeat, runs, ratios, cpu, loads)
 
 
 def _report(n: int, repeat: int, runs: dict[str, list[float]],
-            ratios: dict[str, list[float]], loads: list[float]) -> None:
+            ratios: dict[str, list[float]], cpu: dict[str, list[float]],
+            loads: list[float]) -> None:
     med = {k: statistics.median(v) for k, v in runs.items()}
 
     def r(k: str) -> str:
@@ -264,6 +308,14 @@ def _report(n: int, repeat: int, runs: dict[str, list[float]],
         v = runs[k]
         return f"{med[k]:9.0f} [{min(v):.0f}-{max(v):.0f}]"
 
+    def cpu_us(k: str) -> str:
+        """CPU us per step of both sides of SIL case k (logging on: from its files)."""
+        if k.startswith("off_"):
+            return ""
+        p, c = cpu[f"{k} plant"], cpu[f"{k} controller"]
+        return (f"   CPU us/step plant {statistics.median(p):5.1f} [{min(p):.1f}-{max(p):.1f}]"
+                f" controller {statistics.median(c):5.1f} [{min(c):.1f}-{max(c):.1f}]")
+
     print(f"steps per run {n}, {repeat} rounds, medians [min-max of the rounds]; load "
           f"average (1 min) {min(loads):.1f}-{max(loads):.1f} on {os.cpu_count()} CPUs")
     print(f"raw UDP ping-pong, blocking   {rate('raw')} round trips/s")
@@ -272,15 +324,18 @@ def _report(n: int, repeat: int, runs: dict[str, list[float]],
     print(f"in-process closed loop        {rate('inproc')} steps/s")
     for log in ("off", "on"):
         for w in WAITS:
-            print(f"SIL lockstep, logging {log:3s}, {w:5s} {rate(f'{log}_{w}')} steps/s")
+            print(f"SIL lockstep, logging {log:3s}, {w:5s} {rate(f'{log}_{w}')} steps/s"
+                  f"{cpu_us(f'{log}_{w}')}")
     for w in WAITS:
         print(f"SIL logging, {w:5s}: vs polling ping-pong {r(f'on_{w}/raw_poll')}  vs blocking "
               f"{r(f'on_{w}/raw')}  vs in-process {r(f'on_{w}/inproc')}  logging cost "
               f"{r(f'cost_{w}')}")
-    print("target: SIL with logging >= 0.30 of the polling ping-pong")
+    print("target: SIL with logging >= 0.30 of the polling ping-pong; at best, from the CPU "
+          f"per step of the sleeping rounds (1 / the slower side): {r('bound/raw_poll')}")
     print("loaded (a CPU hog pinned to CPU 0 beside the pair), logging on:")
     for w in WAITS:
-        print(f"  {w:5s} {rate(f'hog_{w}')} steps/s   vs sleeping {r(f'hog_{w}/hog_sleep')}")
+        print(f"  {w:5s} {rate(f'hog_{w}')} steps/s   vs sleeping {r(f'hog_{w}/hog_sleep')}"
+              f"{cpu_us(f'hog_{w}')}")
     print("target: adaptive >= sleeping when loaded")
     print("where a step's CPU goes (us, one process, no sockets):")
     for label, us in step_costs():

@@ -273,3 +273,18 @@ def test_a_loss_free_run_loses_nothing_and_answers_each_step_once(sil_run):
         steps[side] = f.topics["/plant/state" if side == "plant" else "/controller/command"]
     cmd = steps["controller"]
     assert cmd.step.is_unique and len(cmd) == len(steps["plant"]) - 1
+
+
+def test_end_records_give_each_process_its_cpu_time(sil_run):
+    """Each side's end record has its CPU time (user + sys): the whole process (cpu_s)
+    and its run without the start-up (run_cpu_s), what bench/bench_sil.py divides by the
+    steps. A step is Python work on both sides (tens of us): never free, never 10 ms."""
+    run_dir = sil_run("fig4-01-constant-heading")
+    steps = read_record(run_dir).steps
+    assert steps == 6000
+    for side in ("plant", "controller"):
+        end = read_file(run_dir / f"{side}.mcap", topics=()).metadata[f"auvlog.{side}.end"]
+        cpu, run_cpu = float(end["cpu_s"]), float(end["run_cpu_s"])
+        assert 0 < run_cpu < cpu, (side, end)
+        assert 2e-6 < run_cpu / steps < 1e-2, (side, run_cpu, steps)
+        assert cpu - run_cpu > 0.05, (side, end)  # the imports: before the run, not in it
