@@ -20,6 +20,7 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+import select
 import socket
 import time
 import warnings
@@ -98,6 +99,25 @@ def _check_args(signing_key: bytes | None, link_id: int, system_id: int, compone
         raise ValueError(f"bad system_id/component_id {system_id}/{component_id}")
     if not 0 < max_datagram <= UDP_MAX_PAYLOAD:
         raise ValueError(f"max_datagram must be 1..{UDP_MAX_PAYLOAD}, got {max_datagram}")
+
+
+def _bound_socket(host: str, port: int, rcvbuf_bytes: int) -> socket.socket:
+    """A UDP socket bound to (host, port), non-blocking: :class:`Link` waits by poll(), so
+    a datagram already there costs one recvfrom and a send one sendto (a socket timeout
+    would poll() before each of them, a syscall a step more on each side, and settimeout
+    is a syscall too)."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        if rcvbuf_bytes > 0:
+            with contextlib.suppress(OSError):
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf_bytes)
+        sock.bind((host, port))
+        sock.setblocking(False)
+    except BaseException:
+        sock.close()
+        raise
+    return sock
+
 
 class LinkError(RuntimeError):
     """A local misuse of a :class:`Link` (no peer, datagram too large, closed socket)."""
@@ -249,18 +269,11 @@ class Link:
         # RX side: framing, CRC, signature, replay and sequence checks.
         self._check = RxChecker(signing_key, self.mav, self.stats, reject_own_ids)
 
-        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
-            if rcvbuf_bytes > 0:
-                with contextlib.suppress(OSError):
-                    self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf_bytes)
-            self._sock.bind((host, port))
-        except BaseException:
-            self._sock.close()
-            raise
+        self._sock = _bound_socket(host, port, rcvbuf_bytes)
         self.address: tuple[str, int] = self._sock.getsockname()[:2]
-        self._timeout: float | None = None
-        self._sock.settimeout(None)
+        self._readable = select.poll()
+        self._readable.register(self._sock, select.POLLIN)
+        self._peer_names: dict[tuple[str, int], str] = {}
         self._buf = bytearray(65536)  # larger than any UDP payload: never truncates
         self._view = memoryview(self._buf)
         if signing_key is None and not is_loopback(self.address[0]):
@@ -295,7 +308,24 @@ class Link:
     # -- lifecycle ----------------------------------------------------------------------
     def _sendto(self, data: bytes, dest: tuple[str, int]) -> None:
         with contextlib.suppress(OSError):  # a delayed datagram to a peer that is gone
+            self._send_now(data, dest)
+
+    def _send_now(self, data: bytes, dest: tuple[str, int]) -> None:
+        """sendto, waiting for room in the send buffer as a blocking socket would."""
+        try:
             self._sock.sendto(data, dest)
+        except BlockingIOError:  # the buffer is full (a burst): rare, so the wait is here
+            select.select([], [self._sock], [])
+            self._sock.sendto(data, dest)
+
+    def _peer_name(self, addr: tuple[str, int]) -> str:
+        """"host:port" of an address (made once per address: the log has it per datagram)."""
+        name = self._peer_names.get(addr)
+        if name is None:
+            if len(self._peer_names) >= 1024:  # a flood from many ports: keep it bounded
+                self._peer_names.clear()
+            name = self._peer_names[addr] = f"{addr[0]}:{addr[1]}"
+        return name
 
     def close(self) -> None:
         """Close the socket (idempotent); delayed datagrams still held go out first."""
@@ -357,13 +387,13 @@ class Link:
         if self.faults is not None:
             self.faults.submit(data, dest, time.monotonic())
         else:
-            self._sock.sendto(data, dest)
+            self._send_now(data, dest)
         st = self.stats
         st.tx_datagrams += 1
         st.tx_bytes += len(data)
         hook = self.on_datagram
         if hook is not None:
-            hook(TX, data, time.time_ns(), f"{dest[0]}:{dest[1]}", True)
+            hook(TX, data, time.time_ns(), self._peer_name(dest), True)
 
     # -- receive -------------------------------------------------------------------------
     def recv(self, timeout_s: float | None) -> Datagram | None:
@@ -387,16 +417,21 @@ class Link:
         return self._recv_once(timeout_s)
 
     def _recvfrom(self, timeout_s: float | None) -> tuple[int, tuple[str, int]] | None:
-        """One ``recvfrom_into`` with timeout_s (None = block, 0 = poll); None if nothing."""
-        if timeout_s != self._timeout:
-            self._sock.settimeout(timeout_s)
-            self._timeout = timeout_s
+        """One ``recvfrom_into`` within timeout_s (None = block, 0 = poll); None if nothing.
+        The datagram waiting already (the usual case in lockstep) is read at once."""
+        got = self._try_recvfrom()
+        if got is not None or (timeout_s is not None and timeout_s <= 0.0):
+            return got
+        # poll() takes ms: rounded up, as a socket timeout rounds it
+        if not self._readable.poll(None if timeout_s is None else math.ceil(timeout_s * 1e3)):
+            return None
+        return self._try_recvfrom()
+
+    def _try_recvfrom(self) -> tuple[int, tuple[str, int]] | None:
         try:
             return self._sock.recvfrom_into(self._buf)
-        except (TimeoutError, BlockingIOError, InterruptedError):
-            return None
-        except ConnectionError:  # ICMP error reported on the socket: not a datagram
-            return None
+        except (BlockingIOError, InterruptedError, ConnectionError):  # ConnectionError: an
+            return None  # ICMP error reported on the socket, not a datagram
 
     def _recv_once(self, timeout_s: float | None) -> Datagram | None:
         got = None
@@ -408,9 +443,9 @@ class Link:
             spin = spin if timeout_s is None else min(spin, timeout_s)
             t0 = time.perf_counter()
             end = t0 + spin
-            recvfrom, yield_cpu, clock = self._recvfrom, os.sched_yield, time.perf_counter
+            recvfrom, yield_cpu, clock = self._try_recvfrom, os.sched_yield, time.perf_counter
             polls = 0
-            while (got := recvfrom(0.0)) is None and clock() < end:
+            while (got := recvfrom()) is None and clock() < end:
                 yield_cpu()  # a runnable peer on this CPU gets it
                 polls += 1
             if adaptive is not None:  # what this wait says about polling (auvlog.spin)
@@ -443,12 +478,12 @@ class Link:
             if self.peer is None:
                 self.peer = peer
         elif self.on_rejected is not None:
-            self.on_rejected(Rejected(n, f"{peer[0]}:{peer[1]}", reason, wall_ns,
+            self.on_rejected(Rejected(n, self._peer_name(peer), reason, wall_ns,
                                       data[:REJECTED_HEAD_BYTES]))
             return Datagram(msgs, data, peer, wall_ns, False, reason)
         hook = self.on_datagram
         if hook is not None:
-            hook(RX, data, wall_ns, f"{peer[0]}:{peer[1]}", accepted)
+            hook(RX, data, wall_ns, self._peer_name(peer), accepted)
         return Datagram(msgs, data, peer, wall_ns, accepted, reason)
 
     def _alive(self, msgs: list[Packet]) -> bool:

@@ -240,17 +240,21 @@ class Node:
         self.rejected_unlogged = 0
         self.log.write(f"/{self.name}/rejected", m)
 
-    def flush_datagrams(self) -> None:
-        """Log the queued datagrams on /<name>/mavlink (call it once a step's reply is out)."""
+    def flush_datagrams(self, step: list[tuple[str, Any, float | None]] | None = None) -> None:
+        """Log the step's own messages (``step``: (topic, message, t_sim_s) items, as
+        :meth:`write_many` takes them), then the queued datagrams on /<name>/mavlink, in
+        one batch (call it once the step's reply is out)."""
         q = self._datagrams
-        if not q or self.log is None:
+        if self.log is None or not (q or step):
             q.clear()
             return
         # One message object reused (write_many serialises each item before the next) and
         # one batch: per-datagram work is the serialisation alone.
         m, topic = self._pkt, self._topic
 
-        def items() -> Iterator[tuple[str, Any, None]]:
+        def items() -> Iterator[tuple[str, Any, float | None]]:
+            if step:
+                yield from step
             for m.t_sim_s, m.direction, m.data, m.wall_time_ns, m.peer, m.accepted in q:
                 yield topic, m, None
 
@@ -261,11 +265,6 @@ class Node:
         """Log ``msg`` (its own t_sim_s, or the one given for Foxglove messages)."""
         if self.log is not None:
             self.log.write(topic, msg, t_sim_s)
-
-    def write_many(self, items: list[tuple[str, Any, float | None]]) -> None:
-        """Log several (topic, message, t_sim_s) items in one batch (a step's messages)."""
-        if self.log is not None:
-            self.log.write_many(items)
 
     def event(self, text: str, level: str = "info") -> None:
         """An event on /<name>/events (and on stderr for warnings and errors)."""

@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Any, ClassVar, Protocol
 
+from auvlog.sim.frozen import frozen_dataclass
 from auvlog.sim.model import Actuator
 from auvlog.sim.params import AriesParams, LinearModel
 from auvlog.sim.reference import HeadingProfile
@@ -84,7 +85,7 @@ class DesignContext:
         return self.actuator.apply(sent, previous_rad, self.dt_s)
 
 
-@dataclass(frozen=True)
+@frozen_dataclass
 class GuidanceStatus:
     """Where a path-following controller is on its mission (logged on /controller/guidance)."""
 

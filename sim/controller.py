@@ -75,6 +75,7 @@ class ControllerProcess:
         self.gcs = gcs
         self.dt_ms = rec.dt_ms
         self.field_names = packet_fields(SENSOR_SETS[rec.controller.sensors])
+        self._limits = tuple((n, MAX_ABS[n]) for n in self.field_names)
         self.needs_mission = resolve_controller(rec.controller.type).task_kind == WAYPOINT_TASK
         self.origin = GeoOrigin(*(rec.origin or DEFAULT_ORIGIN))
         self.mission = MissionServer(system_id=VEHICLE_SYSID, component_id=CONTROLLER_COMPID,
@@ -199,7 +200,7 @@ class ControllerProcess:
             mg.xte_m, mg.along_track_m, mg.wp_dist_m = g.xte_m, g.along_track_m, g.wp_dist_m
             mg.psi_cmd_rad, mg.psi_track_rad, mg.sigma = cmd.psi_ref_rad, g.psi_track_rad, cmd.sigma
             batch.append(("/controller/guidance", mg, None))
-        node.write_many(batch)
+        node.flush_datagrams(batch)  # with the datagrams so far (the reply is out)
         if cmd.internals:
             self.log_internals(t, wall, p.step, cmd.internals)
         for e in cmd.events:
@@ -235,7 +236,7 @@ class ControllerProcess:
 
     def valid(self, p: SensorPacket) -> bool:
         """Every subscribed field finite and plausible (NaN fails the <= test too)."""
-        return all(abs(getattr(p, n)) <= MAX_ABS[n] for n in self.field_names)
+        return all(abs(getattr(p, name)) <= limit for name, limit in self._limits)
 
     def on_sensors(self, p: SensorPacket) -> None:
         node = self.node
@@ -287,7 +288,6 @@ class ControllerProcess:
         node.link.send(reply + node.hb.poll(now), peer=self.plant_peer)
         # The plant integrates while this side logs.
         self.log_step(p, c)
-        node.flush_datagrams()
         if self.gcs is not None:
             self.gcs.on_step(p, c)
 

@@ -21,11 +21,12 @@ import math
 from dataclasses import dataclass, field
 
 from auvlog.sim.angles import wrap_angle
+from auvlog.sim.frozen import frozen_dataclass
 from auvlog.sim.smc import RudderParts
 from auvlog.sim.waypoints import MIN_LEG_M, Waypoint
 
 
-@dataclass(frozen=True)
+@frozen_dataclass
 class TrackGeometry:
     """Where the vehicle is relative to the active track segment (eq. 3.38-3.44)."""
 
@@ -65,7 +66,7 @@ def track_geometry(prev: Waypoint, target: Waypoint, x: float, y: float) -> Trac
     )
 
 
-@dataclass(frozen=True)
+@frozen_dataclass
 class LegSwitch:
     """The active leg after :func:`advance_leg`: its target ``index``, its geometry, and
     whether the last waypoint has been reached (``done``)."""

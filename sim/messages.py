@@ -63,10 +63,11 @@ def packet_from_messages(msgs: list[Packet], dt_ms: int) -> SensorPacket | None:
     if att is None:
         return None
     t_ms = int(att.get("time_boot_ms"))
-    fields = {"yaw": att.get("yaw"), "yawspeed": att.get("yawspeed")}
+    step, yaw, yawspeed = t_ms // dt_ms, att.get("yaw"), att.get("yawspeed")
     if pos is not None and int(pos.get("time_boot_ms")) == t_ms:
-        fields.update(x=pos.get("x"), y=pos.get("y"), vx=pos.get("vx"), vy=pos.get("vy"))
-    return SensorPacket(step=t_ms // dt_ms, t_ms=t_ms, **fields)
+        return SensorPacket(step=step, t_ms=t_ms, yaw=yaw, yawspeed=yawspeed, x=pos.get("x"),
+                            y=pos.get("y"), vx=pos.get("vx"), vy=pos.get("vy"))
+    return SensorPacket(step=step, t_ms=t_ms, yaw=yaw, yawspeed=yawspeed)
 
 
 def actuator_message(t_ms: int, control: float, complete: bool) -> Outgoing:

@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from auvlog.sim.frozen import frozen_dataclass
 from auvlog.sim.params import LinearModel
 
 #: Typical AUV rudder limits (REMUS-class vehicles): 0.4 rad (~23 deg) and 0.35 rad/s.
@@ -40,7 +41,7 @@ class Actuator:
         return d
 
 
-@dataclass(frozen=True)
+@frozen_dataclass
 class PlantState:
     """True plant state (SI, rad)."""
 

@@ -73,25 +73,26 @@ class PlantProcess:
 
     # ---------------------------------------------------------------- logging
     def log_state(self) -> None:
+        """The step's state (and at 10 Hz its pose), with the datagrams so far: one batch."""
         v, s, node = self.veh, self.veh.state, self.node
         m = self._state
         m.t_sim_s, m.wall_time_ns, m.step = v.t_ms / 1000.0, time.time_ns(), v.step
         m.v_mps, m.r_radps, m.psi_rad, m.x_m, m.y_m = s.v, s.r, wrap_angle(s.psi), s.x, s.y
         m.rudder_rad, m.rudder_cmd_rad = s.rudder, v.rudder_cmd
-        node.write("/plant/state", m)
+        items: list = [("/plant/state", m, None)]
         if v.step % self._pose_every == 0:
-            self.log_pose()
+            items += self.pose_items()
+        node.flush_datagrams(items)
         if v.step % self._stats_every == 0:
             node.log_stats(self.latency_summary())
 
-    def log_pose(self) -> None:
-        """Foxglove's views of the vehicle (auvlog.foxglove): pose, geodetic fix, frames."""
+    def pose_items(self) -> list:
+        """Foxglove's views of the vehicle (auvlog.foxglove): pose, geodetic fix, frames,
+        as log items."""
         s, node, t = self.veh.state, self.node, self.veh.t_ms / 1000.0
         ts = node.run_epoch_ns + self.veh.t_ms * 1_000_000
         pose, fix, tfs = self._views.update(ts, s.x, s.y, s.psi)
-        node.write("/plant/pose", pose, t)
-        node.write("/plant/location", fix, t)
-        node.write("/plant/tf", tfs, t)
+        return [("/plant/pose", pose, t), ("/plant/location", fix, t), ("/plant/tf", tfs, t)]
 
     def latency_summary(self) -> tuple[float, float, float] | None:
         if not self.latencies:
@@ -178,7 +179,6 @@ class PlantProcess:
         node.link.send(msgs + node.hb.poll(time.monotonic()))
         sent = time.monotonic()
         self.log_state()
-        node.flush_datagrams()
         return msgs, sent
 
     def run_lockstep(self) -> None:

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from auvlog.sim.angles import wrap_angle
+from auvlog.sim.frozen import frozen_dataclass
 from auvlog.sim.params import FT_TO_M, LinearModel
 
 APPENDIX_POLES = (0.0, -0.3, -0.5)
@@ -109,7 +110,7 @@ def design_smc(model: LinearModel, gains: SmcGains = SmcGains()) -> SmcDesign:
     return SmcDesign(model=model, gains=gains, K=K, S=sliding_surface(model, K))
 
 
-@dataclass(frozen=True)
+@frozen_dataclass
 class RudderParts:
     """One control step of any of the sliding mode laws: the rudder (rad) split as figures
     4-3/4-5/4-7 plot it, and the sliding variable.

@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import math
 import struct
-from dataclasses import dataclass
 
+from auvlog.sim.frozen import frozen_dataclass
 from auvlog.sim.waypoints import Waypoint
 
 NAN = float("nan")
@@ -50,7 +50,7 @@ def f32(x: float) -> float:
         return math.copysign(math.inf, x)
 
 
-@dataclass(frozen=True)
+@frozen_dataclass
 class SensorPacket:
     """One step's measurements as the wire carries them (float32 values, NaN = not sent).
 
