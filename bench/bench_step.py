@@ -1,0 +1,97 @@
+"""CPU us per lockstep step of each SIL side's own work, without the waits.
+
+Both sides of the lockstep SIL in ONE process, stepped in turn over two real
+:class:`~auvlog.link.Link` s on 127.0.0.1 (signed), each with its real
+:class:`~auvlog.node.Node` logging to MCAP: the plant publishes its sensors and logs the
+step, the controller checks them, steps the autopilot, answers and logs, the plant
+checks the answer and integrates. ``time.process_time`` around each side's part gives
+its CPU per step with no sleep, wake-up or spin in it: steadier than the SIL pair's own
+end records (``run_cpu_s``, bench/bench_sil.py) on a shared machine, so the figure to
+compare code versions with (run the same file with each version's interpreter). The
+waypoint mission is given to the controller directly (no mission upload).
+
+Usage: ``python bench/bench_step.py [--steps N] [--repeat R] [--scenario NAME]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+from auvlog.link import mavlink2
+from auvlog.node import Node
+from auvlog.scenario import load_scenario
+from auvlog.sim.closedloop import wire_task
+from auvlog.sim.controller import PLANT_LIFE, ControllerProcess
+from auvlog.sim.launcher import prepare
+from auvlog.sim.messages import CONTROLLER_COMPID, PLANT_COMPID, VEHICLE_SYSID
+from auvlog.sim.plant import CONTROLLER_IDS, CONTROLLER_LIFE, PlantProcess
+
+SCENARIO = "rectangle-endurance-1h-50hz"
+
+
+def _pair(run_dir: Path, rec, key: bytes | None) -> tuple[PlantProcess, ControllerProcess]:
+    """The plant and the controller of a run, each on its own Node, linked to each other."""
+    common = {"key": key, "system_id": VEHICLE_SYSID, "mav_type": mavlink2.MAV_TYPE_SUBMARINE}
+    cn = Node("controller", run_dir, rec, peer=None, component_id=CONTROLLER_COMPID,
+              peer_ids=frozenset({(VEHICLE_SYSID, PLANT_COMPID)}), peer_types=PLANT_LIFE,
+              **common)
+    pn = Node("plant", run_dir, rec, peer=cn.link.address, component_id=PLANT_COMPID,
+              peer_ids=frozenset({CONTROLLER_IDS}), peer_types=CONTROLLER_LIFE, **common)
+    plant = PlantProcess(rec, pn, mode="lockstep", speed=1.0, peer_timeout_s=5.0,
+                         resend_s=1.0, progress=False)
+    ctl = ControllerProcess(rec, cn, 5.0)
+    ctl.ap = ctl.design.reset(wire_task(rec.task))
+    return plant, ctl
+
+
+def cpu_per_step(steps: int, scenario: str = SCENARIO) -> tuple[float, float]:
+    """(plant, controller) CPU us per step over ``steps`` lockstep steps."""
+    rec = load_scenario(scenario)
+    if steps > rec.steps:
+        raise SystemExit(f"{scenario} has {rec.steps} steps, fewer than {steps}")
+    with tempfile.TemporaryDirectory() as d:
+        run_dir, key = prepare(rec, Path(d) / "run", Path(d), signing=True)
+        plant, ctl = _pair(run_dir, rec, key)
+        veh, plink, clink = plant.veh, plant.node.link, ctl.node.link
+        clock = time.process_time
+        t_plant = t_ctl = 0.0
+        for _ in range(steps):
+            t0 = clock()
+            t_ms = veh.t_ms
+            plant.publish()
+            t1 = clock()
+            ctl.handle(clink.recv(1.0))
+            t2 = clock()
+            control = None
+            while control is None:
+                control = plant._actuator_for(plink.recv(1.0).packets, t_ms)
+            veh.advance(control)
+            t_plant += t1 - t0 + clock() - t2
+            t_ctl += t2 - t1
+        for node in (plant.node, ctl.node):
+            node.close("completed", 0)
+    return 1e6 * t_plant / steps, 1e6 * t_ctl / steps
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--steps", type=int, default=10000)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--scenario", default=SCENARIO)
+    a = ap.parse_args()
+    load = os.getloadavg()[0]
+    got = [cpu_per_step(a.steps, a.scenario) for _ in range(a.repeat)]
+    p, c = [g[0] for g in got], [g[1] for g in got]
+    print(f"{a.scenario}, {a.steps} steps x {a.repeat}, load average {load:.1f}-"
+          f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs; CPU us per step, median "
+          f"[min-max]: plant {statistics.median(p):.1f} [{min(p):.1f}-{max(p):.1f}], "
+          f"controller {statistics.median(c):.1f} [{min(c):.1f}-{max(c):.1f}]")
+
+
+if __name__ == "__main__":
+    main()
