@@ -204,6 +204,10 @@ class Node:
         for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
             signal.signal(sig, self._on_signal)
         self.parent_watch = die_with_parent()
+        #: Process CPU time (s, user + sys, all threads) when :meth:`run` began: the end
+        #: record's ``run_cpu_s`` is the CPU of the run itself, without the start-up
+        #: (imports, the controller's design).
+        self.cpu_at_run = time.process_time()
 
     def _on_signal(self, signum: int, frame: object) -> None:
         self._stopping = True
@@ -244,17 +248,21 @@ class Node:
         self.rejected_unlogged = 0
         self.log.write(f"/{self.name}/rejected", m)
 
-    def flush_datagrams(self) -> None:
-        """Log the queued datagrams on /<name>/mavlink (call it once a step's reply is out)."""
+    def flush_datagrams(self, step: list[tuple[str, Any, float | None]] | None = None) -> None:
+        """Log the step's own messages (``step``: (topic, message, t_sim_s) items, as
+        :meth:`write_many` takes them), then the queued datagrams on /<name>/mavlink, in
+        one batch (call it once the step's reply is out)."""
         q = self._datagrams
-        if not q or self.log is None:
+        if self.log is None or not (q or step):
             q.clear()
             return
         # One message object reused (write_many serialises each item before the next) and
         # one batch: per-datagram work is the serialisation alone.
         m, topic = self._pkt, self._topic
 
-        def items() -> Iterator[tuple[str, Any, None]]:
+        def items() -> Iterator[tuple[str, Any, float | None]]:
+            if step:
+                yield from step
             for m.t_sim_s, m.direction, m.data, m.wall_time_ns, m.peer, m.accepted in q:
                 yield topic, m, None
 
@@ -265,11 +273,6 @@ class Node:
         """Log ``msg`` (its own t_sim_s, or the one given for Foxglove messages)."""
         if self.log is not None:
             self.log.write(topic, msg, t_sim_s)
-
-    def write_many(self, items: list[tuple[str, Any, float | None]]) -> None:
-        """Log several (topic, message, t_sim_s) items in one batch (a step's messages)."""
-        if self.log is not None:
-            self.log.write_many(items)
 
     def event(self, text: str, level: str = "info") -> None:
         """An event on /<name>/events (and on stderr for warnings and errors)."""
@@ -311,6 +314,7 @@ class Node:
         an event and a closed log (footer written where the disk allows). Returns (exit
         code, status); ``lost()`` says what was lost. An unexpected exception is recorded
         as "crashed" (never "completed") and re-raised: a bug shows its traceback."""
+        self.cpu_at_run = time.process_time()
         try:
             outcome = self._outcome(body, lost)
         except BaseException as exc:
@@ -359,6 +363,7 @@ class Node:
             if self.log is not None and not self.log.closed:
                 self.flush_datagrams()
                 self.log_stats()
+                cpu = time.process_time()
                 self.log.metadata(f"auvlog.{self.name}.end", {
                     "status": status, "t_sim_s": repr(self.t_sim_s),
                     "exit_code": "" if code is None else str(code), "reason": why,
@@ -367,6 +372,8 @@ class Node:
                     **spin_record(self.link.adaptive),
                     "faults_injected": json.dumps(
                         asdict(self.link.faults.counts) if self.link.faults else {}),
+                    "cpu_s": repr(cpu),
+                    "run_cpu_s": repr(cpu - self.cpu_at_run),
                 })
                 self.log.close()
         finally:

@@ -35,6 +35,7 @@ from auvlog.plugins import resolve_controller
 from auvlog.progress import say
 from auvlog.proto import auvlog_pb2 as pb
 from auvlog.record import RunRecord
+from auvlog.sidelines import ready_line
 from auvlog.sim.closedloop import autopilot_for
 from auvlog.sim.control import WAYPOINT_TASK, ControlStep, Task
 from auvlog.sim.gcs import GroundStation
@@ -75,6 +76,7 @@ class ControllerProcess:
         self.gcs = gcs
         self.dt_ms = rec.dt_ms
         self.field_names = packet_fields(SENSOR_SETS[rec.controller.sensors])
+        self._limits = tuple((n, MAX_ABS[n]) for n in self.field_names)
         self.needs_mission = resolve_controller(rec.controller.type).task_kind == WAYPOINT_TASK
         self.origin = GeoOrigin(*(rec.origin or DEFAULT_ORIGIN))
         self.mission = MissionServer(system_id=VEHICLE_SYSID, component_id=CONTROLLER_COMPID,
@@ -199,7 +201,7 @@ class ControllerProcess:
             mg.xte_m, mg.along_track_m, mg.wp_dist_m = g.xte_m, g.along_track_m, g.wp_dist_m
             mg.psi_cmd_rad, mg.psi_track_rad, mg.sigma = cmd.psi_ref_rad, g.psi_track_rad, cmd.sigma
             batch.append(("/controller/guidance", mg, None))
-        node.write_many(batch)
+        node.flush_datagrams(batch)  # with the datagrams so far (the reply is out)
         if cmd.internals:
             self.log_internals(t, wall, p.step, cmd.internals)
         for e in cmd.events:
@@ -235,7 +237,7 @@ class ControllerProcess:
 
     def valid(self, p: SensorPacket) -> bool:
         """Every subscribed field finite and plausible (NaN fails the <= test too)."""
-        return all(abs(getattr(p, n)) <= MAX_ABS[n] for n in self.field_names)
+        return all(abs(getattr(p, name)) <= limit for name, limit in self._limits)
 
     def on_sensors(self, p: SensorPacket) -> None:
         node = self.node
@@ -287,7 +289,6 @@ class ControllerProcess:
         node.link.send(reply + node.hb.poll(now), peer=self.plant_peer)
         # The plant integrates while this side logs.
         self.log_step(p, c)
-        node.flush_datagrams()
         if self.gcs is not None:
             self.gcs.on_step(p, c)
 
@@ -384,7 +385,7 @@ def run(run_dir: Path, rec: RunRecord, *, port: int, key: bytes | None, peer_tim
     c = ControllerProcess(rec, node, peer_timeout_s, ground, wait_plant_s)
     if ground is not None:
         ground.attach(c)
-    say(f"READY {node.link.address[0]}:{node.link.address[1]}")
+    say(ready_line(node.link.address))
     node.event(f"controller start: {rec.name}, {rec.controller.type}")
     try:
         body = c.run if ground is None else lambda: _with_stats(c, ground)
