@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import contextlib
 import math
-import os
 import select
 import socket
 import time
@@ -44,7 +43,7 @@ from auvlog.rxcheck import (
     RxChecker,
     signing_timestamp_now,
 )
-from auvlog.spin import AUTO, AUTO_BUDGET_S, AdaptiveSpin
+from auvlog.spin import AUTO, AUTO_BUDGET_S, AdaptiveSpin, poll
 
 __all__ = [
     "DEFAULT_MAX_DATAGRAM",
@@ -438,25 +437,11 @@ class Link:
         adaptive = self.adaptive
         spin = self.spin_s if adaptive is None or timeout_s == 0.0 else adaptive.budget()
         if spin > 0.0 and timeout_s != 0.0:
-            # Poll before sleeping: a process that blocks pays the wake-up of an idle CPU
-            # (tens of us here, more than a lockstep step's work), one that polls does not.
-            spin = spin if timeout_s is None else min(spin, timeout_s)
-            t0 = now = time.perf_counter()
-            end = t0 + spin
-            recvfrom, yield_cpu, clock = self._try_recvfrom, os.sched_yield, time.perf_counter
-            polls = 0
-            while (got := recvfrom()) is None:
-                yield_cpu()  # a runnable peer on this CPU gets it
-                polls += 1
-                if (now := clock()) >= end:
-                    break
-            if adaptive is not None:
-                # what this wait says about polling (auvlog.spin): the time of its polls
-                # that found nothing, each with its yield; the recv that got the datagram
-                # (3 x an empty one here) is no cost of polling
-                adaptive.record(now - t0, polls, got is not None)
+            t0 = time.perf_counter()
+            got = poll(self._try_recvfrom, spin if timeout_s is None else min(spin, timeout_s),
+                       adaptive)
             if got is None and timeout_s is not None:
-                timeout_s = max(timeout_s - (clock() - t0), 0.0)
+                timeout_s = max(timeout_s - (time.perf_counter() - t0), 0.0)
         if got is None:
             got = self._recvfrom(timeout_s)
             if got is None:

@@ -34,14 +34,19 @@ from its first wait on may time no cheap wait (cheapest 7.7 µs on the hog's fre
 µs on its own, in one run): its polls are then judged against a loaded cost, and the
 hand-off (:data:`HANDOFF_S`) and the runnable count are what make it sleep.
 
-Decision logic with no clock and no socket: the link times its polls and reports them
-(:meth:`AdaptiveSpin.record`), so the choices are testable with made-up measurements.
+Decision logic with no clock and no socket: the wait loop, :func:`poll`, times its polls
+and reports them (:meth:`AdaptiveSpin.record`), so the choices are testable with made-up
+measurements.
 """
 
 from __future__ import annotations
 
 import os
+import time
 from collections.abc import Callable
+from typing import TypeVar
+
+T = TypeVar("T")
 
 __all__ = [
     "AUTO",
@@ -55,6 +60,7 @@ __all__ = [
     "SLOW_POLL_S",
     "AdaptiveSpin",
     "parse_spin_us",
+    "poll",
 ]
 
 #: The ``--spin-us`` value (and manifest ``spin_us``) that selects :class:`AdaptiveSpin`.
@@ -186,6 +192,30 @@ class AdaptiveSpin:
         return {"switches": self.switches, "waits_polled": self.waits_polled,
                 "waits_slept": self.waits_slept, "idle_poll_s": self.idle_poll_s,
                 "slow_poll_s": self.slow_poll_s()}
+
+
+def poll(try_recv: Callable[[], T | None], budget_s: float,
+         adaptive: AdaptiveSpin | None = None) -> T | None:
+    """Poll ``try_recv`` (a non-blocking receive: None while nothing is there) for up to
+    ``budget_s`` wall seconds, yielding the CPU between polls; what it got, or None.
+
+    Polling before sleeping skips the wake-up of an idle CPU (tens of us here, more than a
+    lockstep step's work). ``adaptive`` is told what the wait says about polling: the time
+    of the polls that found nothing, each with its yield; the receive that got the
+    datagram (3 x an empty one here) is no cost of polling.
+    """
+    clock, yield_cpu = time.perf_counter, os.sched_yield
+    t0 = now = clock()
+    end = t0 + budget_s
+    polls = 0
+    while (got := try_recv()) is None:
+        yield_cpu()  # a runnable peer on this CPU gets it
+        polls += 1
+        if (now := clock()) >= end:
+            break
+    if adaptive is not None:
+        adaptive.record(now - t0, polls, got is not None)
+    return got
 
 
 def parse_spin_us(text: str) -> float | str:
