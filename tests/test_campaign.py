@@ -22,6 +22,7 @@ import pytest
 
 from auvlog.campaign import SpecError, load_spec, parse_spec, run_campaign
 from auvlog.cli import main as auvlog_main
+from auvlog.cli.campaign import default_workers
 from auvlog.replay.campaign_report import failure_correlation, write_campaign_report
 from auvlog.sim.params import PERTURBABLE
 
@@ -150,8 +151,13 @@ def test_local_sil_campaign_table_limits_and_prune(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "runs: 4/4 done" in printed
     assert code == (0 if t["passed"].all() else 1)
-    # the same folder again without --resume is refused
-    assert cli("campaign", str(spec), "--out", str(out), "--quiet") == 2
+    # the same folder again without --resume is refused; the banner says the default
+    # workers: one SIL pair per two CPUs (a pair keeps two processes busy)
+    assert cli("campaign", str(spec), "--out", str(out)) == 2
+    pairs = max(1, (os.cpu_count() or 1) // 2)
+    assert f"4 runs (SIL pairs (lockstep)) on {pairs} local workers" in capsys.readouterr().err
+    assert [default_workers(sil, cpus) for sil in (True, False) for cpus in (1, 2, 8)] == [
+        1, 1, 4, 1, 2, 8]
 
 
 def test_dask_local_cluster_same_code_path(tmp_path):

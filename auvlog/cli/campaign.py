@@ -28,7 +28,8 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("spec", metavar="SPEC.toml", help="campaign spec (docs/campaigns.md)")
     p.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="local worker processes (default: the number of CPUs)")
+                   help="local worker processes (default: half the CPUs for SIL pairs, "
+                   "the number of CPUs with --in-process or --batch)")
     p.add_argument("--dask", metavar="ADDRESS", default=None,
                    help="submit the runs to a Dask distributed scheduler, e.g. "
                    "tcp://host:8786 (needs the 'distributed' package)")
@@ -67,13 +68,24 @@ def register(subparsers: Any) -> None:
     r.set_defaults(func=cmd_campaign_report)
 
 
+def default_workers(sil: bool, cpus: int | None = None) -> int:
+    """Local workers when ``--workers`` is not given: one per CPU for in-process runs, one
+    per two CPUs for SIL pairs. A lockstep pair keeps both its processes busy (each about
+    0.9 of a CPU: the end records' ``run_cpu_s`` against the wall time), so a second pair
+    on a 2-CPU machine only shares the same two CPUs (bench/bench_campaign.py: 1 warm
+    worker 44 runs/min, 2 workers 37)."""
+    n = cpus if cpus is not None else (os.cpu_count() or 1)
+    return max(1, n // 2) if sil else n
+
+
 def cmd_campaign(args: argparse.Namespace) -> int:
     """Handler of ``auvlog campaign``: 0 when every run passed, 1 when some failed, 130
     when interrupted (the finished runs are kept; ``--resume`` continues)."""
     from auvlog.campaign import SpecError, load_spec, run_campaign
     from auvlog.errors import CliError
 
-    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
+    workers = args.workers if args.workers is not None else default_workers(
+        sil=not (args.batch or args.in_process))
     if workers < 1:
         raise CliError(f"--workers: must be >= 1 (got {workers})")
     if args.dask:
