@@ -250,8 +250,8 @@ class Node:
 
     def flush_datagrams(self, step: list[tuple[str, Any, float | None]] | None = None) -> None:
         """Log the step's own messages (``step``: (topic, message, t_sim_s) items, as
-        :meth:`write_many` takes them), then the queued datagrams on /<name>/mavlink, in
-        one batch (call it once the step's reply is out)."""
+        ``McapLog.write_many`` takes them), then the queued datagrams on /<name>/mavlink,
+        in one batch (call it once the step's reply is out)."""
         q = self._datagrams
         if self.log is None or not (q or step):
             q.clear()
