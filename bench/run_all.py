@@ -19,6 +19,7 @@ HERE = Path(__file__).resolve().parent
 #: bench script -> its arguments in --quick mode.
 BENCHES: dict[str, list[str]] = {
     "bench_sil.py": ["--steps", "3000", "--repeat", "1"],
+    "bench_step.py": ["--steps", "1000", "--repeat", "1"],
     "bench_link.py": ["--steps", "3000", "--repeat", "1"],
     "bench_logging.py": ["--steps", "3000", "--repeat", "1"],
     "bench_live.py": ["--steps", "3000", "--repeat", "1"],
@@ -27,6 +28,7 @@ BENCHES: dict[str, list[str]] = {
     "bench_metrics.py": ["--repeat", "1"],
     "bench_replay.py": ["--repeat", "1"],
     "bench_kill.py": ["--kills", "1"],
+    "bench_gcs_flood.py": ["--flood-s", "2"],
     "bench_longrun.py": ["--repeat", "1"],
 }
 
