@@ -20,7 +20,8 @@ Each measurement runs in a fresh interpreter (so its peak RSS is its own), inter
 
 Prints per run length: seconds, ratio to ``bare`` (``replay``: to ``bare_all``), peak RSS
 (MB); then MB per hour = (peak at the longer run - peak at the shorter) / (hours between),
-and the load average. Usage: ``python bench/bench_longrun.py [--hours 1 3] [--repeat R]``.
+and the load average. Usage: ``python bench/bench_longrun.py [--hours 1 3] [--repeat R]
+[--cases imports bare_all replay]``.
 """
 
 from __future__ import annotations
@@ -89,8 +90,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeat", type=int, default=1)
     ap.add_argument("--whole", action="store_true",
                     help="also the whole-frame metrics (auvlog.replay.metrics.compute)")
+    ap.add_argument("--cases", nargs="+", choices=(*CASES, "metrics_whole"),
+                    help="only these cases (a ratio needs its base case: bare, bare_all)")
     args = ap.parse_args(argv)
-    cases = (*CASES, "metrics_whole") if args.whole else CASES
+    cases = tuple(args.cases) if args.cases else (
+        (*CASES, "metrics_whole") if args.whole else CASES)
     runs = {h: ensure_run(cache_for(h), h) for h in args.hours}
     best: dict[tuple[float, str], dict] = {}
     loads = []
@@ -108,7 +112,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{'case':14s} {'s':>8s} {'/base':>6s} {'base':>9s} {'peak MB':>8s} {'items':>9s}")
         for what in cases:
             b = best[(h, what)]
-            base = BASE.get(what)
+            base = BASE.get(what) if BASE.get(what) in cases else None
             ratio = f"{b['s'] / best[(h, base)]['s']:6.2f}" if base else f"{'':6s}"
             print(f"{what:14s} {b['s']:8.2f} {ratio} {base or '':>9s} {b['rss_mb']:8.0f} "
                   f"{b['n']:9d}")

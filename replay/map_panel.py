@@ -16,13 +16,16 @@ from auvlog.channels import MODE_VALUES
 from auvlog.replay.batches import RGB, BatchWriter, _cat, _t, _wall
 from auvlog.replay.blueprint import MAP, MapBounds
 
-__all__ = ["HEADING_TRAJ_COLOR", "MODE_COLORS", "MapPanel", "grid_step_m"]
+__all__ = ["HEADING_TRAJ_COLOR", "MODE_COLORS", "TRAJECTORY_PIECE", "MapPanel", "grid_step_m"]
 
 # Guidance modes (auvlog.Guidance.Mode values, by name): colours of the trajectory.
 MODE_COLORS: dict[int, RGB] = {0: (150, 150, 150), **{MODE_VALUES[n]: rgb for n, rgb in (
     ("HEADING", (44, 200, 90)), ("LOS", (255, 140, 20)), ("CTE", (40, 170, 255)),
     ("DONE", (170, 170, 170)))}}
 HEADING_TRAJ_COLOR: RGB = (40, 170, 255)
+#: Samples of /plant/state per piece of the map's trajectory (22 min at 50 Hz): the
+#: entities ``map/trajectory/0``, ``/1``, ... (docs/replay.md, "Long runs").
+TRAJECTORY_PIECE = 65536
 
 
 def grid_step_m(extent_m: float) -> float:
@@ -35,8 +38,9 @@ def grid_step_m(extent_m: float) -> float:
 class MapPanel:
     """The map entities of one run, written to ``out``. Decided from the first data and
     not revised: :attr:`bounds` and the vehicle arrow's length (the live map is sized by
-    the waypoints and the first trajectory points). The trajectory is static and re-sent
-    whole at each :meth:`feed` that brings rows (each replaces the previous one) when
+    the waypoints and the first trajectory points). The trajectory is static, in pieces of
+    :data:`TRAJECTORY_PIECE` samples: a piece is sent once it is complete, the open one is
+    re-sent at each :meth:`feed` that brings rows (each replaces the one before) when
     following a live run, once at the end (``final``) otherwise: a replay streamed chunk by
     chunk would else write it again with every chunk. ``extent_hint``: (2, 2) array of the
     low and high corners (map frame) of the whole trajectory, known before the first rows
@@ -50,10 +54,13 @@ class MapPanel:
         self._wps: np.ndarray | None = None
         self._wps_logged = False
         self._extent = 10.0
+        # the open piece of the trajectory (its first sample is the last of the piece
+        # before) and the guidance rows its colours still need
         self._traj_t: list[np.ndarray] = []
         self._traj_xy: list[np.ndarray] = []
         self._gui_t: list[np.ndarray] = []
         self._gui_mode: list[np.ndarray] = []
+        self._piece = 0
         self._last_active: int | None = None
         self.extent_hint: np.ndarray | None = None
 
@@ -76,6 +83,8 @@ class MapPanel:
         if wps is not None and not self._wps_logged:
             self._wps_logged = True
             self._furniture(wps)
+        while self._piece_done():
+            self._close_piece()
         if run.live:
             if state is not None or (gui is not None and self._traj_t):
                 self._trajectory()
@@ -156,13 +165,45 @@ class MapPanel:
             xy, labels=[str(k) for k in range(len(xy))], colors=[(255, 215, 0)],
             radii=[1.2], show_labels=True, draw_order=[20.0]))
 
+    def _piece_done(self) -> bool:
+        """The open piece has more than :data:`TRAJECTORY_PIECE` samples after its first, and the
+        guidance rows that colour them have all come (or the run has no waypoints, so no
+        guidance)."""
+        n = sum(map(len, self._traj_t))
+        if n <= TRAJECTORY_PIECE + 1:  # the piece after it gets two samples at least
+            return False
+        if self._wps is None:
+            return True
+        if not self._gui_t:
+            return False
+        t_end = _cat(self._traj_t)[TRAJECTORY_PIECE]
+        return bool(self._gui_t[-1][-1] > t_end)
+
+    def _close_piece(self) -> None:
+        """Send the open piece's first TRAJECTORY_PIECE + 1 samples for good and open the
+        next at its last one (the strips join); keep the guidance rows from the last one at
+        or before it on."""
+        t, xy = _cat(self._traj_t), _cat(self._traj_xy)
+        k = TRAJECTORY_PIECE
+        self._traj_t, self._traj_xy = [t[: k + 1]], [xy[: k + 1]]
+        self._trajectory()
+        self._piece += 1
+        self._traj_t, self._traj_xy = [t[k:]], [xy[k:]]
+        if self._gui_t:
+            gt, gm = _cat(self._gui_t), _cat(self._gui_mode)
+            j = max(int(np.searchsorted(gt, t[k], side="right")) - 1, 0)
+            self._gui_t, self._gui_mode = [gt[j:]], [gm[j:]]
+
     def _trajectory(self) -> None:
-        """The trajectory so far, one strip per stretch of constant guidance mode (fig 4-17);
-        static, so each call replaces the previous one."""
+        """The open piece of the trajectory (``trajectory/<piece>``), one strip per stretch
+        of constant guidance mode (fig 4-17); static, so each call replaces the piece sent
+        before. Pieces of :data:`TRAJECTORY_PIECE` samples keep the memory of a long run
+        flat: a closed piece is sent once and forgotten."""
         t, xy = _cat(self._traj_t), _cat(self._traj_xy)
         self._traj_t, self._traj_xy = [t], [xy]
+        leaf = f"trajectory/{self._piece}"
         if not self._gui_t:
-            self.out.static("trajectory", rr.LineStrips2D(
+            self.out.static(leaf, rr.LineStrips2D(
                 [xy], colors=[HEADING_TRAJ_COLOR], radii=[0.35], draw_order=[30.0]))
             return
         gt, gm = _cat(self._gui_t), _cat(self._gui_mode)
@@ -176,8 +217,8 @@ class MapPanel:
         for s, e in zip(starts, ends, strict=True):
             strips.append(xy[s:min(e, len(xy))])
             colors.append(MODE_COLORS.get(int(mode[s]), MODE_COLORS[0]))
-        self.out.static("trajectory", rr.LineStrips2D(strips, colors=colors, radii=[0.35],
-                                                  draw_order=[30.0]))
+        self.out.static(leaf, rr.LineStrips2D(strips, colors=colors, radii=[0.35],
+                                           draw_order=[30.0]))
 
     def _vehicle(self, state: pd.DataFrame, extent: float) -> None:
         """The vehicle as an arrow along its heading, over time (length not to scale)."""

@@ -149,13 +149,13 @@ _MODE_LEGEND = "mode (" + ", ".join(f"{v} {n}" for n, v in MODE_VALUES.items()
 
 
 class GuidancePanel:
-    """Cross-track error, sigma, mode and waypoint index; the guidance sigma is
-    held back until it is known whether it is shown, the step series send their last
-    sample at the end."""
+    """Cross-track error, sigma, mode and waypoint index; the guidance sigma from where
+    it differs from the heading SMC's, the step series send their last sample at the
+    end."""
 
     def __init__(self, out: BatchWriter) -> None:
         self.out = out
-        # guidance sigma: undecided until it differs from the command's, or the end
+        # guidance sigma: not sent while it agrees with the command's
         self._gsig_shown = False
         self._gsig_pending = _Pending()
         self._csig: list[np.ndarray] = []
@@ -184,8 +184,10 @@ class GuidancePanel:
 
     def _guidance_sigma(self, gui: pd.DataFrame | None, cmd: pd.DataFrame | None,
                         final: bool) -> None:
-        """The guidance sigma, shown only when it differs from the heading SMC's (which
-        usually runs on the guidance surface itself); held back while they agree."""
+        """The guidance sigma, shown from its first row that differs from the heading SMC's
+        (which usually runs on the guidance surface itself; compared row by row) on, or
+        that has no command row; the rows that agree are not sent, so nothing of the
+        whole run is held back."""
         leaf, name, rgb = "guidance_sigma", "sigma (guidance)", (188, 189, 34)
         if self._gsig_shown:
             if gui is not None:
@@ -202,20 +204,25 @@ class GuidancePanel:
         if not self._sig_n[1]:
             return
         m = min(self._sig_n)
-        same = True
+        first = None  # the first guidance row (counted from the rows pending) shown
         if m > self._sig_checked:  # compare the rows both have, then forget them
             c, g = _cat(self._csig), _cat(self._gsig)
             k = m - self._sig_checked
-            same = bool(np.allclose(c[:k], g[:k], equal_nan=True))
+            differ = np.flatnonzero(~np.isclose(c[:k], g[:k], equal_nan=True))
+            first = int(differ[0]) if len(differ) else None
             self._csig, self._gsig = [c[k:]], [g[k:]]
             self._sig_checked = m
-        if final:
-            same = same and self._sig_n[0] == self._sig_n[1]
-        if not same:
+            if first is None:  # the same rows: the pending ones are the unmatched ones
+                t, v, w = self._gsig_pending.take()
+                self._gsig_pending.add(t[k:], v[k:], None if w is None else w[k:])
+        if first is None and final and self._sig_n[0] != self._sig_n[1]:
+            first = 0  # guidance rows without a command row to agree with
+        if first is not None:
             self._gsig_shown = True
             self._csig, self._gsig = [], []
             t, v, w = self._gsig_pending.take()
-            self.out.series("sigma", leaf, name, rgb, t, v, w)
+            self.out.series("sigma", leaf, name, rgb, t[first:], v[first:],
+                            None if w is None else w[first:])
 
     def _step_changes(self, gui: pd.DataFrame | None, panel: str, name: str, col: str,
                       rgb: RGB, final: bool) -> None:
@@ -264,19 +271,31 @@ def internals(out: BatchWriter, df: pd.DataFrame | None) -> None:
 
 
 class LinkPanel:
-    """Link latency and loss counters; the link stats' latency is held back until it
-    is known whether it is shown."""
+    """Link latency and loss counters; the link stats' latency from its first finite
+    value on, when there is no loop latency."""
 
     def __init__(self, out: BatchWriter) -> None:
         self.out = out
         self._have_loop_latency = False
         self._link_last_on: dict[str, bool] = {}
-        self._link_last_pending: dict[str, _Pending] = {}
+
+    def _last_latency(self, side: str, rgb: RGB, t: np.ndarray, last_s: np.ndarray,
+                      wall: np.ndarray | None) -> None:
+        """The link stats' last latency (ms), from its first finite value on: the NaN rows
+        before it draw nothing, and a lockstep run (NaN throughout) holds nothing back."""
+        if not self._link_last_on.get(side, False):
+            fin = np.flatnonzero(np.isfinite(last_s))
+            if not len(fin):
+                return
+            self._link_last_on[side] = True
+            t, last_s = t[fin[0]:], last_s[fin[0]:]
+            wall = None if wall is None else wall[fin[0]:]
+        self.out.series("latency", f"{side}_last_ms", f"{side} link latency", rgb, t,
+                        last_s * 1e3, wall)
 
     def feed(self, topics: Topics, final: bool) -> None:
         """Link latency (ms) and loss counters (cumulative counts). The link stats' last
-        latency is shown when there is no loop latency and it is finite somewhere (held
-        back until then)."""
+        latency is shown when there is no loop latency, from its first finite value on."""
         lat = _rows(topics, "/plant/latency")
         if lat is not None:
             self._have_loop_latency = True
@@ -286,26 +305,11 @@ class LinkPanel:
             self._have_loop_latency = True  # /plant/latency comes with every realtime step
         for side, rgb in (("plant", (255, 127, 14)), ("controller", (31, 119, 255))):
             ls = _rows(topics, f"/{side}/link")
-            pend = self._link_last_pending.setdefault(side, _Pending())
-            if ls is not None:
-                t, w = _t(ls), _wall(ls)
-                if not self._have_loop_latency:
-                    pend.add(t, ls["latency_last_s"].to_numpy(), w)
-            if self._have_loop_latency:
-                if len(pend):
-                    pend.take()
-            elif len(pend):
-                on = self._link_last_on.get(side, False) or bool(
-                    np.isfinite(_cat(pend.v)).any())
-                if on:
-                    self._link_last_on[side] = True
-                    lt, last, lw = pend.take()
-                    self.out.series("latency", f"{side}_last_ms", f"{side} link latency", rgb, lt,
-                                    last * 1e3, lw)
-                elif final:
-                    pend.take()
             if ls is None:
                 continue
+            t, w = _t(ls), _wall(ls)
+            if not self._have_loop_latency:
+                self._last_latency(side, rgb, t, ls["latency_last_s"].to_numpy(), w)
             self.out.series("loss", f"{side}_lost", f"{side} lost (sequence)", rgb, t,
                             ls["lost_by_sequence"].to_numpy(), w, step=True)
             dropped = sum(ls[c].to_numpy().astype(np.float64) for c in (

@@ -1,10 +1,9 @@
 """The offline replay of one run, streamed: each batch of chunks decoded, turned into
 Rerun columns and sent (``send_columns``) before the next is read.
 
-Memory does not grow with the run except for what the panels must keep (docs/replay.md,
-"Long runs"): the trajectory of the map (a static line re-sent once at the end: t and two
-float64 columns, plus the guidance mode), and a waypoint run's guidance sigma while it
-equals the heading SMC's (held back until it is known whether it is shown). The two files
+Memory does not grow with the run (docs/replay.md, "Long runs"): the panels hold nothing
+of the whole run (the map's trajectory goes in static pieces of
+:data:`auvlog.replay.map_panel.TRAJECTORY_PIECE` samples, each sent once complete). The two files
 are merged by time (:func:`auvlog.mcaplog.stream.iter_run`), so the commanded heading,
 which waits for the plant state around it, holds a batch, not a file.
 

@@ -56,7 +56,7 @@ def _end(proc: subprocess.Popen, sig: int = signal.SIGTERM) -> None:
 def _run_rows(rows: Counter, root: str) -> Counter:
     """Rows of the run's temporal entities (static map furniture is logged again live)."""
     static = {f"{root}/map/{leaf}" for leaf in
-              ("trajectory", "track", "watch_circles", "waypoints", "current")}
+              ("trajectory/0", "track", "watch_circles", "waypoints", "current")}
     return Counter({k: v for k, v in rows.items()
                     if k[0].startswith(root + "/") and k[0] not in static
                     and not k[1].startswith("SeriesLines")})
@@ -134,7 +134,7 @@ def test_follow_streams_a_realtime_run_while_it_runs(tmp_path: Path) -> None:
     assert live_rows[("/runs/run/map/vehicle", "Arrows2D:origins")] > 5000
     # the static furniture and the blueprint are there too
     all_live = rrd_rows(sink_file)
-    assert any(k[0] == "/runs/run/map/trajectory" for k in all_live)
+    assert any(k[0] == "/runs/run/map/trajectory/0" for k in all_live)
     assert any(k[0] == "/viewport" for k in all_live)
 
 

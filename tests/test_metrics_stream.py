@@ -10,6 +10,7 @@ Memory per hour is a benchmark (bench/bench_longrun.py), not a test.
 from __future__ import annotations
 
 from collections import defaultdict
+from itertools import pairwise
 
 import numpy as np
 import pyarrow as pa
@@ -18,6 +19,7 @@ import pytest
 
 import auvlog.mcaplog.stream as mstream
 from auvlog.mcaplog import read_file
+from auvlog.replay import map_panel
 from auvlog.replay.metrics import compute, format_metrics
 from auvlog.replay.metrics.stream import compute_stream
 from auvlog.replay.panels import _RunBuilder
@@ -35,6 +37,7 @@ def runs(sil_run):
 @pytest.fixture
 def small_batches(monkeypatch):
     monkeypatch.setattr(mstream, "BATCH_MESSAGES", 3000)
+    monkeypatch.setattr(map_panel, "TRAJECTORY_PIECE", 700)  # several pieces, as a long run
 
 
 def test_stream_yields_the_file_in_batches_with_the_same_rows(runs, small_batches):
@@ -50,6 +53,28 @@ def test_stream_yields_the_file_in_batches_with_the_same_rows(runs, small_batche
             got = np.concatenate([p.index.to_numpy() for p in parts])
             assert np.array_equal(got, df.index.to_numpy())
     assert s.complete and not s.damaged and s.warnings == []
+
+
+def test_a_rare_topic_is_taken_every_scan_messages_all_the_same(runs, monkeypatch):
+    """A stream of a topic with a few messages (the replay's first pass reads the mission
+    alone) takes what it scanned every SCAN_MESSAGES messages, so the log times of the
+    others are not held for the whole file; it still finds every row of its topic."""
+    path = runs[SCENARIOS[0]] / "controller.mcap"
+    whole = read_file(path).topics["/controller/mission"]
+    taken = []
+    real = mstream.McapStream._take
+
+    def take(self, scan, problems):
+        taken.append(sum(map(len, scan.times.values())))
+        return real(self, scan, problems)
+
+    monkeypatch.setattr(mstream, "SCAN_MESSAGES", 500)
+    monkeypatch.setattr(mstream.McapStream, "_take", take)
+    s = mstream.McapStream(path, ["/controller/mission"])
+    parts = [b["/controller/mission"] for b in s]
+    assert len(taken) > 10 and max(taken) < 500 + 2000  # one chunk past the mark at most
+    assert sum(map(len, parts)) == len(whole) == s.counts["/controller/mission"] >= 1
+    assert s.complete and s.warnings == []
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
@@ -116,9 +141,47 @@ def test_streamed_replay_sends_what_the_whole_run_sends(runs, small_batches):
     assert {k: set(v) for k, v in pa.panels.items()} == {k: set(v) for k, v in
                                                           pb.panels.items()}
     assert set(streamed.static) == set(whole.static)
+    # the trajectory in pieces of 700 samples, each joined to the next at a shared sample
+    pieces = sorted((p for p in whole.static if "/map/trajectory/" in p),
+                    key=lambda p: int(p.rsplit("/", 1)[1]))
+    n_state = len(read_file(path / "plant.mcap").topics["/plant/state"])
+    assert len(pieces) == -(-(n_state - 1) // 700) >= 3
     for p in whole.static:
         assert _same(streamed.static[p], whole.static[p]), p
     assert set(streamed.cols) == set(whole.cols)
     for p, cols in whole.cols.items():
         for k, v in cols.items():
             assert _same(streamed.cols[p][k], v), (p, k)
+
+
+def _guidance_sigma_rows(path, changed_from: int, parts: int) -> tuple[np.ndarray, int]:
+    """(sim times of the guidance sigma rows sent, rows the run's guidance has) when the
+    guidance sigma of a real waypoint run is changed from row ``changed_from`` on and fed
+    to the sigma panel in ``parts`` batches."""
+    b = _RunBuilder(load_run(path, "r"), "/runs/r", 0, False)
+    gui = b.run.data.topics["/controller/guidance"].copy()
+    cmd = b.run.data.topics["/controller/command"]
+    gui.iloc[changed_from:, gui.columns.get_loc("sigma")] += 0.5
+    cuts = np.linspace(0, len(gui), parts + 1).astype(int)
+    for k, (i, j) in enumerate(pairwise(cuts)):
+        b._guidance.feed(gui.iloc[i:j], cmd.iloc[i:j], final=k == parts - 1)
+    rec = Recorder()
+    for batch in b.take():
+        batch.send(rec)
+    t = rec.cols.get("/runs/r/sigma/guidance_sigma", {}).get("sim_time", [])
+    return _flat(t), len(gui)
+
+
+def test_guidance_sigma_is_sent_from_its_first_row_that_differs(runs):
+    """The guidance sigma of a waypoint run equals the heading SMC's (it runs on the guidance
+    surface): none of it is sent; changed from row k on, rows k.. are sent, the same in one
+    batch as in seven, so nothing of the run before k is held back."""
+    path = runs[SCENARIOS[0]]
+    same, n = _guidance_sigma_rows(path, 10**9, 1)
+    assert len(same) == 0 and n > 1000
+    k = n // 3
+    t_one, _ = _guidance_sigma_rows(path, k, 1)
+    t_seven, _ = _guidance_sigma_rows(path, k, 7)
+    t_gui = load_run(path, "r").data.topics["/controller/guidance"].index.to_numpy()
+    assert len(t_one) == n - k and np.array_equal(t_one, t_seven)
+    assert np.allclose(t_one.astype("int64") / 1e9, t_gui[k:], atol=1e-6)  # sim_time: ns

@@ -99,7 +99,7 @@ def test_rrd_has_one_sample_per_step_and_every_event(rect_replayed, rect):
     assert rows[(f"{root}/events/controller", "TextLog:level")] == n_events
     assert rows[(f"{root}/events/plant", "TextLog:level")] == len(data["/plant/events"])
     # static map furniture: waypoints, watch circles, track, mode-coloured trajectory
-    for leaf in ("waypoints", "watch_circles", "track", "trajectory"):
+    for leaf in ("waypoints", "watch_circles", "track", "trajectory/0"):
         assert any(k[0] == f"{root}/map/{leaf}" for k in rows), leaf
     # the bulk data went in as a few big chunks, not one chunk per sample
     chunks = subprocess.run([rerun_cli(), "rrd", "stats", str(rrd)], capture_output=True,

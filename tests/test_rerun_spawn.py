@@ -68,7 +68,7 @@ def _entity_paths(client, timeout_s: float = 30.0) -> set[str]:
         try:
             schema = client.get_recording_schema(paths_only=True)
             paths = {e.entity_path for e in schema.entities}
-            if any(p.endswith("/map/trajectory") for p in paths) or time.monotonic() > end:
+            if any(p.endswith("/map/trajectory/0") for p in paths) or time.monotonic() > end:
                 return paths
         except RuntimeError:
             if time.monotonic() > end:
@@ -94,7 +94,7 @@ def test_replay_spawn_streams_to_the_real_viewer(sil_run, display, tmp_path) -> 
         assert _viewer_pids(port), "no viewer process on the port"
         client = ViewerClient.connect(f"rerun+http://127.0.0.1:{port}/proxy")
         paths = _entity_paths(client)
-        for entity in ("map/track", "map/waypoints", "map/grid", "map/trajectory",
+        for entity in ("map/track", "map/waypoints", "map/grid", "map/trajectory/0",
                        "heading/psi_deg"):
             assert f"/runs/{run_dir.name}/{entity}" in paths, sorted(paths)
         assert "sim_time" in {t.name for t in client.get_recording_schema().timelines}

@@ -41,6 +41,9 @@ if TYPE_CHECKING:
 #: topic would cost more than the decoding; a batch of whole chunks this large (a few MB)
 #: bounds the memory all the same.
 BATCH_MESSAGES = 32768
+#: Messages scanned (kept or not) after which a batch is taken all the same: the log time
+#: of each is held until then (for the counts and the recovery note).
+SCAN_MESSAGES = 4 * BATCH_MESSAGES
 
 __all__ = ["McapStream", "iter_run", "open_run"]
 
@@ -75,8 +78,10 @@ class McapStream:
                          unwanted=self.exclude)
             total, last_t, problems = 0, None, []
             for _op in _records(scan, fh, n, True):
-                pending = sum(map(len, scan.datas.values()))
-                if pending < BATCH_MESSAGES:
+                # the bytes kept, and the log times of every message scanned (a stream of
+                # a rare topic, the mission, keeps no bytes for hours of run)
+                if (sum(map(len, scan.datas.values())) < BATCH_MESSAGES
+                        and sum(map(len, scan.times.values())) < SCAN_MESSAGES):
                     continue
                 frames, nt, lt = self._take(scan, problems)
                 total, last_t = total + nt, lt if lt is not None else last_t
