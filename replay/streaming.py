@@ -12,7 +12,7 @@ cheap pass over ``/plant/state`` and ``/controller/mission``: the map's extent (
 and the vehicle arrow's length are decided at the first rows; here they are those of the
 whole trajectory, as when the run is fed at once) and the mission flown. The recording
 then holds the same entities, rows and values as :meth:`_RunBuilder.build` of the whole
-run (tests/test_replay_stream.py).
+run (tests/test_metrics_stream.py).
 """
 
 from __future__ import annotations
