@@ -21,6 +21,7 @@ import auvlog.mcaplog.stream as mstream
 from auvlog.mcaplog import read_file
 from auvlog.replay import map_panel
 from auvlog.replay.metrics import compute, format_metrics
+from auvlog.replay.metrics import stream as mstream_metrics
 from auvlog.replay.metrics.stream import compute_stream
 from auvlog.replay.panels import _RunBuilder
 from auvlog.replay.runs import load_run
@@ -53,6 +54,38 @@ def test_stream_yields_the_file_in_batches_with_the_same_rows(runs, small_batche
             got = np.concatenate([p.index.to_numpy() for p in parts])
             assert np.array_equal(got, df.index.to_numpy())
     assert s.complete and not s.damaged and s.warnings == []
+
+
+@pytest.mark.parametrize("scale", [0.0, 0.5, 1.0])
+def test_streamed_metrics_fill_the_counted_columns_in_place(runs, small_batches, monkeypatch,
+                                                           scale):
+    """The kept columns are filled in place up to the counts of the files' statistics
+    records (1.0); counts too small (a file that lies: 0.5) or none (a file cut short has no
+    statistics: 0.0) fall back to concatenating the batches: the same JSON each time."""
+    path = runs[SCENARIOS[0]]
+    real = mstream_metrics._message_counts
+    counts = {}
+
+    def scaled(p):
+        c = {t: int(n * scale) for t, n in real(p).items()} if scale else {}
+        counts.update(c)
+        return c
+
+    monkeypatch.setattr(mstream_metrics, "_message_counts", scaled)
+    filled = []
+    frame = mstream_metrics._Columns.frame
+    monkeypatch.setattr(mstream_metrics._Columns, "frame",
+                        lambda self: filled.append(self.n) or frame(self))
+    a, b = compute(path), compute_stream(path)
+    assert format_metrics([a], "json", per_leg=True) == format_metrics([b], "json",
+                                                                       per_leg=True)
+    n_state = len(a.inputs.get("/plant/state"))
+    if scale == 1.0:
+        assert counts["/plant/state"] == n_state and n_state in filled
+    elif scale == 0.5:
+        assert counts["/plant/state"] == n_state // 2 and n_state // 2 >= max(filled) > 0
+    else:
+        assert not counts and not filled
 
 
 def test_a_rare_topic_is_taken_every_scan_messages_all_the_same(runs, monkeypatch):

@@ -17,6 +17,8 @@ import os
 import warnings
 from pathlib import Path
 
+import mcap.reader
+import numpy as np
 import pandas as pd
 
 from auvlog.mcaplog import RUN_FILES, external_controller
@@ -42,10 +44,59 @@ LAST_ROW: tuple[str, ...] = ("/plant/link", "/controller/link", "/controller/mis
 # few, and every numeric internal value gets its RMS / max / final.
 
 
-class _Collector:
-    """The kept parts of each topic's chunks, joined at the end."""
+def _message_counts(path: Path) -> dict[str, int]:
+    """topic -> messages of the file, from its statistics record ({} without one: a file
+    cut short, or not MCAP; the reading then says what is wrong)."""
+    try:
+        with open(path, "rb") as f:
+            summary = mcap.reader.make_reader(f).get_summary()
+    except Exception:  # any damage: the counts are only a capacity hint
+        return {}
+    if summary is None or summary.statistics is None:
+        return {}
+    return {summary.channels[c].topic: n for c, n in
+            summary.statistics.channel_message_counts.items() if c in summary.channels}
 
-    def __init__(self) -> None:
+
+class _Columns:
+    """One topic's kept columns, filled in place up to the count of the file's statistics
+    record: no list of per-batch frames and no concatenation, which cost as much again as
+    the columns themselves (docs/metrics.md, Long runs)."""
+
+    def __init__(self, capacity: int, df: pd.DataFrame) -> None:
+        self.n = 0
+        self.index = np.empty(capacity, dtype=np.float64)
+        self.index_name = df.index.name
+        self.cols = {c: np.empty(capacity, dtype=df[c].dtype) for c in df.columns}
+
+    def add(self, df: pd.DataFrame) -> bool:
+        """Append ``df``'s rows; False (nothing appended) when they do not fit: more rows
+        than counted, other columns or other dtypes."""
+        k, n = len(df), self.n
+        if (n + k > len(self.index) or list(df.columns) != list(self.cols)
+                or df.index.dtype != np.float64
+                or any(df[c].dtype != a.dtype for c, a in self.cols.items())):
+            return False
+        self.index[n:n + k] = df.index.to_numpy()
+        for c, a in self.cols.items():
+            a[n:n + k] = df[c].to_numpy()
+        self.n = n + k
+        return True
+
+    def frame(self) -> pd.DataFrame:
+        n = self.n
+        return pd.DataFrame({c: a[:n] for c, a in self.cols.items()},
+                            index=pd.Index(self.index[:n], name=self.index_name), copy=False)
+
+
+class _Collector:
+    """The kept parts of each topic's chunks, joined at the end: the columns of
+    :data:`COLUMNS` filled in place (:class:`_Columns`) when the files' statistics give
+    their counts, else (and for the other topics) a list of frames concatenated."""
+
+    def __init__(self, counts: dict[str, int] | None = None) -> None:
+        self.counts = counts or {}
+        self.filled: dict[str, _Columns] = {}
         self.parts: dict[str, list[pd.DataFrame]] = {}
 
     def add(self, frames: dict[str, pd.DataFrame]) -> None:
@@ -54,15 +105,27 @@ class _Collector:
                 self.parts[topic] = [df.iloc[-1:]]
                 continue
             cols = COLUMNS.get(topic)
-            if cols is not None:
-                df = df[[c for c in cols if c in df.columns]]
+            if cols is None:
+                self.parts.setdefault(topic, []).append(df)
+                continue
+            df = df[[c for c in cols if c in df.columns]]
+            fill = self.filled.get(topic)
+            if fill is None and topic not in self.parts and topic in self.counts:
+                fill = self.filled[topic] = _Columns(self.counts[topic], df)
+            if fill is not None and fill.add(df):
+                continue
+            if fill is not None:  # rows beyond the count, or a dtype changed: concatenate
+                self.parts[topic] = [self.filled.pop(topic).frame()]
             self.parts.setdefault(topic, []).append(df)
 
     def frames(self) -> dict[str, pd.DataFrame]:
         out = {}
-        for topic in list(self.parts):
-            parts = self.parts.pop(topic)  # each topic's chunks freed as it is joined
-            df = parts[0] if len(parts) == 1 else pd.concat(parts)
+        for topic in [*self.filled, *self.parts]:
+            if topic in self.filled:
+                df = self.filled.pop(topic).frame()
+            else:
+                parts = self.parts.pop(topic)  # each topic's chunks freed as it is joined
+                df = parts[0] if len(parts) == 1 else pd.concat(parts)
             if not df.index.is_monotonic_increasing:
                 df = df.sort_index(kind="stable")
             out[topic] = df
@@ -75,7 +138,7 @@ def load_run_stream(run_dir: str | os.PathLike[str]) -> RunInputs:
     path = Path(run_dir)
     streams = open_run(path, TOPICS, files=RUN_FILES[:1] if external_controller(path)
                        else RUN_FILES)
-    col = _Collector()
+    col = _Collector({t: n for s in streams for t, n in _message_counts(s.path).items()})
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         for s in streams:
