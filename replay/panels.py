@@ -158,10 +158,7 @@ class GuidancePanel:
         # guidance sigma: not sent while it agrees with the command's
         self._gsig_shown = False
         self._gsig_pending = _Pending()
-        self._csig: list[np.ndarray] = []
-        self._gsig: list[np.ndarray] = []
-        self._sig_checked = 0
-        self._sig_n = [0, 0]  # command rows, guidance rows seen
+        self._csig: list[np.ndarray] = []  # the command rows not yet compared
         # step series: last value and last row (t, value, wall, sent)
         self._step_last: dict[str, tuple[float, float, Any, bool]] = {}
 
@@ -196,33 +193,24 @@ class GuidancePanel:
             return
         if cmd is not None:
             self._csig.append(cmd["sigma"].to_numpy())
-            self._sig_n[0] += len(cmd)
+        pend = self._gsig_pending  # the guidance rows not yet compared, as _csig
         if gui is not None:
-            self._gsig.append(gui["sigma"].to_numpy())
-            self._sig_n[1] += len(gui)
-            self._gsig_pending.add(_t(gui), gui["sigma"].to_numpy(), _wall(gui))
-        if not self._sig_n[1]:
+            pend.add(_t(gui), gui["sigma"].to_numpy(), _wall(gui))
+        if not len(pend):
             return
-        m = min(self._sig_n)
-        first = None  # the first guidance row (counted from the rows pending) shown
-        if m > self._sig_checked:  # compare the rows both have, then forget them
-            c, g = _cat(self._csig), _cat(self._gsig)
-            k = m - self._sig_checked
-            differ = np.flatnonzero(~np.isclose(c[:k], g[:k], equal_nan=True))
-            first = int(differ[0]) if len(differ) else None
-            self._csig, self._gsig = [c[k:]], [g[k:]]
-            self._sig_checked = m
-            if first is None:  # the same rows: the pending ones are the unmatched ones
-                t, v, w = self._gsig_pending.take()
-                self._gsig_pending.add(t[k:], v[k:], None if w is None else w[k:])
-        if first is None and final and self._sig_n[0] != self._sig_n[1]:
-            first = 0  # guidance rows without a command row to agree with
-        if first is not None:
+        t, g, w = pend.take()
+        c = _cat(self._csig)
+        k = min(len(c), len(g))  # compare the rows both have, then forget them
+        differ = np.flatnonzero(~np.isclose(c[:k], g[:k], equal_nan=True))
+        if len(differ) or (final and len(c) != len(g)):  # or rows without a partner
+            first = int(differ[0]) if len(differ) else k
             self._gsig_shown = True
-            self._csig, self._gsig = [], []
-            t, v, w = self._gsig_pending.take()
-            self.out.series("sigma", leaf, name, rgb, t[first:], v[first:],
+            self._csig = []
+            self.out.series("sigma", leaf, name, rgb, t[first:], g[first:],
                             None if w is None else w[first:])
+            return
+        self._csig = [c[k:]]
+        pend.add(t[k:], g[k:], None if w is None else w[k:])
 
     def _step_changes(self, gui: pd.DataFrame | None, panel: str, name: str, col: str,
                       rgb: RGB, final: bool) -> None:

@@ -63,7 +63,7 @@ def test_streamed_metrics_fill_the_counted_columns_in_place(runs, small_batches,
     records (1.0); counts too small (a file that lies: 0.5) or none (a file cut short has no
     statistics: 0.0) fall back to concatenating the batches: the same JSON each time."""
     path = runs[SCENARIOS[0]]
-    real = mstream_metrics._message_counts
+    real = mstream_metrics.channel_message_counts
     counts = {}
 
     def scaled(p):
@@ -71,7 +71,7 @@ def test_streamed_metrics_fill_the_counted_columns_in_place(runs, small_batches,
         counts.update(c)
         return c
 
-    monkeypatch.setattr(mstream_metrics, "_message_counts", scaled)
+    monkeypatch.setattr(mstream_metrics, "channel_message_counts", scaled)
     filled = []
     frame = mstream_metrics._Columns.frame
     monkeypatch.setattr(mstream_metrics._Columns, "frame",

@@ -17,11 +17,11 @@ import os
 import warnings
 from pathlib import Path
 
-import mcap.reader
 import numpy as np
 import pandas as pd
 
 from auvlog.mcaplog import RUN_FILES, external_controller
+from auvlog.mcaplog.reader import channel_message_counts
 from auvlog.mcaplog.stream import open_run
 from auvlog.record import read_record
 from auvlog.replay.metrics.catalogue import MetricOptions
@@ -42,20 +42,6 @@ COLUMNS: dict[str, tuple[str, ...]] = {
 LAST_ROW: tuple[str, ...] = ("/plant/link", "/controller/link", "/controller/mission")
 # Every other topic of TOPICS (events, a controller's internals) is kept whole: events are
 # few, and every numeric internal value gets its RMS / max / final.
-
-
-def _message_counts(path: Path) -> dict[str, int]:
-    """topic -> messages of the file, from its statistics record ({} without one: a file
-    cut short, or not MCAP; the reading then says what is wrong)."""
-    try:
-        with open(path, "rb") as f:
-            summary = mcap.reader.make_reader(f).get_summary()
-    except Exception:  # any damage: the counts are only a capacity hint
-        return {}
-    if summary is None or summary.statistics is None:
-        return {}
-    return {summary.channels[c].topic: n for c, n in
-            summary.statistics.channel_message_counts.items() if c in summary.channels}
 
 
 class _Columns:
@@ -138,7 +124,7 @@ def load_run_stream(run_dir: str | os.PathLike[str]) -> RunInputs:
     path = Path(run_dir)
     streams = open_run(path, TOPICS, files=RUN_FILES[:1] if external_controller(path)
                        else RUN_FILES)
-    col = _Collector({t: n for s in streams for t, n in _message_counts(s.path).items()})
+    col = _Collector({t: n for s in streams for t, n in channel_message_counts(s.path).items()})
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         for s in streams:
