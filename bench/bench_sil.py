@@ -6,6 +6,9 @@ Reports, per round (rounds interleaved; medians and [min-max] of the rounds):
            (non-blocking sockets spinning on ``recv_into``, nothing else: the fastest
            Python round trip, the honest baseline of a polling pair);
   inproc   the in-process closed loop (plant + controller, no sockets);
+  maths    the loop's maths alone (measurement, autopilot, RK4; no link, logging or
+           table): a lockstep pair runs them in sequence, with one datagram each way, so
+           1 / (1 / maths + 1 / polling ping-pong) is the ceiling of any pair;
   sil      the real SIL pair (``auvlog sil``, signing on), logging on and off, each with
            polling (``--spin-us 1000``), sleeping (``--spin-us 0``) and the adaptive wait
            (``--spin-us auto``, the default);
@@ -130,6 +133,29 @@ def inproc(steps: int) -> float:
     return len(r.frame) / (time.perf_counter() - t0)
 
 
+def maths(steps: int) -> float:
+    """Steps/s of the closed loop's maths alone, in the order a lockstep step runs them
+    (the plant's measurement, the autopilot, the plant's RK4 with the wire-rounded rudder):
+    no link, no logging, no table. A lockstep pair runs the same calls one after the
+    other (the controller cannot start before the plant's measurement is in, nor the
+    plant step before the rudder is), and each step also carries one datagram each way,
+    which the polling ping-pong times with nothing else: no pair, whatever its link and
+    logging cost, steps faster than 1 / (1 / this + 1 / the polling ping-pong)."""
+    from auvlog.sim.closedloop import Vehicle, autopilot_for, wire_task
+    from auvlog.sim.wire import rudder_to_wire
+
+    sc = load_scenario(SCENARIO, {"duration_s": steps * 0.01, "mission": {
+        "stop_on_complete": False}})
+    veh, ap = Vehicle(sc), autopilot_for(sc).reset(wire_task(sc.task))
+    norm = sc.rudder_norm_rad
+    n = 0
+    t0 = time.perf_counter()
+    while not veh.finished:
+        veh.advance(rudder_to_wire(ap.step(veh.measure()).command.rudder_rad, norm))
+        n += 1
+    return n / (time.perf_counter() - t0)
+
+
 @dataclass(frozen=True)
 class SilRound:
     """One SIL run: plant steps per wall second and each side's CPU us per step."""
@@ -242,6 +268,7 @@ def _cases(n: int) -> dict[str, Callable[[], float | SilRound]]:
         "raw": lambda: raw_pingpong(n),
         "raw_poll": lambda: raw_pingpong(n, poll=True),
         "inproc": lambda: inproc(n),
+        "maths": lambda: maths(n),
     }
     for log in ("on", "off"):
         for w, us in WAITS.items():
@@ -289,6 +316,8 @@ def main() -> None:
             keep(ratios, f"cost_{w}", 1 - rate[f"on_{w}"] / rate[f"off_{w}"])
             keep(ratios, f"hog_{w}/hog_sleep", rate[f"hog_{w}"] / rate["hog_sleep"])
         keep(ratios, "raw_poll/raw", rate["raw_poll"] / rate["raw"])
+        # the ceiling of any pair (maths() docstring) against the polling ping-pong
+        keep(ratios, "ceiling/raw_poll", rate["maths"] / (rate["maths"] + rate["raw_poll"]))
         sleep = got["on_sleep"]
         assert isinstance(sleep, SilRound)
         keep(ratios, "bound/raw_poll", sleep.bound / rate["raw_poll"])
@@ -322,6 +351,8 @@ def _report(n: int, repeat: int, runs: dict[str, list[float]],
     print(f"raw UDP ping-pong, polling    {rate('raw_poll')} round trips/s   "
           f"(x{r('raw_poll/raw')} blocking)")
     print(f"in-process closed loop        {rate('inproc')} steps/s")
+    print(f"the loop's maths alone        {rate('maths')} steps/s   (measure + autopilot + "
+          "RK4, in sequence in any lockstep pair)")
     for log in ("off", "on"):
         for w in WAITS:
             print(f"SIL lockstep, logging {log:3s}, {w:5s} {rate(f'{log}_{w}')} steps/s"
@@ -331,7 +362,9 @@ def _report(n: int, repeat: int, runs: dict[str, list[float]],
               f"{r(f'on_{w}/raw')}  vs in-process {r(f'on_{w}/inproc')}  logging cost "
               f"{r(f'cost_{w}')}")
     print("target: SIL with logging >= 0.30 of the polling ping-pong; at best, from the CPU "
-          f"per step of the sleeping rounds (1 / the slower side): {r('bound/raw_poll')}")
+          f"per step of the sleeping rounds (1 / the slower side): {r('bound/raw_poll')}; "
+          f"with a link and logging that cost nothing (the maths plus one polling round trip "
+          f"per step): {r('ceiling/raw_poll')}")
     print("loaded (a CPU hog pinned to CPU 0 beside the pair), logging on:")
     for w in WAITS:
         print(f"  {w:5s} {rate(f'hog_{w}')} steps/s   vs sleeping {r(f'hog_{w}/hog_sleep')}"
