@@ -380,3 +380,25 @@ def test_a_bad_gcs_value_is_refused_before_anything_starts(tmp_path: Path):
         "auvlog sil: error: --gcs: 'gcs.example.invalid' in 'udp:gcs.example.invalid:14550' "
         "is not a numeric IPv4 address (host names are not resolved)"]
     assert not out.exists()
+
+
+def test_the_streamed_metrics_of_a_run_whose_mission_changed_are_the_whole_frame_ones(
+        session, monkeypatch):
+    """The mission flown is the controller's last one: a reading chunk by chunk learns it
+    only at the end of the files, reads them again if it flew another before, and gives
+    what all the frames at once give."""
+    import auvlog.mcaplog.stream as mstream
+    import auvlog.replay.metrics.stream as ms
+    from auvlog.replay.metrics import compute, format_metrics
+
+    monkeypatch.setattr(mstream, "BATCH_MESSAGES", 300)  # the upload comes batches later
+    passes: list[int] = []
+    real = ms._read
+    monkeypatch.setattr(ms, "_read", lambda *a, **kw: passes.append(1) or real(*a, **kw))
+    a, b = compute(session.run), ms.compute_stream(session.run)
+    assert format_metrics([a], "json", per_leg=True) == format_metrics([b], "json",
+                                                                        per_leg=True)
+    assert a.warnings == b.warnings and len(a.legs) == len(b.legs) >= 1
+    missions = session.log.topics["/controller/mission"].waypoints
+    assert len(missions) >= 2 and missions.iloc[-1] != missions.iloc[0]
+    assert passes == [1, 1]

@@ -9,15 +9,18 @@ Memory per hour is a benchmark (bench/bench_longrun.py), not a test.
 
 from __future__ import annotations
 
+import shutil
 from collections import defaultdict
 from itertools import pairwise
 
 import numpy as np
+import pandas as pd
 import pyarrow as pa
 import pyarrow.compute as pc
 import pytest
 
 import auvlog.mcaplog.stream as mstream
+import auvlog.replay.metrics.accumulate as accumulate
 from auvlog.mcaplog import read_file
 from auvlog.replay import map_panel
 from auvlog.replay.metrics import compute, format_metrics
@@ -26,6 +29,8 @@ from auvlog.replay.metrics.stream import compute_stream
 from auvlog.replay.panels import _RunBuilder
 from auvlog.replay.runs import load_run
 from auvlog.replay.streaming import prepare_run, stream_run
+from auvlog.scenario import builtin_scenarios
+from tests.conftest import auvlog_cmd
 
 SCENARIOS = ("fig4-13-waypoints-offset", "fig4-12-observer-estimation-error")
 
@@ -56,38 +61,6 @@ def test_stream_yields_the_file_in_batches_with_the_same_rows(runs, small_batche
     assert s.complete and not s.damaged and s.warnings == []
 
 
-@pytest.mark.parametrize("scale", [0.0, 0.5, 1.0])
-def test_streamed_metrics_fill_the_counted_columns_in_place(runs, small_batches, monkeypatch,
-                                                           scale):
-    """The kept columns are filled in place up to the counts of the files' statistics
-    records (1.0); counts too small (a file that lies: 0.5) or none (a file cut short has no
-    statistics: 0.0) fall back to concatenating the batches: the same JSON each time."""
-    path = runs[SCENARIOS[0]]
-    real = mstream_metrics.channel_message_counts
-    counts = {}
-
-    def scaled(p):
-        c = {t: int(n * scale) for t, n in real(p).items()} if scale else {}
-        counts.update(c)
-        return c
-
-    monkeypatch.setattr(mstream_metrics, "channel_message_counts", scaled)
-    filled = []
-    frame = mstream_metrics._Columns.frame
-    monkeypatch.setattr(mstream_metrics._Columns, "frame",
-                        lambda self: filled.append(self.n) or frame(self))
-    a, b = compute(path), compute_stream(path)
-    assert format_metrics([a], "json", per_leg=True) == format_metrics([b], "json",
-                                                                       per_leg=True)
-    n_state = len(a.inputs.get("/plant/state"))
-    if scale == 1.0:
-        assert counts["/plant/state"] == n_state and n_state in filled
-    elif scale == 0.5:
-        assert counts["/plant/state"] == n_state // 2 and n_state // 2 >= max(filled) > 0
-    else:
-        assert not counts and not filled
-
-
 def test_a_rare_topic_is_taken_every_scan_messages_all_the_same(runs, monkeypatch):
     """A stream of a topic with a few messages (the replay's first pass reads the mission
     alone) takes what it scanned every SCAN_MESSAGES messages, so the log times of the
@@ -110,13 +83,85 @@ def test_a_rare_topic_is_taken_every_scan_messages_all_the_same(runs, monkeypatc
     assert s.complete and s.warnings == []
 
 
-@pytest.mark.parametrize("name", SCENARIOS)
-def test_streamed_metrics_are_bit_identical(runs, small_batches, name):
-    a, b = compute(runs[name]), compute_stream(runs[name])
+def _same_metrics(a, b) -> None:
     assert format_metrics([a], "json", per_leg=True) == format_metrics([b], "json",
                                                                         per_leg=True)
     assert a.warnings == b.warnings and a.info == b.info
-    assert len(a.values) > 30
+    for t in ("segments", "legs", "waypoints"):
+        pd.testing.assert_frame_equal(getattr(a, t), getattr(b, t))
+
+
+@pytest.fixture
+def passes(monkeypatch):
+    """The readings of the files each compute_stream makes (appended as they start)."""
+    got: list[int] = []
+    real = mstream_metrics._read
+
+    def counted(*args, **kw):
+        got.append(1)
+        return real(*args, **kw)
+
+    monkeypatch.setattr(mstream_metrics, "_read", counted)
+    return got
+
+
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_streamed_metrics_are_bit_identical(runs, small_batches, passes, name):
+    """Windows cut all along the run (a batch is 3000 messages) give what all the frames
+    at once give, every value and table, in one reading of the files."""
+    a, b = compute(runs[name]), compute_stream(runs[name])
+    _same_metrics(a, b)
+    assert len(a.values) > 30 and passes == [1]
+
+
+def test_streamed_order_statistics_from_the_spill_file_are_the_same(runs, small_batches,
+                                                                     monkeypatch):
+    """Percentiles and medians (xte p95 per leg, the median step, the latency) selected
+    from the temporary file past SPILL_VALUES values are those numpy gives in memory."""
+    monkeypatch.setattr(accumulate, "SPILL_VALUES", 200)
+    files = []
+    real = accumulate.tempfile.TemporaryFile
+
+    def seen(*a, **kw):
+        files.append(1)
+        return real(*a, **kw)
+
+    monkeypatch.setattr(accumulate.tempfile, "TemporaryFile", seen)
+    b = compute_stream(runs[SCENARIOS[0]])
+    monkeypatch.setattr(accumulate, "SPILL_VALUES", 1 << 18)
+    _same_metrics(compute(runs[SCENARIOS[0]]), b)
+    assert len(files) >= 5  # per-leg, settled and overall |xte|, the steps
+
+
+def test_a_heading_run_with_a_parameter_change_splits_the_segment_as_it_streams(
+        tmp_path, small_batches, passes):
+    """The change event is read before the samples of its time: the segment it falls in
+    is split there in the one reading, as in the whole-frame reading."""
+    text = builtin_scenarios()["fig4-04-varying-heading"].read_text(encoding="utf-8")
+    text = text.replace('duration_s = 200.0', 'duration_s = 80.0').replace(
+        'dt_s = 0.01', 'dt_s = 0.05') + "\n[[param_change]]\nt_s = 50.0\nname = \"SMC_ETA\"\n" \
+        "value = 3.0\n"
+    (tmp_path / "pc.toml").write_text(text)
+    p = auvlog_cmd("sil", str(tmp_path / "pc.toml"), "--out", str(tmp_path / "run"), "--quiet")
+    assert p.returncode == 0, p.stderr
+    a, b = compute(tmp_path / "run"), compute_stream(tmp_path / "run")
+    _same_metrics(a, b)
+    assert [round(t, 6) for t in a.segments["t0_s"]] == [0.0, 40.0, 50.0, 60.0]
+    assert a.info["parameter_changes"][0][0] == pytest.approx(50.0) and passes == [1]
+
+
+@pytest.mark.parametrize("cut", ["plant.mcap", "controller.mcap"])
+def test_a_file_cut_short_is_read_again_to_its_common_span(runs, tmp_path, small_batches,
+                                                           passes, cut):
+    """A crash leaves one file shorter: the end of the reading tells the common span, and
+    the second reading stops there, as the whole-frame reading clips."""
+    run = tmp_path / "run"
+    shutil.copytree(runs[SCENARIOS[0]], run)
+    f = run / cut
+    f.write_bytes(f.read_bytes()[: int(f.stat().st_size * 0.6)])
+    a, b = compute(run), compute_stream(run)
+    _same_metrics(a, b)
+    assert any("metrics cover only" in w for w in a.warnings) and passes == [1, 1]
 
 
 class Recorder:

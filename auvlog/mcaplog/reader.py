@@ -380,28 +380,6 @@ def _message_count(fh: BinaryIO, n: int) -> int | None:
     return None
 
 
-_STATS_COUNTS_AT = 42  # message, schema, channel, attachment, metadata, chunk counts, times
-
-
-def channel_message_counts(path: str | os.PathLike[str]) -> dict[str, int]:
-    """topic -> messages of the file, from the statistics record of its summary ({} when
-    the summary is not intact or has none: a file cut short; the reading says the rest)."""
-    try:
-        with open_regular(Path(path)) as fh:
-            recs = _summary_records(fh, os.fstat(fh.fileno()).st_size)
-        scan, by_id = _Scan(Path(path)), {}
-        for op, body in recs:
-            if op == _OP_CHANNEL:
-                _parse_channel(scan, body)
-            elif op == _OP_STATISTICS:
-                (ln,) = _U32.unpack_from(body, _STATS_COUNTS_AT)
-                p = _STATS_COUNTS_AT + 4
-                by_id = dict(struct.iter_unpack("<HQ", body[p : p + ln]))
-    except (OSError, McapFormatError, ValueError, struct.error):
-        return {}
-    return {scan.channels[c].topic: k for c, k in by_id.items() if c in scan.channels}
-
-
 def _looks_like_text(head: bytes) -> bool:
     try:
         head.decode("utf-8")

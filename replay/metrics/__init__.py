@@ -19,20 +19,26 @@ Entry points:
 The pure functions (``heading_*``, ``cross_track``, ``leg_metrics``, ``waypoint_metrics``,
 ``rudder_metrics``, ``mode_metrics``, ``observer_metrics``, ``link_metrics``) take
 DataFrames with the channel column names, indexed by ``t_sim_s`` (s), and are vectorised
-(no Python loop per sample; at most one per waypoint or segment).
+(no Python loop per sample; at most one per waypoint or segment). Each is a group's
+``...Stats`` class fed once; fed window by window, the same classes compute a run as it
+is read, with the same bits (their sums are exact, their percentiles exact order
+statistics).
 
 Modules (each name is importable from ``auvlog.replay.metrics`` itself):
 
 * ``catalogue``: metric names, units and meanings, table columns, :class:`MetricOptions`;
+* ``accumulate``: the reductions fed in chunks (exact sums, order statistics with a spill
+  file, the settling time);
 * ``signals``: small vectorised helpers (angle wrap, :func:`match_times`,
   :func:`settling_time`);
 * ``heading``: heading error, reference segments, heading metrics;
 * ``mission``: cross-track error, legs, waypoints;
 * ``actuation``: rudder, guidance modes, observer, link and timing;
 * ``inputs``: reading a run folder (:class:`RunInputs`, :func:`load_run`, manifest facts);
-* ``stream``: the inputs read chunk by chunk, only the columns used
+* ``stream``: a run's metrics as its files are read, memory flat in the run's length
   (:func:`~auvlog.replay.metrics.stream.compute_stream`, what ``auvlog metrics`` runs);
-* ``run``: one run's metrics (:class:`RunMetrics`, :func:`compute_inputs`, :func:`compute`);
+* ``run``: one run's metrics (:class:`RunStats` fed window by window, :class:`RunMetrics`,
+  :func:`compute_inputs`, :func:`compute`);
 * ``limits``: ``--check`` expressions and limit files;
 * ``formats``: table, markdown, json and csv output.
 """

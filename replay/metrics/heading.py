@@ -14,15 +14,9 @@ from collections.abc import Sequence
 import numpy as np
 import pandas as pd
 
+from auvlog.replay.metrics.accumulate import ExactSum, Settle
 from auvlog.replay.metrics.catalogue import DEG, SEGMENT_METRICS, MetricOptions
-from auvlog.replay.metrics.signals import (
-    _absmax,
-    _rms,
-    _trapz,
-    match_times,
-    settling_time,
-    wrap_rad,
-)
+from auvlog.replay.metrics.signals import match_times, wrap_rad
 
 
 def heading_error(command: pd.DataFrame, state: pd.DataFrame, tol_s: float = 1e-6
@@ -78,6 +72,86 @@ def segments_from_breakpoints(
     return pd.DataFrame(rows, columns=SEG_COLUMNS)
 
 
+class CommandSegments:
+    """Reference segments from the changes of ``/controller/command`` ``psi_ref_rad`` /
+    ``psi_ref_rate_radps`` (:func:`segments_from_command`), fed command frames in time
+    order (:meth:`add`), split at the parameter changes (:meth:`split`)."""
+
+    def __init__(self, jump_deg: float = 1e-4, rate_tol_deg_s: float = 1e-6,
+                 split_s: Sequence[float] = ()) -> None:
+        self.jump_deg, self.rate_tol = jump_deg, rate_tol_deg_s
+        self.psi0_deg = 0.0
+        self.split_s = sorted(split_s)
+        # per segment: [t0, ref at t0, "before" (deg), rate at t0, ref at its last sample]
+        self.rows: list[list[float]] = []
+        self.prev: tuple[float, float, float] | None = None  # (t, ref deg, rate deg/s)
+        self.t_last = math.nan
+
+    def begin(self, t_start_s: float, psi0_deg: float) -> None:
+        self.psi0_deg = float(psi0_deg)
+
+    def add(self, command: pd.DataFrame) -> None:
+        if not len(command):
+            return
+        t = command.index.to_numpy(float)
+        ref = command["psi_ref_rad"].to_numpy(float) * DEG
+        if "psi_ref_rate_radps" in command:
+            rate = np.nan_to_num(command["psi_ref_rate_radps"].to_numpy(float) * DEG)
+        else:
+            rate = np.zeros_like(ref)
+        if self.prev is not None:
+            t, ref, rate = (np.append(self.prev[i], x) for i, x in enumerate((t, ref, rate)))
+        dref = np.abs(wrap_rad(np.diff(ref) / DEG) * DEG)
+        drate = np.abs(np.diff(rate))
+        new = 1 + np.nonzero((dref > self.jump_deg + np.abs(rate[1:]) * np.diff(t) * 1.5)
+                             | (drate > self.rate_tol))[0]
+        if self.prev is None:
+            new = np.concatenate([[0], new])
+        for k in new:  # one iteration per segment
+            k = int(k)
+            # the first is judged against the initial heading (begin), the others against
+            # the previous sample carried forward along its own rate
+            before = math.nan if k == 0 else float(ref[k - 1] + rate[k - 1] * (t[k] - t[k - 1]))
+            if self.rows:
+                self.rows[-1][4] = float(ref[k - 1])
+            self.rows.append([float(t[k]), float(ref[k]), before, float(rate[k]), 0.0])
+        self.rows[-1][4] = float(ref[-1])
+        self.prev = (float(t[-1]), float(ref[-1]), float(rate[-1]))
+        self.t_last = float(t[-1])
+
+    def split(self, t_s: float) -> None:
+        self.split_s = sorted([*self.split_s, float(t_s)])
+
+    def current(self) -> np.ndarray:
+        """Start times (s) of the segments so far, the splits among them."""
+        return _with_splits(np.array([r[0] for r in self.rows]), self.split_s)
+
+    def table(self, t_end_s: float) -> pd.DataFrame:
+        """The :data:`SEG_COLUMNS` table (the last segment ends at the last command)."""
+        if not self.rows:
+            return pd.DataFrame(columns=SEG_COLUMNS)
+        r = np.array([row[:4] for row in self.rows])
+        t0, start_ref, before, rate0 = r.T
+        before = np.where(np.isnan(before), self.psi0_deg, before)
+        jump = np.abs(wrap_rad((start_ref - before) / DEG) * DEG) > self.jump_deg
+        ramp = np.abs(rate0) > self.rate_tol
+        kind = np.where(ramp, "ramp", np.where(jump, "step", "hold"))
+        seg = pd.DataFrame({"t0_s": t0, "t1_s": np.append(t0[1:], self.t_last), "kind": kind,
+                            "ref_deg": start_ref,
+                            "ref_end_deg": [row[4] for row in self.rows]})
+        return split_segments(seg, self.split_s) if self.split_s else seg
+
+
+def _with_splits(starts: np.ndarray, split_s: Sequence[float]) -> np.ndarray:
+    """``starts`` with the times of ``split_s`` after the first start and not within
+    1e-9 s of one (:func:`split_segments` splits a segment strictly inside)."""
+    if not len(split_s) or not len(starts):
+        return starts
+    add = [t for t in split_s if t > starts[0] + 1e-9
+           and np.min(np.abs(starts - t)) > 1e-9]
+    return np.sort(np.concatenate([starts, add])) if add else starts
+
+
 def segments_from_command(
     command: pd.DataFrame, psi0_deg: float = 0.0, jump_deg: float = 1e-4,
     rate_tol_deg_s: float = 1e-6,
@@ -88,32 +162,10 @@ def segments_from_command(
     or its rate changes by more than ``rate_tol_deg_s``. Same columns as
     :func:`segments_from_breakpoints`.
     """
-    t = command.index.to_numpy(float)
-    if len(t) == 0:
-        return pd.DataFrame(columns=SEG_COLUMNS)
-    ref = command["psi_ref_rad"].to_numpy(float) * DEG
-    if "psi_ref_rate_radps" in command:
-        rate = np.nan_to_num(command["psi_ref_rate_radps"].to_numpy(float) * DEG)
-    else:
-        rate = np.zeros_like(ref)
-    dref = np.abs(wrap_rad(np.diff(ref) / DEG) * DEG)
-    drate = np.abs(np.diff(rate))
-    starts = np.concatenate([[0], 1 + np.nonzero((dref > jump_deg + np.abs(rate[1:]) *
-                                                  np.diff(t) * 1.5)
-                                                 | (drate > rate_tol_deg_s))[0]])
-    ends = np.append(starts[1:], len(t))
-    t0 = t[starts]
-    t1 = np.append(t[starts[1:]], t[-1])
-    start_ref = ref[starts]
-    end_ref = ref[ends - 1]
-    # the previous sample carried forward along its own rate (a ramp ending is no step)
-    prev = starts[1:] - 1
-    before = np.concatenate([[psi0_deg], ref[prev] + rate[prev] * (t[starts[1:]] - t[prev])])
-    jump = np.abs(wrap_rad((start_ref - before) / DEG) * DEG) > jump_deg
-    ramp = np.abs(rate[starts]) > rate_tol_deg_s
-    kind = np.where(ramp, "ramp", np.where(jump, "step", "hold"))
-    return pd.DataFrame({"t0_s": t0, "t1_s": t1, "kind": kind, "ref_deg": start_ref,
-                         "ref_end_deg": end_ref})
+    c = CommandSegments(jump_deg, rate_tol_deg_s)
+    c.begin(0.0, psi0_deg)
+    c.add(command)
+    return c.table(math.inf)
 
 
 def split_segments(segments: pd.DataFrame, times_s: Sequence[float]) -> pd.DataFrame:
@@ -139,6 +191,219 @@ def _segment_ids(t: np.ndarray, t0: np.ndarray) -> np.ndarray:
     return np.searchsorted(np.asarray(t0, float) - 1e-9, t, side="right") - 1
 
 
+class _Segment:
+    """One reference segment's reductions (:data:`SEGMENT_METRICS`), fed in order."""
+
+    def __init__(self, t0: float, step: float, opts: MetricOptions) -> None:
+        self.t0, self.step, self.window = t0, step, opts.ss_window_s
+        self.band = max(opts.settle_frac * abs(step), opts.settle_min_deg)
+        self.sign = float(np.sign(step))
+        self.n = 0
+        self.e2, self.iae, self.ise, self.itae = (ExactSum() for _ in range(4))
+        self.n_fin = 0
+        self.emax = self.over = -math.inf
+        self.settle = Settle(self.band, t0)
+        self.prev: tuple[float, float] | None = None  # (t, e) of the last sample
+        self.tail_t, self.tail_e = np.zeros(0), np.zeros(0)
+
+    def add(self, t: np.ndarray, e: np.ndarray) -> None:
+        ae = np.abs(e)
+        fin = e[np.isfinite(e)]
+        self.e2.add(fin * fin)
+        self.n_fin += len(fin)
+        self.n += len(t)
+        self.emax = float(np.maximum(self.emax, ae.max()))
+        self.over = float(np.maximum(self.over, np.max(-e * self.sign)))
+        tt, ee = (t, e) if self.prev is None else (np.append(self.prev[0], t),
+                                                    np.append(self.prev[1], e))
+        aa = np.abs(ee)
+        self.iae.add(_trapz_terms(tt, aa))
+        self.ise.add(_trapz_terms(tt, ee * ee))
+        self.itae.add(_trapz_terms(tt, (tt - self.t0) * aa))
+        self.prev = (float(t[-1]), float(e[-1]))
+        self.settle.add(t, ae)
+        keep_t, keep_e = np.append(self.tail_t, t), np.append(self.tail_e, e)
+        cut = keep_t >= t[-1] - self.window - 1e-9  # what the last window can still hold
+        self.tail_t, self.tail_e = keep_t[cut], keep_e[cut]
+
+    def values(self) -> dict[str, float]:
+        ss = self.tail_e[self.tail_t >= self.tail_t[-1] - self.window - 1e-9]
+        more = self.n > 1
+        return {"err_rms_deg": math.sqrt(self.e2.value / self.n_fin) if self.n_fin else math.nan,
+                "err_max_deg": self.emax, "over": max(0.0, self.over),
+                "iae_deg_s": self.iae.value if more else 0.0,
+                "ise_deg2_s": self.ise.value if more else 0.0,
+                "itae_deg_s2": self.itae.value if more else 0.0,
+                "settle": self.settle.value, "ss_err_deg": float(np.mean(ss))}
+
+
+def _trapz_terms(t: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """The trapezoids of ``f`` over ``t``, one per pair of samples (summed: the integral)."""
+    return 0.5 * (f[1:] + f[:-1]) * np.diff(t)
+
+
+class HeadingStats:
+    """Heading metrics (``heading_*``) and the per-segment table, fed frames of
+    :func:`heading_error` in time order (:meth:`add`), with the reference segments of
+    ``segments`` (a :data:`SEG_COLUMNS` table, or for a run read as it goes the segments
+    it finds as it goes, :class:`BreakpointSegments` or :class:`CommandSegments`; None:
+    the run-level values only). Segments are known by their start time.
+
+    The last sample is held back until :meth:`result`: the end of the run decides which
+    segment a sample on the last boundary belongs to (:func:`segments_from_breakpoints`).
+    """
+
+    def __init__(self, segments: pd.DataFrame | BreakpointSegments | None,
+                 opts: MetricOptions = MetricOptions()) -> None:
+        self.opts = opts
+        self.source = segments
+        self.segs: dict[float, _Segment] = {}  # by start time (s)
+        self.t_done = -math.inf  # the last sample given to a segment
+        self.e2, self.iae, self.ise = ExactSum(), ExactSum(), ExactSum()
+        self.n_fin = 0
+        self.emax = -math.inf
+        self.prev: tuple[float, float] | None = None
+        self.first: tuple[float, float] | None = None  # (t, psi_rad) of the first sample
+        self.held: tuple[np.ndarray, np.ndarray] | None = None
+
+    def add(self, err: pd.DataFrame) -> None:
+        if not len(err):
+            return
+        t = err.index.to_numpy(float)
+        e = err["err_rad"].to_numpy(float) * DEG
+        if self.first is None:
+            self.first = (float(t[0]), float(err["psi_rad"].iloc[0]))
+            if self.source is not None and not isinstance(self.source, pd.DataFrame):
+                self.source.begin(t[0], self.first[1] * DEG)
+        if self.held is not None:
+            t, e = np.append(self.held[0], t), np.append(self.held[1], e)
+        self.held = (t[-1:], e[-1:])
+        self._add(t[:-1], e[:-1], self._starts())
+
+    def _starts(self) -> np.ndarray | None:
+        src = self.source
+        if src is None:
+            return None
+        return src["t0_s"].to_numpy(float) if isinstance(src, pd.DataFrame) else src.current()
+
+    def _add(self, t: np.ndarray, e: np.ndarray, starts: np.ndarray | None) -> None:
+        if not len(t):
+            return
+        fin = e[np.isfinite(e)]
+        self.e2.add(fin * fin)
+        self.n_fin += len(fin)
+        if len(fin):
+            self.emax = max(self.emax, float(np.abs(fin).max()))
+        tt, ee = (t, e) if self.prev is None else (np.append(self.prev[0], t),
+                                                    np.append(self.prev[1], e))
+        self.iae.add(_trapz_terms(tt, np.abs(ee)))
+        self.ise.add(_trapz_terms(tt, ee * ee))
+        self.prev = (float(t[-1]), float(e[-1]))
+        self.t_done = float(t[-1])
+        if starts is None or not len(starts):
+            return
+        seg = _segment_ids(t, starts)
+        for j in np.unique(seg[seg >= 0]):  # one iteration per segment in this chunk
+            sl = seg == j
+            tj, ej = t[sl], e[sl]
+            t0 = float(starts[j])
+            if t0 not in self.segs:
+                self.segs[t0] = _Segment(t0, float(ej[0]), self.opts)
+            self.segs[t0].add(tj, ej)
+
+    def _table(self) -> pd.DataFrame | None:
+        src = self.source
+        if src is None or isinstance(src, pd.DataFrame):
+            return src
+        t_end = float(self.held[0][-1]) if self.held is not None else 0.0
+        return src.table(t_end)
+
+    def result(self) -> tuple[dict[str, float], pd.DataFrame]:
+        table = self._table()
+        if self.held is not None:
+            starts = table["t0_s"].to_numpy(float) if table is not None else None
+            self._add(*self.held, starts)
+            self.held = None
+        vals: dict[str, float] = {
+            "heading_err_rms_deg": (math.sqrt(self.e2.value / self.n_fin) if self.n_fin
+                                    else math.nan),
+            "heading_err_max_deg": self.emax if self.n_fin else math.nan,
+            "heading_iae_deg_s": self.iae.value if self.prev is not None else math.nan,
+            "heading_ise_deg2_s": self.ise.value if self.prev is not None else math.nan,
+        }
+        segs = (self._segment_table(table) if table is not None
+                else pd.DataFrame(columns=["kind", *SEGMENT_METRICS]))
+        return _run_level(vals, segs), segs
+
+    def _segment_table(self, segments: pd.DataFrame) -> pd.DataFrame:
+        cols = ["kind", *SEGMENT_METRICS]
+        nseg = len(segments)
+        if nseg == 0 or not self.segs:
+            return pd.DataFrame(columns=cols)
+        t0 = segments["t0_s"].to_numpy(float)
+        kinds = segments["kind"].to_numpy()
+        nan = np.full(nseg, np.nan)
+        got = {k: nan.copy() for k in ("step", "band", "err_rms_deg", "err_max_deg", "over",
+                                       "iae_deg_s", "ise_deg2_s", "itae_deg_s2", "settle",
+                                       "ss_err_deg")}
+        has = np.zeros(nseg, bool)
+        for j, t in enumerate(t0):  # one iteration per segment
+            sg = self.segs.get(float(t))
+            if sg is None:
+                continue
+            has[j] = True
+            got["step"][j], got["band"][j] = sg.step, sg.band
+            for k, v in sg.values().items():
+                got[k][j] = v
+        const = kinds != "ramp"
+        step = got["step"]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            pct = np.where(kinds == "step", 100.0 * got["over"] / np.abs(step), nan)
+        out = pd.DataFrame({
+            "kind": kinds, "t0_s": t0, "t1_s": segments["t1_s"].to_numpy(float),
+            "ref_deg": segments["ref_deg"].to_numpy(float),
+            "step_deg": np.where(const, step, nan), "band_deg": np.where(const, got["band"], nan),
+            "err_rms_deg": got["err_rms_deg"], "err_max_deg": got["err_max_deg"],
+            "iae_deg_s": got["iae_deg_s"], "ise_deg2_s": got["ise_deg2_s"],
+            "itae_deg_s2": got["itae_deg_s2"],
+            "overshoot_deg": np.where(const & has, got["over"], nan), "overshoot_pct": pct,
+            "settle_s": np.where(const & has, got["settle"], nan),
+            "ss_err_deg": got["ss_err_deg"],
+        })
+        out.index.name = "segment"
+        return out
+
+
+class BreakpointSegments:
+    """The segments of a run record's reference breakpoints (``[[t_s, psi_deg], ...]``)
+    split at the parameter changes ``split_s``, for a run read as it goes: the start times
+    are known from the first sample (:meth:`starts`), the table at the end (:meth:`table`,
+    :func:`segments_from_breakpoints` then :func:`split_segments`)."""
+
+    def __init__(self, breakpoints: Sequence[Sequence[float]], split_s: Sequence[float] = ()
+                 ) -> None:
+        self.bps, self.split_s = breakpoints, sorted(split_s)
+        self.t_start, self.psi0_deg = 0.0, 0.0
+        self._starts: np.ndarray | None = None
+
+    def begin(self, t_start_s: float, psi0_deg: float) -> None:
+        self.t_start, self.psi0_deg = float(t_start_s), float(psi0_deg)
+        self._starts = None
+
+    def split(self, t_s: float) -> None:
+        self.split_s = sorted([*self.split_s, float(t_s)])
+        self._starts = None
+
+    def current(self) -> np.ndarray:
+        if self._starts is None:
+            self._starts = self.table(math.inf)["t0_s"].to_numpy(float)
+        return self._starts
+
+    def table(self, t_end_s: float) -> pd.DataFrame:
+        seg = segments_from_breakpoints(self.bps, t_end_s, self.psi0_deg, self.t_start)
+        return split_segments(seg, self.split_s) if self.split_s else seg
+
+
 def heading_segment_metrics(
     err: pd.DataFrame, segments: pd.DataFrame, opts: MetricOptions = MetricOptions()
 ) -> pd.DataFrame:
@@ -147,63 +412,12 @@ def heading_segment_metrics(
     e = wrap(psi_ref - psi) in deg; integrals by the trapezoid rule within a segment;
     overshoot/settling only on constant (step/hold) segments, measured from the boundary
     time t0 with band = max(settle_frac |step|, settle_min_deg), step = ref - psi at the
-    segment's first sample.
+    segment's first sample. Sums are exact (:class:`~auvlog.replay.metrics.accumulate.
+    ExactSum`), whatever chunks the samples came in.
     """
-    cols = ["kind", *SEGMENT_METRICS]
-    nseg = len(segments)
-    if nseg == 0 or len(err) == 0:
-        return pd.DataFrame(columns=cols)
-    t = err.index.to_numpy(float)
-    e = err["err_rad"].to_numpy(float) * DEG
-    ae = np.abs(e)
-    seg = _segment_ids(t, segments["t0_s"].to_numpy(float))
-    keep = seg >= 0
-    t, e, ae, seg = t[keep], e[keep], ae[keep], seg[keep]
-    first = np.searchsorted(seg, np.arange(nseg), side="left")
-    last = np.searchsorted(seg, np.arange(nseg), side="right") - 1
-    has = last >= first
-    t0 = segments["t0_s"].to_numpy(float)
-    kinds = segments["kind"].to_numpy()
-    step = np.full(nseg, np.nan)
-    step[has] = e[first[has]]
-    const = kinds != "ramp"
-    band = np.maximum(opts.settle_frac * np.abs(step), opts.settle_min_deg)
-
-    rms, emax, over, iae, ise, itae, settle, ss = (np.full(nseg, np.nan) for _ in range(8))
-    for j in np.nonzero(has)[0]:  # one iteration per segment, vectorised inside
-        sl = slice(first[j], last[j] + 1)
-        tj, ej, aj = t[sl], e[sl], ae[sl]
-        rms[j] = _rms(ej)
-        emax[j] = float(aj.max())
-        over[j] = max(0.0, float(np.max(-ej * np.sign(step[j]))))
-        iae[j] = _trapz(tj, aj) if len(tj) > 1 else 0.0
-        ise[j] = _trapz(tj, ej * ej) if len(tj) > 1 else 0.0
-        itae[j] = _trapz(tj, (tj - t0[j]) * aj) if len(tj) > 1 else 0.0
-        settle[j] = settling_time(tj, aj, band[j], t0[j])
-        ss[j] = float(np.mean(ej[tj >= tj[-1] - opts.ss_window_s - 1e-9]))
-
-    nan = np.full(nseg, np.nan)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        pct = np.where(kinds == "step", 100.0 * over / np.abs(step), nan)
-    out = pd.DataFrame({
-        "kind": kinds,
-        "t0_s": t0,
-        "t1_s": segments["t1_s"].to_numpy(float),
-        "ref_deg": segments["ref_deg"].to_numpy(float),
-        "step_deg": np.where(const, step, nan),
-        "band_deg": np.where(const, band, nan),
-        "err_rms_deg": rms,
-        "err_max_deg": emax,
-        "iae_deg_s": np.where(has, iae, nan),
-        "ise_deg2_s": np.where(has, ise, nan),
-        "itae_deg_s2": np.where(has, itae, nan),
-        "overshoot_deg": np.where(const & has, over, nan),
-        "overshoot_pct": pct,
-        "settle_s": np.where(const & has, settle, nan),
-        "ss_err_deg": ss,
-    })
-    out.index.name = "segment"
-    return out
+    h = HeadingStats(segments, opts)
+    h.add(err)
+    return h.result()[1]
 
 
 def heading_metrics(
@@ -215,16 +429,14 @@ def heading_metrics(
     sum of the segments' ITAE (time from each segment start). Overshoot and settling are
     the largest over the ``step`` segments; the steady-state error is the last segment's.
     """
-    t = err.index.to_numpy(float)
-    e = err["err_rad"].to_numpy(float) * DEG
-    vals: dict[str, float] = {
-        "heading_err_rms_deg": _rms(e),
-        "heading_err_max_deg": _absmax(e),
-        "heading_iae_deg_s": _trapz(t, np.abs(e)),
-        "heading_ise_deg2_s": _trapz(t, e * e),
-    }
-    segs = (heading_segment_metrics(err, segments, opts) if segments is not None
-            else pd.DataFrame(columns=["kind", *SEGMENT_METRICS]))
+    h = HeadingStats(segments, opts)
+    h.add(err)
+    return h.result()
+
+
+def _run_level(vals: dict[str, float], segs: pd.DataFrame) -> dict[str, float]:
+    """The segment-derived run values (ITAE, overshoot, settling, steady state) added to
+    ``vals``."""
     steps = segs[segs["kind"] == "step"] if len(segs) else segs
     vals["heading_itae_deg_s2"] = (float(segs["itae_deg_s2"].sum()) if len(segs)
                                    else math.nan)
@@ -238,4 +450,4 @@ def heading_metrics(
         vals.update(heading_overshoot_deg=math.nan, heading_overshoot_pct=math.nan,
                     heading_settle_s=math.nan)
     vals["heading_ss_err_deg"] = float(segs["ss_err_deg"].iloc[-1]) if len(segs) else math.nan
-    return vals, segs
+    return vals

@@ -17,13 +17,16 @@ import numpy as np
 import pandas as pd
 
 from auvlog.record import RunRecord
+from auvlog.replay.metrics.accumulate import OrderStats
 from auvlog.replay.metrics.actuation import (
     INTERNAL_PREFIX,
-    internals_metrics,
-    link_metrics,
-    mode_metrics,
-    observer_metrics,
-    rudder_metrics,
+    InternalsStats,
+    ModeStats,
+    ObserverStats,
+    RudderStats,
+    TimingStats,
+    link_counters,
+    observer_errors,
 )
 from auvlog.replay.metrics.catalogue import (
     DEG,
@@ -34,14 +37,18 @@ from auvlog.replay.metrics.catalogue import (
     MetricOptions,
 )
 from auvlog.replay.metrics.heading import (
+    BreakpointSegments,
+    CommandSegments,
+    HeadingStats,
     heading_error,
-    heading_metrics,
-    segments_from_breakpoints,
-    segments_from_command,
-    split_segments,
 )
 from auvlog.replay.metrics.inputs import RunInputs, load_run, mission_waypoints
-from auvlog.replay.metrics.mission import cross_track, leg_metrics, waypoint_metrics
+from auvlog.replay.metrics.mission import (
+    LegStats,
+    TargetStats,
+    _cross_track_of,
+    _mission_frame,
+)
 
 #: A topic's frame, or None when the run lacks it (:meth:`RunInputs.get`).
 Frame = pd.DataFrame | None
@@ -101,52 +108,261 @@ def _clip(df: pd.DataFrame | None, t_end: float) -> pd.DataFrame | None:
     return df
 
 
-def compute_inputs(inp: RunInputs, opts: MetricOptions = MetricOptions()) -> RunMetrics:
-    """All metrics of a run from what :func:`load_run` read (see :class:`RunMetrics`)."""
-    notes = list(inp.warnings)
-    rec = inp.record
-    info: dict[str, Any] = {"scenario": rec.name, "mode": inp.mode,
-                            "controller": rec.controller.type, "figures": list(rec.figures)}
-    state = inp.get("/plant/state")
-    cmd = inp.get("/controller/command")
-    gd = inp.get("/controller/guidance")
-    est = inp.get("/controller/estimate")
-    if state is None:
-        notes.append("no /plant/state in plant.mcap: truth metrics (heading, cross-track, "
-                     "waypoints, rudder, observer) not computed")
-    ref_cmd = None
-    if "controller.mcap" not in inp.complete:
-        info["controller"] = "external"
-    if cmd is None and "controller.mcap" not in inp.complete:
-        ref_cmd = _record_reference(rec, state)
-        notes.append("external controller (no controller.mcap): heading error against the "
-                     "run record's reference; rudder parts not computed")
-    elif cmd is None:
-        notes.append("no /controller/command in controller.mcap: heading and rudder-part "
-                     "metrics not computed")
-    state, cmd, gd, est = _common_span(state, cmd, gd, est, notes)
-    for fname, ok in inp.complete.items():
-        if not ok:
-            notes.append(f"{fname} is incomplete: link counters are the last sample before "
-                         "the break, not the end of the run")
+#: Topics cut to the common span of the two files (:func:`common_end`).
+SPAN_TOPICS = ("/plant/state", "/controller/command", "/controller/guidance",
+               "/controller/estimate")
 
-    vals = _span_metrics(state)
-    changes = _param_changes(inp.get("/controller/events"))
-    if changes:
-        info["parameter_changes"] = changes
-    h_vals, segs = _heading_group(state, cmd if ref_cmd is None else ref_cmd, gd, rec, opts,
-                                  notes, [t for t, _ in changes])
-    vals.update(h_vals)
-    m_vals, legs, wps = _mission_group(inp, state, gd, opts, notes)
-    vals.update(m_vals)
-    vals.update(_actuation_group(inp, state, cmd, est, opts))
-    internals = inp.get("/controller/internals")
-    if internals is not None:
-        vals.update(internals_metrics(internals))
-    ordered = {k: float(vals[k]) for k in METRICS if k in vals}
-    # a controller's own values after the catalogue, in the order it logged them
-    ordered.update({k: float(v) for k, v in vals.items() if k.startswith(INTERNAL_PREFIX)})
-    return RunMetrics(inp.path, inp.path.name, ordered, segs, legs, wps, info, notes, inp)
+
+def common_end(ends: dict[str, float], dt_guess: float) -> tuple[float, str | None]:
+    """The end (s) of the span both files cover, and the note saying so, when the two
+    files end more than 1.5 steps (``dt_guess``, s) apart (inf and None otherwise).
+    ``ends``: file name -> its last t_sim_s (``plant.mcap``: /plant/state; ``controller.
+    mcap``: the later of /controller/command and /controller/guidance)."""
+    if len(ends) < 2 or abs(ends["plant.mcap"] - ends["controller.mcap"]) <= (
+            1.5 * dt_guess + 1e-9):
+        return math.inf, None
+    short = min(ends, key=ends.__getitem__)
+    long_ = max(ends, key=ends.__getitem__)
+    t_end = ends[short]
+    return t_end, (f"{short} ends at t_sim={ends[short]:.3f} s, {long_} at "
+                   f"{ends[long_]:.3f} s: metrics cover only 0..{t_end:.3f} s")
+
+
+def compute_inputs(inp: RunInputs, opts: MetricOptions = MetricOptions()) -> RunMetrics:
+    """All metrics of a run from what :func:`load_run` read (see :class:`RunMetrics`): the
+    frames fed to :class:`RunStats` at once (the streamed reading feeds it chunk by chunk,
+    :func:`auvlog.replay.metrics.stream.compute_stream`: the same values)."""
+    state = inp.get("/plant/state")
+    ends: dict[str, float] = {}
+    if state is not None:
+        ends["plant.mcap"] = float(state.index[-1])
+    for topic in ("/controller/command", "/controller/guidance"):
+        df = inp.get(topic)
+        if df is not None:
+            ends["controller.mcap"] = max(ends.get("controller.mcap", -math.inf),
+                                          float(df.index[-1]))
+    dt_guess = float(np.median(np.diff(state.index.to_numpy(float)[:1000]))) if (
+        state is not None and len(state) > 1) else 0.0
+    t_end, span_note = common_end(ends, dt_guess)
+    events = inp.get("/controller/events")
+    rs = RunStats(inp.record, opts, mission_waypoints(inp.record, inp.get("/controller/mission")),
+                  external="controller.mcap" not in inp.complete)
+    if events is not None:
+        rs.add_events(events)
+    rs.add({t: df for t in inp.topics if (df := inp.get(t)) is not None}
+           if not math.isfinite(t_end) else
+           {t: (_clip(df, t_end) if t in SPAN_TOPICS else df)
+            for t in inp.topics if (df := inp.get(t)) is not None})
+    notes = list(inp.warnings) + rs.notes_before()
+    if span_note:
+        notes.append(span_note)
+    return rs.result(inp, notes, {t: inp.get(t) for t in LAST_ROWS})
+
+
+#: Topics whose last row is what counts (cumulative link counters).
+LAST_ROWS = ("/plant/link", "/controller/link")
+
+
+class RunStats:
+    """Every metric group of one run, fed its topic frames window by window in time order
+    (:meth:`add`; each window holds the rows of every topic in one span of t_sim_s, so that
+    samples of the same time meet), then combined (:meth:`result`).
+
+    ``waypoints``: the mission flown (:func:`mission_waypoints`); ``external``: no
+    controller.mcap (another program was the controller: the heading error is against the
+    run record's reference). The reductions are exact (:mod:`auvlog.replay.metrics.
+    accumulate`): the values do not depend on where the windows were cut.
+    """
+
+    def __init__(self, rec: RunRecord, opts: MetricOptions, waypoints: np.ndarray | None,
+                 external: bool = False, waypoints_known: bool = True) -> None:
+        self.rec, self.opts, self.external = rec, opts, external
+        self.seen: set[str] = set()
+        self.t0 = self.t1 = math.nan
+        self.dts = OrderStats()
+        self.u0 = OrderStats()
+        self.changes: list[tuple[float, str]] = []
+        self.late_change = False  # a parameter change came after its time was handled
+        self.segsrc: BreakpointSegments | CommandSegments | None = None
+        self.heading: HeadingStats | None = None
+        self.wp: np.ndarray | None = None
+        self.legs: LegStats | None = None
+        self.targets: TargetStats | None = None
+        #: False until the mission flown is given (:meth:`set_waypoints`).
+        self.waypoints_set = False
+        if waypoints_known:
+            self.set_waypoints(waypoints)
+        self.wi: int | None = None
+        self.modes = ModeStats()
+        act = rec.actuator
+        self.rudder = RudderStats(act.limit_rad, act.rate_radps, opts)
+        self.observer = ObserverStats(opts)
+        self.timing = TimingStats()
+        self.internals = InternalsStats()
+
+    def set_waypoints(self, waypoints: np.ndarray | None) -> None:
+        """The mission flown (:func:`mission_waypoints`; None: none), before the guidance
+        rows come."""
+        self.wp, self.waypoints_set = waypoints, True
+        if waypoints is not None:
+            self.legs, self.targets = LegStats(waypoints, self.opts), TargetStats(waypoints)
+
+    def add_events(self, events: pd.DataFrame) -> None:
+        """``/controller/events`` rows: the parameter changes split the heading segment
+        they fall in (a change for a time already handled makes :attr:`late_change`)."""
+        for t, text in _param_changes(events):
+            self.changes.append((t, text))
+            if self.segsrc is not None:
+                self.segsrc.split(t)
+            if self.heading is not None and t <= self.heading.t_done:
+                self.late_change = True
+
+    def add(self, w: dict[str, pd.DataFrame]) -> None:
+        """One window: topic -> its rows in this window (absent: none)."""
+        self.seen |= {t for t, df in w.items() if len(df)}
+        state = w.get("/plant/state")
+        cmd = w.get("/controller/command")
+        gd = w.get("/controller/guidance")
+        est = w.get("/controller/estimate")
+        if state is not None and len(state):
+            self._add_state(state)
+        if cmd is not None:
+            self.rudder.add_command(cmd)
+        self._add_heading(state, cmd)
+        if gd is not None:
+            self.modes.add(gd)
+            if state is not None and self.legs is not None and self.targets is not None:
+                mf = _mission_frame(state, gd, self.opts.match_tol_s, self.wi)
+                if len(mf):
+                    self.wi = int(mf["wp_index"].iloc[-1])
+                self.legs.add(_cross_track_of(mf, self.wp))
+                self.targets.add(mf)
+        if est is not None and state is not None:
+            self.observer.add(*observer_errors(est, state, self.opts.match_tol_s))
+        if (lat := w.get("/plant/latency")) is not None and len(lat):
+            self.timing.add_latency(lat)
+        if (internals := w.get("/controller/internals")) is not None:
+            self.internals.add(internals)
+
+    def _add_state(self, state: pd.DataFrame) -> None:
+        t = state.index.to_numpy(float)
+        self.dts.add(np.diff(t if math.isnan(self.t1) else np.append(self.t1, t)))
+        if math.isnan(self.t0):
+            self.t0 = float(t[0])
+        self.t1 = float(t[-1])
+        if "u0_mps" in state:
+            self.u0.add(state["u0_mps"].to_numpy(float))
+        self.rudder.add_state(state)
+        self.timing.add_state(state)
+
+    def _add_heading(self, state: pd.DataFrame | None, cmd: pd.DataFrame | None) -> None:
+        if cmd is None and self.external:  # no controller.mcap: the record's reference
+            cmd = _record_reference(self.rec, state)
+        if cmd is None or not len(cmd):
+            return
+        if self.heading is None:
+            if "/controller/guidance" in self.seen:
+                self.heading = HeadingStats(None, self.opts)
+            else:
+                ref = self.rec.task.reference
+                bps = [[t, h * DEG] for t, h in zip(ref.times_s, ref.headings_rad,
+                                                    strict=True)] if ref is not None else None
+                splits = [t for t, _ in self.changes]
+                self.segsrc = (BreakpointSegments(bps, splits) if bps
+                               else CommandSegments(split_s=splits))
+                self.heading = HeadingStats(self.segsrc, self.opts)
+        if isinstance(self.segsrc, CommandSegments):
+            self.segsrc.add(cmd)
+        if state is not None and len(state):
+            self.heading.add(heading_error(cmd, state, self.opts.match_tol_s))
+
+    def notes_before(self) -> list[str]:
+        """The notes on what the run lacks, in the order the groups meet them."""
+        seen = self.seen
+        notes = []
+        if "/plant/state" not in seen:
+            notes.append("no /plant/state in plant.mcap: truth metrics (heading, cross-track, "
+                         "waypoints, rudder, observer) not computed")
+        if "/controller/command" not in seen and self.external:
+            notes.append("external controller (no controller.mcap): heading error against the "
+                         "run record's reference; rudder parts not computed")
+        elif "/controller/command" not in seen:
+            notes.append("no /controller/command in controller.mcap: heading and rudder-part "
+                         "metrics not computed")
+        return notes
+
+    def result(self, inp: RunInputs, notes: list[str],
+               last_rows: dict[str, pd.DataFrame | None]) -> RunMetrics:
+        """The :class:`RunMetrics` of what was fed (``inp``: the run's folder, record,
+        completeness; ``notes``: the reader's and :meth:`notes_before`'s)."""
+        rec, seen = self.rec, self.seen
+        info: dict[str, Any] = {"scenario": rec.name, "mode": inp.mode,
+                                "controller": "external" if self.external else rec.controller.type,
+                                "figures": list(rec.figures)}
+        for fname, ok in inp.complete.items():
+            if not ok:
+                notes.append(f"{fname} is incomplete: link counters are the last sample before "
+                             "the break, not the end of the run")
+        vals: dict[str, float] = {}
+        state = "/plant/state" in seen
+        if state:
+            vals["duration_s"] = self.t1 - self.t0
+            vals["dt_s"] = self.dts.median() if self.dts.n else math.nan
+        if self.changes:
+            info["parameter_changes"] = self.changes
+        segs = legs = wps = pd.DataFrame()
+        if state and (self.heading is not None or "/controller/command" in seen):
+            h = self.heading or HeadingStats(None, self.opts)
+            h_vals, segs = h.result()
+            if "/controller/guidance" in seen:
+                h_vals = {k: v for k, v in h_vals.items() if k in _WAYPOINT_RUN_HEADING}
+                segs = pd.DataFrame()
+            elif isinstance(self.segsrc, CommandSegments):
+                notes.append("no heading reference in the run record: heading segments from "
+                             "changes of psi_ref_rad in /controller/command")
+            vals.update(h_vals)
+        m_vals, legs, wps = self._mission(inp, notes)
+        vals.update(m_vals)
+        if state:
+            vals.update(self.rudder.result())
+        if state and "/controller/estimate" in seen:
+            vals.update(self.observer.result())
+        vals.update(link_counters(_clip(last_rows.get("/plant/link"), math.inf),
+                                  last_rows.get("/controller/link")))
+        vals.update(self.timing.result())
+        vals.update(self.internals.result())
+        ordered = {k: float(vals[k]) for k in METRICS if k in vals}
+        # a controller's own values after the catalogue, in the order it logged them
+        ordered.update({k: float(v) for k, v in vals.items() if k.startswith(INTERNAL_PREFIX)})
+        return RunMetrics(inp.path, inp.path.name, ordered, segs, legs, wps, info, notes, inp)
+
+    def _mission(self, inp: RunInputs, notes: list[str]
+                 ) -> tuple[dict[str, float], pd.DataFrame, pd.DataFrame]:
+        """Cross-track, waypoint and mode metrics with the leg and waypoint tables (empty
+        when the run has no guidance or no mission waypoints)."""
+        vals: dict[str, float] = {}
+        legs = wps = pd.DataFrame()
+        gd = "/controller/guidance" in self.seen
+        if self.rec.task.waypoints and not gd:
+            notes.append("no /controller/guidance: cross-track, waypoint and mode metrics not "
+                         "computed")
+        if gd and self.wp is None:
+            notes.append("no mission waypoints (/controller/mission or run record): cross-track "
+                         "and waypoint metrics not computed")
+        if ("/plant/state" in self.seen and gd and self.legs is not None
+                and self.targets is not None):
+            u0 = self.u0.median() if self.u0.n else math.nan
+            x_vals, legs = self.legs.result(u0)
+            w_vals, wps = self.targets.result()
+            vals.update(x_vals)
+            vals.update(w_vals)
+            missing = [int(i) for i in wps.index[~wps["reached"].to_numpy(bool)]]
+            if missing and not all(inp.complete.values()):
+                notes.append(f"waypoints {_ranges(missing)} not reached within the data read "
+                             "(a file is cut short)")
+        if gd:
+            vals.update(self.modes.result())
+        return vals, legs, wps
 
 
 def _record_reference(rec: RunRecord, state: Frame) -> Frame:
@@ -158,41 +374,6 @@ def _record_reference(rec: RunRecord, state: Frame) -> Frame:
     t = state.index.to_numpy(float)
     return pd.DataFrame({"psi_ref_rad": [ref(x)[0] for x in t]},
                         index=pd.Index(t, name="t_sim_s"))
-
-
-def _common_span(state: Frame, cmd: Frame, gd: Frame, est: Frame, notes: list[str]
-                 ) -> tuple[Frame, Frame, Frame, Frame]:
-    """``state``, ``cmd``, ``gd``, ``est`` clipped to the common span of the two files (a
-    cut file ends early), with a warning when they end more than a step apart."""
-    ends: dict[str, float] = {}
-    if state is not None:
-        ends["plant.mcap"] = float(state.index[-1])
-    for df in (cmd, gd):
-        if df is not None:
-            ends["controller.mcap"] = max(ends.get("controller.mcap", -math.inf),
-                                          float(df.index[-1]))
-    if len(ends) == 2:
-        dt_guess = float(np.median(np.diff(state.index.to_numpy(float)[:1000]))) if (
-            state is not None and len(state) > 1) else 0.0
-        t_end = min(ends.values())
-        if abs(ends["plant.mcap"] - ends["controller.mcap"]) > 1.5 * dt_guess + 1e-9:
-            short = min(ends, key=ends.__getitem__)
-            long_ = max(ends, key=ends.__getitem__)
-            notes.append(f"{short} ends at t_sim={ends[short]:.3f} s, {long_} at "
-                         f"{ends[long_]:.3f} s: metrics cover only 0..{t_end:.3f} s")
-            state, cmd, gd, est = (_clip(state, t_end), _clip(cmd, t_end), _clip(gd, t_end),
-                                   _clip(est, t_end))
-    return state, cmd, gd, est
-
-
-def _span_metrics(state: Frame) -> dict[str, float]:
-    """``duration_s`` and ``dt_s`` of the (clipped) ``/plant/state``; {} without it."""
-    vals: dict[str, float] = {}
-    if state is not None:
-        t = state.index.to_numpy(float)
-        vals["duration_s"] = float(t[-1] - t[0]) if len(t) else math.nan
-        vals["dt_s"] = float(np.median(np.diff(t))) if len(t) > 1 else math.nan
-    return vals
 
 
 #: What a waypoint run keeps of the heading group: its reference is the guidance's
@@ -209,84 +390,6 @@ def _param_changes(events: Frame) -> list[tuple[float, str]]:
         return []
     hit = events[events["message"].astype(str).str.startswith("parameter ")]
     return [(float(t), str(m)) for t, m in zip(hit.index, hit["message"], strict=True)]
-
-
-def _heading_group(state: Frame, cmd: Frame, gd: Frame, rec: RunRecord,
-                   opts: MetricOptions, notes: list[str], split_s: list[float] | None = None
-                   ) -> tuple[dict[str, float], pd.DataFrame]:
-    """Heading metrics and the segment table (empty in a waypoint run, i.e. with guidance).
-
-    Segments come from the run record's reference breakpoints, else (with a warning) from
-    the changes of the command's reference; a parameter change (``split_s``) splits the
-    segment it falls in, so its metrics compare before and after.
-    """
-    if state is None or cmd is None:
-        return {}, pd.DataFrame()
-    err = heading_error(cmd, state, opts.match_tol_s)
-    if gd is not None:
-        h, _ = heading_metrics(err, None, opts)
-        return {k: v for k, v in h.items() if k in _WAYPOINT_RUN_HEADING}, pd.DataFrame()
-    psi0 = float(err["psi_rad"].iloc[0]) * DEG if len(err) else 0.0
-    t_end_s = float(err.index[-1]) if len(err) else 0.0
-    ref = rec.task.reference
-    bps = [[t, h * DEG] for t, h in zip(ref.times_s, ref.headings_rad, strict=True)] \
-        if ref is not None else None
-    t_start = float(err.index[0]) if len(err) else 0.0
-    if bps:
-        seg_def = segments_from_breakpoints(bps, t_end_s, psi0, t_start)
-    else:
-        seg_def = segments_from_command(cmd, psi0)
-        notes.append("no heading reference in the run record: heading segments from "
-                     "changes of psi_ref_rad in /controller/command")
-    if split_s:
-        seg_def = split_segments(seg_def, split_s)
-    return heading_metrics(err, seg_def, opts)
-
-
-def _mission_group(inp: RunInputs, state: Frame, gd: Frame, opts: MetricOptions,
-                   notes: list[str]) -> tuple[dict[str, float], pd.DataFrame, pd.DataFrame]:
-    """Cross-track, waypoint and mode metrics with the leg and waypoint tables (empty when
-    the run has no guidance or no mission waypoints)."""
-    vals: dict[str, float] = {}
-    legs = wps = pd.DataFrame()
-    wp = mission_waypoints(inp.record, inp.get("/controller/mission")) if gd is not None \
-        else None
-    if inp.record.task.waypoints and gd is None:
-        notes.append("no /controller/guidance: cross-track, waypoint and mode metrics not "
-                     "computed")
-    if gd is not None and wp is None:
-        notes.append("no mission waypoints (/controller/mission or run record): cross-track "
-                     "and waypoint metrics not computed")
-    if state is not None and gd is not None and wp is not None:
-        xt = cross_track(state, gd, wp, opts.match_tol_s)
-        u0 = float(np.nanmedian(state["u0_mps"].to_numpy(float))) if "u0_mps" in state else (
-            math.nan)
-        x_vals, legs = leg_metrics(xt, wp, u0, opts)
-        w_vals, wps = waypoint_metrics(state, gd, wp, opts.match_tol_s)
-        vals.update(x_vals)
-        vals.update(w_vals)
-        missing = [int(i) for i in wps.index[~wps["reached"].to_numpy(bool)]]
-        if missing and not all(inp.complete.values()):
-            notes.append(f"waypoints {_ranges(missing)} not reached within the data read "
-                         "(a file is cut short)")
-    if gd is not None:
-        vals.update(mode_metrics(gd))
-    return vals, legs, wps
-
-
-def _actuation_group(inp: RunInputs, state: Frame, cmd: Frame, est: Frame,
-                     opts: MetricOptions) -> dict[str, float]:
-    """Rudder (limits from the run record), observer and link metrics."""
-    vals: dict[str, float] = {}
-    if state is not None:
-        act = inp.record.actuator
-        vals.update(rudder_metrics(state, cmd, act.limit_rad, act.rate_radps, opts))
-    if est is not None and state is not None:
-        vals.update(observer_metrics(est, state, opts))
-    # the link counters are cumulative: their last sample counts, wherever the span ends
-    vals.update(link_metrics(_clip(inp.get("/plant/link"), math.inf),
-                             inp.get("/controller/link"), inp.get("/plant/latency"), state))
-    return vals
 
 
 def _ranges(ids: list[int]) -> str:

@@ -1,144 +1,251 @@
-"""Reading a run folder for the metrics chunk by chunk: only the columns the metrics use.
+"""The metrics of a run computed as its MCAP files are read, chunk by chunk: memory that
+does not grow with the length of the run.
 
-:func:`load_run_stream` gives the same :class:`RunInputs` as :func:`load_run` for the
-metrics (so :func:`compute_inputs` returns bit-identical values), but each chunk of the
-MCAP files is decoded, cut to the columns of :data:`COLUMNS` and forgotten as it is read
-(:class:`auvlog.mcaplog.stream.McapStream`): the raw message bytes, the per-message lists
-and the columns no metric reads are never held for the whole run. What stays grows with
-the run, by design: every RMS, integral and percentile of the catalogue is numpy's
-(pairwise) sum or sort over the whole series, and a chunk-by-chunk accumulator would change
-the last bits of the results. The columns kept are listed here with what they cost
-(docs/metrics.md, "Long runs"; README, measured table).
+:func:`compute_stream` (what ``auvlog metrics`` runs) reads the two files of a run folder
+together (:class:`auvlog.mcaplog.stream.McapStream`, merged by time), cuts what it has read
+into windows of t_sim_s that both files have passed (a window's rows of every topic meet
+their partners of the same time: the plant's state and the controller's command, guidance
+and estimate), and feeds each window to :class:`~auvlog.replay.metrics.run.RunStats`, whose
+reductions are exact whatever the cut points (:mod:`auvlog.replay.metrics.accumulate`): the
+values are those of :func:`~auvlog.replay.metrics.compute` (all frames at once), bit for bit.
+What it holds is a window or two of rows, the few rows of the rare topics (events, mission,
+link counters) and what the reductions keep: order statistics go to a temporary file past
+:data:`~auvlog.replay.metrics.accumulate.SPILL_VALUES` values.
+
+Three things are known only at the end of the files, and the first pass assumes them: the
+mission flown (the last ``/controller/mission`` row: the first pass uses the latest one it
+has read when the guidance starts), the parameter changes (each splits a heading segment;
+the first pass applies one as it is read, before the samples of its time), and the common
+span of the two files (a file cut short: the first pass reads all rows). When the end says
+otherwise (a mission uploaded during the run, a file cut short), the files are read again
+knowing it (:class:`Knowns`); rows out of time order make it compute from whole frames.
 """
 
 from __future__ import annotations
 
+import math
 import os
 import warnings
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from auvlog.mcaplog import RUN_FILES, external_controller
-from auvlog.mcaplog.reader import channel_message_counts
-from auvlog.mcaplog.stream import open_run
-from auvlog.record import read_record
+from auvlog.mcaplog.stream import McapStream, open_run
+from auvlog.record import RunRecord, read_record
 from auvlog.replay.metrics.catalogue import MetricOptions
-from auvlog.replay.metrics.inputs import TOPICS, RunInputs
-from auvlog.replay.metrics.run import RunMetrics, compute_inputs
+from auvlog.replay.metrics.inputs import TOPICS, RunInputs, mission_waypoints
+from auvlog.replay.metrics.run import (
+    LAST_ROWS,
+    SPAN_TOPICS,
+    RunMetrics,
+    RunStats,
+    common_end,
+    compute,
+)
 
-#: topic -> the columns its metrics read over the whole run (the index, ``t_sim_s``, too).
-COLUMNS: dict[str, tuple[str, ...]] = {
-    "/plant/state": ("psi_rad", "x_m", "y_m", "rudder_rad", "v_mps", "r_radps", "u0_mps",
-                     "wall_time_ns"),
-    "/controller/command": ("psi_ref_rad", "psi_ref_rate_radps", "nominal_rad",
-                            "switching_rad", "total_rad"),
-    "/controller/guidance": ("wp_index", "mode", "xte_m"),
-    "/controller/estimate": ("v_hat_mps", "r_hat_radps", "psi_hat_rad"),
-    "/plant/latency": ("latency_s",),
-}
-#: Topics of which only the last row counts (cumulative link counters, the mission flown).
-LAST_ROW: tuple[str, ...] = ("/plant/link", "/controller/link", "/controller/mission")
-# Every other topic of TOPICS (events, a controller's internals) is kept whole: events are
-# few, and every numeric internal value gets its RMS / max / final.
+__all__ = ["MARGIN_S", "Knowns", "compute_stream"]
 
-
-class _Columns:
-    """One topic's kept columns, filled in place up to the count of the file's statistics
-    record: no list of per-batch frames and no concatenation, which cost as much again as
-    the columns themselves (docs/metrics.md, Long runs)."""
-
-    def __init__(self, capacity: int, df: pd.DataFrame) -> None:
-        self.n = 0
-        self.index = np.empty(capacity, dtype=np.float64)
-        self.index_name = df.index.name
-        self.cols = {c: np.empty(capacity, dtype=df[c].dtype) for c in df.columns}
-
-    def add(self, df: pd.DataFrame) -> bool:
-        """Append ``df``'s rows; False (nothing appended) when they do not fit: more rows
-        than counted, other columns or other dtypes."""
-        k, n = len(df), self.n
-        if (n + k > len(self.index) or list(df.columns) != list(self.cols)
-                or df.index.dtype != np.float64
-                or any(df[c].dtype != a.dtype for c, a in self.cols.items())):
-            return False
-        self.index[n:n + k] = df.index.to_numpy()
-        for c, a in self.cols.items():
-            a[n:n + k] = df[c].to_numpy()
-        self.n = n + k
-        return True
-
-    def frame(self) -> pd.DataFrame:
-        n = self.n
-        return pd.DataFrame({c: a[:n] for c, a in self.cols.items()},
-                            index=pd.Index(self.index[:n], name=self.index_name), copy=False)
+#: Sim time (s) held back behind what both files have reached before a window is cut: rows
+#: of one time are written by the two processes at slightly different log times.
+MARGIN_S = 1.0
+#: Topics read in windows (the others: the last row, or every row of a rare topic).
+WINDOWED = ("/plant/state", "/plant/latency", "/controller/command", "/controller/guidance",
+            "/controller/estimate", "/controller/internals")
+_CONTROLLER_ENDS = ("/controller/command", "/controller/guidance")
 
 
-class _Collector:
-    """The kept parts of each topic's chunks, joined at the end: the columns of
-    :data:`COLUMNS` filled in place (:class:`_Columns`) when the files' statistics give
-    their counts, else (and for the other topics) a list of frames concatenated."""
+@dataclass
+class Knowns:
+    """What the end of the files told a pass (see the module docstring)."""
 
-    def __init__(self, counts: dict[str, int] | None = None) -> None:
-        self.counts = counts or {}
-        self.filled: dict[str, _Columns] = {}
-        self.parts: dict[str, list[pd.DataFrame]] = {}
-
-    def add(self, frames: dict[str, pd.DataFrame]) -> None:
-        for topic, df in frames.items():
-            if topic in LAST_ROW:
-                self.parts[topic] = [df.iloc[-1:]]
-                continue
-            cols = COLUMNS.get(topic)
-            if cols is None:
-                self.parts.setdefault(topic, []).append(df)
-                continue
-            df = df[[c for c in cols if c in df.columns]]
-            fill = self.filled.get(topic)
-            if fill is None and topic not in self.parts and topic in self.counts:
-                fill = self.filled[topic] = _Columns(self.counts[topic], df)
-            if fill is not None and fill.add(df):
-                continue
-            if fill is not None:  # rows beyond the count, or a dtype changed: concatenate
-                self.parts[topic] = [self.filled.pop(topic).frame()]
-            self.parts.setdefault(topic, []).append(df)
-
-    def frames(self) -> dict[str, pd.DataFrame]:
-        out = {}
-        for topic in [*self.filled, *self.parts]:
-            if topic in self.filled:
-                df = self.filled.pop(topic).frame()
-            else:
-                parts = self.parts.pop(topic)  # each topic's chunks freed as it is joined
-                df = parts[0] if len(parts) == 1 else pd.concat(parts)
-            if not df.index.is_monotonic_increasing:
-                df = df.sort_index(kind="stable")
-            out[topic] = df
-        return out
+    waypoints: np.ndarray | None = None
+    events: pd.DataFrame | None = None
+    t_end: float = math.inf
+    span_note: str | None = None
 
 
-def load_run_stream(run_dir: str | os.PathLike[str]) -> RunInputs:
-    """:func:`auvlog.replay.metrics.load_run` chunk by chunk, keeping only what the metrics read
-    (module docstring); raises what it raises."""
-    path = Path(run_dir)
-    streams = open_run(path, TOPICS, files=RUN_FILES[:1] if external_controller(path)
-                       else RUN_FILES)
-    col = _Collector({t: n for s in streams for t, n in channel_message_counts(s.path).items()})
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        for s in streams:
-            for frames in s:
-                col.add(frames)
-    rec = read_record(path)
-    notes = [w for s in streams for w in s.warnings]
-    complete = {s.path.name: s.complete for s in streams}
-    damaged = [s.path.name for s in streams if s.damaged]
-    return RunInputs(path, col.frames(), rec, rec.mode, notes, complete, damaged)
+class _UnorderedError(Exception):
+    """Rows came out of time order: the windows cannot be cut."""
+
+
+@dataclass
+class _Pass:
+    """One reading of the files: what it fed, and what the end of the files said."""
+
+    stats: RunStats
+    inputs: RunInputs
+    knowns: Knowns
+    notes: list[str] = field(default_factory=list)
+    last_rows: dict[str, pd.DataFrame | None] = field(default_factory=dict)
+    consistent: bool = True
 
 
 def compute_stream(run_dir: str | os.PathLike[str], opts: MetricOptions = MetricOptions()
                    ) -> RunMetrics:
-    """:func:`auvlog.replay.metrics.compute` with :func:`load_run_stream`: the same values, less
-    memory (``.inputs`` holds only the columns the metrics read: no plots from it)."""
-    return compute_inputs(load_run_stream(run_dir), opts)
+    """:func:`auvlog.replay.metrics.compute` of a run read chunk by chunk (module
+    docstring): the same values, memory that does not grow with the run. Raises what
+    :func:`~auvlog.replay.metrics.load_run` raises."""
+    path = Path(run_dir)
+    files = RUN_FILES[:1] if external_controller(path) else RUN_FILES
+    open_run(path, TOPICS, files=files)  # a missing file is named before anything is read
+    rec = read_record(path)
+    knowns: Knowns | None = None
+    for _ in range(2):
+        try:
+            p = _read(path, files, rec, opts, knowns)
+        except _UnorderedError:
+            break
+        if p.consistent:
+            return p.stats.result(p.inputs, p.notes, p.last_rows)
+        knowns = p.knowns
+    return compute(path, opts)
+
+
+def _read(path: Path, files: Sequence[str], rec: RunRecord, opts: MetricOptions,
+          known: Knowns | None) -> _Pass:
+    """One pass over the files (``known``: what an earlier pass found at the end)."""
+    streams = open_run(path, TOPICS, files=files)
+    external = len(files) == 1
+    stats = RunStats(rec, opts, known.waypoints if known else None, external=external,
+                     waypoints_known=known is not None)
+    if known is not None and known.events is not None:
+        stats.add_events(known.events)
+    t_end = known.t_end if known is not None else math.inf
+    cut = _Cutter(stats, t_end)
+    mission = None
+    events: list[pd.DataFrame] = []
+    last_rows: dict[str, pd.DataFrame | None] = {}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # they are returned, and reported once by the caller
+        for frames, frontier in _merged(streams):
+            for topic, df in frames.items():
+                if topic in LAST_ROWS:
+                    last_rows[topic] = df.iloc[-1:]
+                elif topic == "/controller/mission":
+                    mission = df.iloc[-1:]
+                elif topic == "/controller/events":
+                    events.append(df)
+                    if known is None:
+                        stats.add_events(df)
+                elif topic in WINDOWED:
+                    cut.keep(topic, df)
+            if known is None and not stats.waypoints_set and "/controller/guidance" in frames:
+                stats.set_waypoints(mission_waypoints(rec, mission))
+            cut.window(frontier - MARGIN_S)
+        cut.window(math.inf)
+    ev = pd.concat(events) if events else None
+    wp = mission_waypoints(rec, mission)
+    t_end2, note = common_end(cut.ends, cut.dt_guess())
+    knowns = Knowns(wp, ev, t_end2, note)
+    same_wp = (wp is None and stats.wp is None) or (
+        wp is not None and stats.wp is not None and np.array_equal(wp, stats.wp))
+    consistent = known is not None or (
+        same_wp and not stats.late_change and not math.isfinite(t_end2))
+    notes = [w for s in streams for w in s.warnings] + stats.notes_before()
+    if note:
+        notes.append(note)
+    complete = {s.path.name: s.complete for s in streams}
+    damaged = [s.path.name for s in streams if s.damaged]
+    inputs = RunInputs(path, {}, rec, rec.mode, notes, complete, damaged)
+    return _Pass(stats, inputs, knowns, notes, last_rows, consistent)
+
+
+def _merged(streams: Sequence[McapStream]
+            ) -> Iterator[tuple[dict[str, pd.DataFrame], float]]:
+    """The batches of the streams merged by their first t_sim_s, each with the frontier:
+    the earliest t_sim_s not yet given of any stream (inf once all have ended)."""
+    its = [iter(s) for s in streams]
+    heads: dict[int, dict[str, pd.DataFrame]] = {}
+    for k, it in enumerate(its):
+        if (b := next(it, None)) is not None:
+            heads[k] = b
+    while heads:
+        k = min(heads, key=lambda i: (_first_t(heads[i]), i))
+        frames = heads.pop(k)
+        if (b := next(its[k], None)) is not None:
+            heads[k] = b
+        yield frames, min((_first_t(h) for h in heads.values()), default=math.inf)
+
+
+def _first_t(frames: dict[str, pd.DataFrame]) -> float:
+    return min(float(df.index[0]) for df in frames.values())
+
+
+def _cut_between(ts: np.ndarray, upto: float) -> float | None:
+    """A cut at or before ``upto`` (s) that no pair of rows of one step straddles: midway
+    between two plant states, or ``upto`` itself when no plant state is within 1 ms of it;
+    None when there is none yet."""
+    j = int(np.searchsorted(ts, upto))
+    if 0 < j < len(ts):
+        return 0.5 * (ts[j - 1] + ts[j])
+    if j == 0:
+        return upto if not len(ts) or ts[0] - upto > 1e-3 else None
+    if upto - ts[-1] > 1e-3:
+        return upto
+    return 0.5 * (ts[-2] + ts[-1]) if len(ts) > 1 else None
+
+
+class _Cutter:
+    """The rows read of the windowed topics, cut into windows at a time both files have
+    passed (midway between two plant states, so that no pair of rows of the same step is
+    cut apart) and fed to ``stats``; rows of the span topics past ``t_end`` are dropped."""
+
+    def __init__(self, stats: RunStats, t_end: float) -> None:
+        self.stats, self.t_end = stats, t_end
+        self.pending: dict[str, list[pd.DataFrame]] = {}
+        self.cut_t = -math.inf
+        self.ends: dict[str, float] = {}
+        self.first_states: list[np.ndarray] = []
+        self.n_first = 0
+
+    def keep(self, topic: str, df: pd.DataFrame) -> None:
+        t = df.index.to_numpy(float)
+        if not len(t):
+            return
+        if t[0] < self.cut_t or np.any(np.diff(t) < 0):
+            raise _UnorderedError(topic)
+        if topic == "/plant/state":
+            self.ends["plant.mcap"] = float(t[-1])
+            if self.n_first < 1000:
+                self.first_states.append(t[:1000 - self.n_first])
+                self.n_first += len(self.first_states[-1])
+        elif topic in _CONTROLLER_ENDS:
+            self.ends["controller.mcap"] = max(self.ends.get("controller.mcap", -math.inf),
+                                               float(t[-1]))
+        if topic in SPAN_TOPICS and t[-1] > self.t_end + 1e-9:
+            df = df.iloc[: int(np.searchsorted(t, self.t_end + 1e-9, side="right"))]
+        self.pending.setdefault(topic, []).append(df)
+
+    def dt_guess(self) -> float:
+        """The median of the first 1000 plant steps (s), as the whole-frame reading."""
+        t = np.concatenate(self.first_states) if self.first_states else np.zeros(0)
+        return float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+
+    def window(self, upto: float) -> None:
+        """Feed the rows before a cut at or before ``upto`` (inf: all that is left)."""
+        if math.isinf(upto):
+            cut = math.inf
+        else:
+            st = self.pending.get("/plant/state")
+            ts = np.concatenate([d.index.to_numpy(float) for d in st]) if st else np.zeros(0)
+            cut = _cut_between(ts, upto)
+            if cut is None:
+                return
+        w: dict[str, pd.DataFrame] = {}
+        for topic, parts in list(self.pending.items()):
+            df = parts[0] if len(parts) == 1 else pd.concat(parts)
+            t = df.index.to_numpy(float)
+            k = len(t) if math.isinf(cut) else int(np.searchsorted(t, cut))
+            if k:
+                w[topic] = df.iloc[:k]
+            if k < len(t):
+                self.pending[topic] = [df.iloc[k:]]
+            else:
+                del self.pending[topic]
+        self.cut_t = cut
+        if w:
+            self.stats.add(w)

@@ -1,0 +1,129 @@
+"""The reductions the metrics are made of (auvlog.replay.metrics.accumulate): the same
+bits whatever the chunks they are fed in, exact sums, numpy's percentiles and medians
+(in memory and from a spill file), the settling time and unwrap carried across chunks.
+
+Random data with a fixed seed, cut at random places; the exact answers come from
+``fractions.Fraction`` and from numpy itself on the whole array.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from fractions import Fraction
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from auvlog.replay.metrics.accumulate import ExactSum, OrderStats, Settle, exact_sum
+from auvlog.replay.metrics.heading import CommandSegments, segments_from_command
+from auvlog.replay.metrics.mission import _unwrap
+from auvlog.replay.metrics.signals import settling_time
+
+RNG = np.random.default_rng(20261221)
+
+
+def _cuts(n: int, k: int = 6) -> list[tuple[int, int]]:
+    c = sorted(set(RNG.integers(0, n + 1, k).tolist()) | {0, n})
+    return list(itertools.pairwise(c))
+
+
+def _series(n: int, wide: bool) -> np.ndarray:
+    x = RNG.standard_normal(n)
+    if wide:  # exponents over most of the float64 range, subnormals too
+        x = x * 10.0 ** RNG.integers(-320, 300, n).astype(float)
+    return x
+
+
+@pytest.mark.parametrize("wide", [False, True])
+def test_the_exact_sum_is_the_sum_rounded_once_whatever_the_chunks(wide):
+    for _ in range(40):
+        x = _series(int(RNG.integers(1, 4000)), wide)
+        want = float(sum(map(Fraction, x.tolist())))
+        s = ExactSum()
+        for a, b in _cuts(len(x)):
+            s.add(x[a:b])
+        assert s.value == want == math.fsum(x)
+    # pairwise summation differs from it on cancelling data: the cut points would matter
+    x = np.array([1e16, 1.0, -1e16] * 100 + [3.0])
+    assert exact_sum(x) == 103.0 and float(np.sum(x)) != 103.0
+
+
+def test_nan_and_infinity_rule_the_exact_sum_as_they_rule_np_sum():
+    assert math.isnan(exact_sum(np.array([1.0, np.nan, 2.0])))
+    assert exact_sum(np.array([1.0, np.inf])) == np.inf
+    assert math.isnan(exact_sum(np.array([np.inf, -np.inf])))
+    assert exact_sum(np.zeros(0)) == 0.0
+    assert exact_sum(np.array([5e-324, 5e-324])) == 1e-323  # subnormals, exactly
+
+
+@pytest.mark.parametrize("spill", [None, 7, 300])
+def test_order_statistics_are_numpys_in_memory_and_from_the_spill_file(spill):
+    for trial in range(30):
+        n = int(RNG.integers(1, 3000))
+        x = _series(n, wide=trial % 2 == 1)
+        if trial % 3 == 0:  # many equal values: a bucket that never gets small
+            x = np.round(x, 1)
+        o = OrderStats(spill)
+        for a, b in _cuts(n):
+            o.add(x[a:b])
+        assert o.n == n
+        for q in (0, 5, 37.3, 50, 95, 99, 100):
+            assert o.percentile(q) == np.percentile(x, q), (trial, q)
+        assert o.median() == np.median(x)
+        o.close()
+    o = OrderStats(4)
+    o.add(np.array([np.nan, 2.0, 1.0, np.nan]))
+    assert o.n == 2 and o.median() == 1.5  # NaN dropped, as np.nanmedian
+    assert math.isnan(OrderStats().percentile(95)) and math.isnan(OrderStats().median())
+
+
+def test_a_spilling_accumulator_holds_a_bounded_number_of_values():
+    o = OrderStats(1000)
+    for _ in range(50):
+        o.add(RNG.standard_normal(997))
+        assert o._held <= 1000 + 997  # the rest is in its file
+    assert o._file is not None and o.n == 50 * 997
+    o.close()
+
+
+def test_the_settling_time_fed_in_chunks_is_settling_time():
+    for _ in range(40):
+        n = int(RNG.integers(2, 2000))
+        t = np.cumsum(RNG.random(n))
+        a = np.abs(RNG.standard_normal(n)) * np.exp(-5 * t / t[-1])
+        band = float(RNG.choice([0.01, 0.05, 0.3, 10.0]))
+        s = Settle(band, float(t[0]))
+        for i, j in _cuts(n):
+            s.add(t[i:j], a[i:j])
+        want = settling_time(t, a, band)
+        assert s.value == want or (math.isnan(s.value) and math.isnan(want))
+
+
+def test_unwrap_carried_across_chunks_is_np_unwrap():
+    for _ in range(20):
+        n = int(RNG.integers(1, 3000))
+        p = np.angle(np.exp(1j * np.cumsum(RNG.standard_normal(n) * 1.5)))
+        out, carry = [], None
+        for a, b in _cuts(n):
+            if b > a:
+                u, carry = _unwrap(p[a:b], carry)
+                out.append(u)
+        assert np.array_equal(np.concatenate(out), np.unwrap(p))
+
+
+def test_command_segments_fed_in_chunks_are_those_of_the_whole_command():
+    t = np.arange(0.0, 60.0, 0.1)
+    ref = np.where(t < 10, 0.0, np.where(t < 20, 0.3, 0.3 + 0.01 * (t - 20)))
+    ref = np.where(t >= 40, -0.2, ref)
+    rate = np.where((t >= 20) & (t < 40), 0.01, 0.0)
+    cmd = pd.DataFrame({"psi_ref_rad": ref, "psi_ref_rate_radps": rate},
+                       index=pd.Index(t, name="t_sim_s"))
+    whole = segments_from_command(cmd, psi0_deg=0.0)
+    assert whole["kind"].tolist() == ["hold", "step", "ramp", "step"]
+    c = CommandSegments()
+    c.begin(0.0, 0.0)
+    for a, b in _cuts(len(t), 9):
+        c.add(cmd.iloc[a:b])
+    pd.testing.assert_frame_equal(c.table(math.inf), whole)
