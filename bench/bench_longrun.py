@@ -11,7 +11,7 @@ Each measurement runs in a fresh interpreter (so its peak RSS is its own), inter
 - ``bare_all``: the same over every channel but the raw MAVLink datagrams (what the
   replay reads);
 - ``metrics``: :func:`auvlog.replay.metrics.stream.compute_stream`, what ``auvlog metrics``
-  runs: every metric, read chunk by chunk keeping only the columns the metrics use;
+  runs: every metric, computed window by window as the files are read;
 - ``replay``: :func:`auvlog.replay.rerun_export.replay` to an ``.rrd`` (streamed, what ``auvlog
   replay RUN`` runs), the file written included;
 - ``metrics_whole`` (with ``--whole``): :func:`auvlog.replay.metrics.compute`, the whole-frame

@@ -32,12 +32,11 @@ __all__ = ["SPILL_VALUES", "ExactSum", "OrderStats", "Settle", "exact_sum"]
 
 #: Values an :class:`OrderStats` holds in memory before it writes them to a file (2 MB).
 SPILL_VALUES = 1 << 18
-#: Float64 exponents (np.frexp) offset to index a bincount: -1073 .. 1024.
-_EXP_OFFSET = 1100
 #: Mantissas (53-bit integers) are summed in two halves of 26 and 27 bits, so that a
 #: float64 bincount of up to 2**26 halves per exponent is exact.
 _HALF = 26
 _CHUNK = 1 << 24  # values per exact bincount (< 2**26, see _HALF)
+_FEW = 64  # fewer values than this are summed in a Python loop
 
 
 class ExactSum:
@@ -60,22 +59,30 @@ class ExactSum:
             self._add(x[s:s + _CHUNK])
 
     def _add(self, x: np.ndarray) -> None:
-        if not len(x):
+        if len(x) < _FEW:  # a Python loop is cheaper than the array machinery
+            acc = self._acc
+            for v in x.tolist():
+                num, den = v.as_integer_ratio()  # den: a power of 2, at most 2**1074
+                acc += num << (1074 - den.bit_length() + 1)
+            self._acc = acc
             return
         m, e = np.frexp(x)  # x = m 2**e, 0.5 <= |m| < 1 (0 for 0)
         mi = (m * 2.0**53).astype(np.int64)  # exact: 53 bits
-        hi, lo = mi >> _HALF, mi & ((1 << _HALF) - 1)  # mi = hi 2**26 + lo
-        idx = e + _EXP_OFFSET
-        n = _EXP_OFFSET + 1100
-        h = np.bincount(idx, weights=hi.astype(np.float64), minlength=n)
-        lw = np.bincount(idx, weights=lo.astype(np.float64), minlength=n)
+        e0 = int(e.min())
+        idx = e - e0
+        n = int(idx.max()) + 1
+        # mi = hi 2**26 + lo: float64 sums of up to 2**26 halves per exponent are exact
+        h = np.bincount(idx, weights=(mi >> _HALF).astype(np.float64), minlength=n)
+        lw = np.bincount(idx, weights=(mi & ((1 << _HALF) - 1)).astype(np.float64),
+                         minlength=n)
         acc = self._acc
-        for k in np.nonzero((h != 0) | (lw != 0))[0]:
-            # value = mi 2**(e - 53) = mi 2**(e - 53 + 1074) units
-            shift = int(k) - _EXP_OFFSET - 53 + 1074
-            part = (int(h[k]) << _HALF) + int(lw[k])
-            # a subnormal's mantissa ends in zeros: the right shift drops no bit
-            acc += part << shift if shift >= 0 else part >> -shift
+        # value = mi 2**(e - 53) = mi 2**(e - 53 + 1074) units of 2**-1074
+        for k, (hk, lk) in enumerate(zip(h.tolist(), lw.tolist(), strict=True)):
+            if hk or lk:
+                part = (int(hk) << _HALF) + int(lk)
+                shift = e0 + k - 53 + 1074
+                # a subnormal's mantissa ends in zeros: the right shift drops no bit
+                acc += part << shift if shift >= 0 else part >> -shift
         self._acc = acc
 
     def copy(self) -> ExactSum:
