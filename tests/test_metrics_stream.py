@@ -263,3 +263,23 @@ def test_guidance_sigma_is_sent_from_its_first_row_that_differs(runs):
     t_gui = load_run(path, "r").data.topics["/controller/guidance"].index.to_numpy()
     assert len(t_one) == n - k and np.array_equal(t_one, t_seven)
     assert np.allclose(t_one.astype("int64") / 1e9, t_gui[k:], atol=1e-6)  # sim_time: ns
+
+
+def test_rows_out_of_time_order_are_computed_from_whole_frames(tmp_path, passes):
+    """A file whose chunks go back in sim time (never written by auvlog: a merged or
+    hand-made file) cannot be cut into windows: the metrics come from whole frames."""
+    from auvlog.mcaplog import McapLog
+    from auvlog.proto import auvlog_pb2 as pb
+    from tests.test_metrics import write_tiny_run
+
+    run = write_tiny_run(tmp_path / "tiny")
+    epoch = 1_700_000_000_000_000_000
+    with McapLog(run / "plant.mcap", epoch, {"auvlog.run": {"process": "plant"}}) as lg:
+        for k, t in enumerate([0.0, 1.0, 3.0, 4.0, 2.0]):  # the last chunk goes back
+            if k == 4:
+                lg.flush()
+            lg.write("/plant/state", pb.PlantState(t_sim_s=t, step=k, psi_rad=0.1 * k,
+                                                   wall_time_ns=epoch + k * 10**8))
+    a, b = compute(run), compute_stream(run)
+    _same_metrics(a, b)
+    assert passes == [1] and b.values["duration_s"] == 4.0
