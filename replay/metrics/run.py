@@ -271,6 +271,11 @@ class RunStats:
                 self.segsrc = (BreakpointSegments(bps, splits) if bps
                                else CommandSegments(split_s=splits))
                 self.heading = HeadingStats(self.segsrc, self.opts)
+        if self.segsrc is not None and "/controller/guidance" in self.seen:
+            # a waypoint run after all (its guidance started late): no segments, whose
+            # reference would change every step
+            self.segsrc = self.heading.source = None
+            self.heading.segs.clear()
         if isinstance(self.segsrc, CommandSegments):
             self.segsrc.add(cmd)
         if state is not None and len(state):
