@@ -283,3 +283,33 @@ def test_rows_out_of_time_order_are_computed_from_whole_frames(tmp_path, passes)
     a, b = compute(run), compute_stream(run)
     _same_metrics(a, b)
     assert passes == [1] and b.values["duration_s"] == 4.0
+
+
+def test_a_mission_of_many_legs_holds_only_the_open_legs_samples():
+    """The guidance never goes back to a leg: once the next one starts, a leg's
+    percentiles are taken and its samples let go, so a survey of many legs does not hold
+    them all (the overall |xte| statistics spill to a file past SPILL_VALUES)."""
+    from auvlog.replay.metrics.mission import LegStats, leg_metrics
+
+    n_legs, per = 40, 500
+    wps = np.array([[100.0 * i, 50.0 * (i % 2), 5.0] for i in range(n_legs + 1)])
+    t = np.arange(n_legs * per) * 0.02
+    rng = np.random.default_rng(7)
+    xt = pd.DataFrame({"wp_index": np.repeat(np.arange(1, n_legs + 1), per),
+                       "xte_m": rng.standard_normal(len(t)),
+                       "xte_guid_m": rng.standard_normal(len(t)),
+                       "psi_rad": rng.uniform(-3, 3, len(t))},
+                      index=pd.Index(t, name="t_sim_s"))
+    s = LegStats(wps)
+    held = []
+    for a in range(0, len(t), 700):  # windows that do not end with the legs
+        s.add(xt.iloc[a:a + 700])
+        held.append(sum(lg.all.order.n + lg.settled.order.n for lg in s.legs.values()))
+    assert max(held) <= 2 * (per + 700)  # the open leg's, never the 40 legs' 20,000
+    vals, legs = s.result(1.5)
+    v1, l1 = leg_metrics(xt, wps, 1.5)
+    assert vals == v1 and len(legs) == n_legs
+    pd.testing.assert_frame_equal(legs, l1)
+    assert legs["xte_p95_m"].to_numpy().tolist() == [
+        float(np.percentile(np.abs(xt["xte_m"].to_numpy()[i * per:(i + 1) * per]), 95))
+        for i in range(n_legs)]

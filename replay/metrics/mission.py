@@ -108,6 +108,15 @@ class _Leg:
         self.t_start = t_start
         self.all, self.settled = AbsStats(), AbsStats()
         self.psi_max, self.psi_min = -math.inf, math.inf
+        self.done: tuple[dict[str, float], dict[str, float]] | None = None
+
+    def values(self) -> tuple[dict[str, float], dict[str, float]]:
+        """The |xte| statistics, all and settled; from the first call on the leg is closed
+        (its samples are let go: a mission of many legs holds only the open one's)."""
+        if self.done is None:
+            self.done = (self.all.values("a"), self.settled.values("s"))
+            self.all = self.settled = AbsStats()
+        return self.done
 
 
 def _unwrap(p: np.ndarray, carry: tuple[float, float | None] | None
@@ -166,6 +175,8 @@ class LegStats:
             k = int(leg[a])
             lg = self.legs.get(k)
             if lg is None:
+                for old in self.legs.values():  # the guidance never goes back to a leg
+                    old.values()
                 lg = self.legs[k] = _Leg(float(t[a]))
             sl = slice(a, b)
             settled = t[sl] - lg.t_start >= self.opts.leg_settle_s - 1e-9
@@ -195,7 +206,7 @@ class LegStats:
         wp = self.wp
         length = np.hypot(wp[legs, 0] - wp[legs - 1, 0], wp[legs, 1] - wp[legs - 1, 1])
         nominal = length / u0_mps if u0_mps > 0 else np.full(len(legs), np.nan)
-        per = [(self.legs[k].all.values("a"), self.legs[k].settled.values("s")) for k in legs]
+        per = [self.legs[k].values() for k in legs]
         out = pd.DataFrame({
             "t_start_s": t_start, "duration_s": duration, "length_m": length,
             "nominal_s": nominal,
