@@ -3,7 +3,8 @@
 The batch screening engine (``auvlog.sim.batch``, driven by ``auvlog.campaign.batch``) steps
 thousands of runs together and keeps no per-run frames; this module computes, from the
 arrays of each step, the metrics a campaign judges its runs by, with the definitions
-(and the float operations) of the per-run functions: ``heading_segment_metrics`` /
+(and the float operations, but for the sum of ``xte_rms_m``: a running sum here, exact
+there) of the per-run functions: ``heading_segment_metrics`` /
 ``heading_metrics`` (overshoot, settling, steady-state error), ``observer_metrics``
 (``obs_converge_s``), ``cross_track`` / ``leg_metrics`` (``xte_rms_m``, ``xte_max_m``,
 ``orbit_legs``) and ``waypoint_metrics`` (waypoints reached in order, mission complete,
