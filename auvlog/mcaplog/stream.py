@@ -16,7 +16,7 @@ chunk (sorted by ``t_sim_s`` per chunk; the writer never puts rows out of order)
 
 from __future__ import annotations
 
-import heapq
+import math
 import os
 from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
@@ -45,7 +45,7 @@ BATCH_MESSAGES = 32768
 #: of each is held until then (for the counts and the recovery note).
 SCAN_MESSAGES = 4 * BATCH_MESSAGES
 
-__all__ = ["McapStream", "iter_run", "open_run"]
+__all__ = ["McapStream", "iter_run", "merge_run", "open_run"]
 
 
 class McapStream:
@@ -152,9 +152,23 @@ def iter_run(streams: Iterable[McapStream]) -> Iterator[dict[str, pd.DataFrame]]
     """The chunks of several streams (the two files of a run) merged by the first
     ``t_sim_s`` of each chunk (ties: the earlier stream first); each stream is read
     lazily, a chunk ahead of the merge."""
-    def keyed(k: int, s: McapStream) -> Iterator[tuple[float, int, int, dict]]:
-        for i, frames in enumerate(s):
-            yield _first_t(frames), k, i, frames
-
-    for *_key, frames in heapq.merge(*(keyed(k, s) for k, s in enumerate(streams))):
+    for frames, _frontier in merge_run(streams):
         yield frames
+
+
+def merge_run(streams: Iterable[McapStream]
+              ) -> Iterator[tuple[dict[str, pd.DataFrame], float]]:
+    """:func:`iter_run`, each batch with the frontier: the earliest ``t_sim_s`` not yet
+    given of any stream (its next batch's first; inf once all have ended), what a consumer
+    pairing the files' rows may take as read on both sides."""
+    its = [iter(s) for s in streams]
+    heads: dict[int, dict[str, pd.DataFrame]] = {}
+    for k, it in enumerate(its):
+        if (b := next(it, None)) is not None:
+            heads[k] = b
+    while heads:
+        k = min(heads, key=lambda i: (_first_t(heads[i]), i))
+        frames = heads.pop(k)
+        if (b := next(its[k], None)) is not None:
+            heads[k] = b
+        yield frames, min((_first_t(h) for h in heads.values()), default=math.inf)

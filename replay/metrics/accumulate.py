@@ -16,7 +16,9 @@ feeds the same reductions one chunk: both give the same value, bit for bit):
   bits of their order-preserving keys (a histogram pass per 16 bits, then the few values
   of one bucket);
 * :class:`Settle`: :func:`~auvlog.replay.metrics.signals.settling_time` from the last
-  sample outside the band and the one after it.
+  sample outside the band and the one after it;
+* :class:`Moments` (RMS and max |x|) and :class:`Trapezoid` (the trapezoid integral, the
+  last sample carried over) on :class:`ExactSum`.
 """
 
 from __future__ import annotations
@@ -28,7 +30,8 @@ from typing import IO
 
 import numpy as np
 
-__all__ = ["SPILL_VALUES", "ExactSum", "OrderStats", "Settle", "exact_sum"]
+__all__ = ["SPILL_VALUES", "ExactSum", "Moments", "OrderStats", "Settle", "Trapezoid",
+           "exact_sum"]
 
 #: Values an :class:`OrderStats` holds in memory before it writes them to a file (2 MB).
 SPILL_VALUES = 1 << 18
@@ -63,7 +66,7 @@ class ExactSum:
             acc = self._acc
             for v in x.tolist():
                 num, den = v.as_integer_ratio()  # den: a power of 2, at most 2**1074
-                acc += num << (1074 - den.bit_length() + 1)
+                acc += num << (1075 - den.bit_length())
             self._acc = acc
             return
         m, e = np.frexp(x)  # x = m 2**e, 0.5 <= |m| < 1 (0 for 0)
@@ -95,6 +98,53 @@ class ExactSum:
         # int / int is correctly rounded; a NaN or infinity among the values rules
         with np.errstate(invalid="ignore"):
             return float(np.float64(self._acc / (1 << 1074)) + self._special)
+
+
+class Moments:
+    """RMS and max |x| of the finite samples fed (NaN without any); the sum exact."""
+
+    def __init__(self) -> None:
+        self.n = 0
+        self.x2 = ExactSum()
+        self.amax = -math.inf
+
+    def add(self, x: np.ndarray) -> np.ndarray:
+        """Add ``x``; returns its finite samples."""
+        x = x[np.isfinite(x)]
+        if len(x):
+            self.n += len(x)
+            self.x2.add(x * x)
+            self.amax = max(self.amax, float(np.abs(x).max()))
+        return x
+
+    @property
+    def rms(self) -> float:
+        return math.sqrt(self.x2.value / self.n) if self.n else math.nan
+
+    @property
+    def absmax(self) -> float:
+        return self.amax if self.n else math.nan
+
+
+class Trapezoid:
+    """The trapezoid integral of f over t, fed (t, f) in time order: the last sample is
+    carried to the next chunk. NaN without samples, 0.0 with one; the sum exact."""
+
+    def __init__(self) -> None:
+        self.sum = ExactSum()
+        self.last: tuple[float, float] | None = None
+
+    def add(self, t: np.ndarray, f: np.ndarray) -> None:
+        if not len(t):
+            return
+        if self.last is not None:
+            t, f = np.append(self.last[0], t), np.append(self.last[1], f)
+        self.sum.add(0.5 * (f[1:] + f[:-1]) * np.diff(t))
+        self.last = (float(t[-1]), float(f[-1]))
+
+    @property
+    def value(self) -> float:
+        return self.sum.value if self.last is not None else math.nan
 
 
 def exact_sum(x: np.ndarray) -> float:
@@ -154,7 +204,7 @@ class OrderStats:
             self._file = None
 
     def _read(self) -> Iterator[np.ndarray]:
-        """The spilled values, :data:`SPILL_VALUES` at a time."""
+        """The spilled values, a block of at least 65,536 at a time."""
         f = self._file
         assert f is not None
         f.flush()
@@ -206,10 +256,10 @@ class OrderStats:
         v = (n - 1) * q
         if v >= n - 1:
             lo = hi = n - 1
+            gamma = 0.0
         else:
-            lo = max(math.floor(v), 0)
-            hi = lo + 1
-        gamma = float(v - math.floor(v)) if 0 <= v < n - 1 else 0.0
+            lo = math.floor(v)
+            hi, gamma = lo + 1, float(v - lo)
         a, b = (np.float64(x) for x in self.kth([lo, hi]))
         d = b - a
         return float(b - d * (1 - gamma) if gamma >= 0.5 else a + d * gamma)

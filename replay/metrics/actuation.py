@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pandas as pd
 
-from auvlog.replay.metrics.accumulate import ExactSum, OrderStats, Settle
+from auvlog.replay.metrics.accumulate import ExactSum, Moments, OrderStats, Settle
 from auvlog.replay.metrics.catalogue import (
     DEG,
     METRICS,
@@ -23,32 +23,6 @@ from auvlog.replay.metrics.catalogue import (
     MetricOptions,
 )
 from auvlog.replay.metrics.signals import match_times, wrap_rad
-
-
-class Moments:
-    """RMS and max |x| of the finite samples fed (NaN without any); sums exact."""
-
-    def __init__(self) -> None:
-        self.n = 0
-        self.x2 = ExactSum()
-        self.amax = -math.inf
-
-    def add(self, x: np.ndarray) -> np.ndarray:
-        """Add ``x``; returns its finite samples."""
-        x = x[np.isfinite(x)]
-        if len(x):
-            self.n += len(x)
-            self.x2.add(x * x)
-            self.amax = max(self.amax, float(np.abs(x).max()))
-        return x
-
-    @property
-    def rms(self) -> float:
-        return math.sqrt(self.x2.value / self.n) if self.n else math.nan
-
-    @property
-    def absmax(self) -> float:
-        return self.amax if self.n else math.nan
 
 
 class RudderStats:
@@ -105,8 +79,8 @@ class RudderStats:
         self.n_cmd += len(command)
         nom = self.nom.add(command["nominal_rad"].to_numpy(float) * DEG)
         sw = self.sw.add(command["switching_rad"].to_numpy(float) * DEG)
-        self.nom_abs.add(np.abs(nom[~np.isnan(nom)]))
-        self.sw_abs.add(np.abs(sw[~np.isnan(sw)]))
+        self.nom_abs.add(np.abs(nom))
+        self.sw_abs.add(np.abs(sw))
         self.total.add(command["total_rad"].to_numpy(float) * DEG)
 
     def result(self) -> dict[str, float]:

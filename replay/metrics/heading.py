@@ -14,7 +14,7 @@ from collections.abc import Sequence
 import numpy as np
 import pandas as pd
 
-from auvlog.replay.metrics.accumulate import ExactSum, Settle
+from auvlog.replay.metrics.accumulate import Moments, Settle, Trapezoid
 from auvlog.replay.metrics.catalogue import DEG, SEGMENT_METRICS, MetricOptions
 from auvlog.replay.metrics.signals import match_times, wrap_rad
 
@@ -198,29 +198,20 @@ class _Segment:
         self.t0, self.step, self.window = t0, step, opts.ss_window_s
         self.band = max(opts.settle_frac * abs(step), opts.settle_min_deg)
         self.sign = float(np.sign(step))
-        self.n = 0
-        self.e2, self.iae, self.ise, self.itae = (ExactSum() for _ in range(4))
-        self.n_fin = 0
-        self.emax = self.over = -math.inf
+        self.e = Moments()
+        self.iae, self.ise, self.itae = Trapezoid(), Trapezoid(), Trapezoid()
+        self.emax = self.over = -math.inf  # NaN, when one is, rules here
         self.settle = Settle(self.band, t0)
-        self.prev: tuple[float, float] | None = None  # (t, e) of the last sample
         self.tail_t, self.tail_e = np.zeros(0), np.zeros(0)
 
     def add(self, t: np.ndarray, e: np.ndarray) -> None:
         ae = np.abs(e)
-        fin = e[np.isfinite(e)]
-        self.e2.add(fin * fin)
-        self.n_fin += len(fin)
-        self.n += len(t)
+        self.e.add(e)
         self.emax = float(np.maximum(self.emax, ae.max()))
         self.over = float(np.maximum(self.over, np.max(-e * self.sign)))
-        tt, ee = (t, e) if self.prev is None else (np.append(self.prev[0], t),
-                                                    np.append(self.prev[1], e))
-        aa = np.abs(ee)
-        self.iae.add(_trapz_terms(tt, aa))
-        self.ise.add(_trapz_terms(tt, ee * ee))
-        self.itae.add(_trapz_terms(tt, (tt - self.t0) * aa))
-        self.prev = (float(t[-1]), float(e[-1]))
+        self.iae.add(t, ae)
+        self.ise.add(t, e * e)
+        self.itae.add(t, (t - self.t0) * ae)
         self.settle.add(t, ae)
         keep_t, keep_e = np.append(self.tail_t, t), np.append(self.tail_e, e)
         cut = keep_t >= t[-1] - self.window - 1e-9  # what the last window can still hold
@@ -228,18 +219,10 @@ class _Segment:
 
     def values(self) -> dict[str, float]:
         ss = self.tail_e[self.tail_t >= self.tail_t[-1] - self.window - 1e-9]
-        more = self.n > 1
-        return {"err_rms_deg": math.sqrt(self.e2.value / self.n_fin) if self.n_fin else math.nan,
-                "err_max_deg": self.emax, "over": max(0.0, self.over),
-                "iae_deg_s": self.iae.value if more else 0.0,
-                "ise_deg2_s": self.ise.value if more else 0.0,
-                "itae_deg_s2": self.itae.value if more else 0.0,
+        return {"err_rms_deg": self.e.rms, "err_max_deg": self.emax,
+                "over": max(0.0, self.over), "iae_deg_s": self.iae.value,
+                "ise_deg2_s": self.ise.value, "itae_deg_s2": self.itae.value,
                 "settle": self.settle.value, "ss_err_deg": float(np.mean(ss))}
-
-
-def _trapz_terms(t: np.ndarray, f: np.ndarray) -> np.ndarray:
-    """The trapezoids of ``f`` over ``t``, one per pair of samples (summed: the integral)."""
-    return 0.5 * (f[1:] + f[:-1]) * np.diff(t)
 
 
 class HeadingStats:
@@ -259,10 +242,8 @@ class HeadingStats:
         self.source = segments
         self.segs: dict[float, _Segment] = {}  # by start time (s)
         self.t_done = -math.inf  # the last sample given to a segment
-        self.e2, self.iae, self.ise = ExactSum(), ExactSum(), ExactSum()
-        self.n_fin = 0
-        self.emax = -math.inf
-        self.prev: tuple[float, float] | None = None
+        self.e = Moments()
+        self.iae, self.ise = Trapezoid(), Trapezoid()
         self.first: tuple[float, float] | None = None  # (t, psi_rad) of the first sample
         self.held: tuple[np.ndarray, np.ndarray] | None = None
 
@@ -289,16 +270,9 @@ class HeadingStats:
     def _add(self, t: np.ndarray, e: np.ndarray, starts: np.ndarray | None) -> None:
         if not len(t):
             return
-        fin = e[np.isfinite(e)]
-        self.e2.add(fin * fin)
-        self.n_fin += len(fin)
-        if len(fin):
-            self.emax = max(self.emax, float(np.abs(fin).max()))
-        tt, ee = (t, e) if self.prev is None else (np.append(self.prev[0], t),
-                                                    np.append(self.prev[1], e))
-        self.iae.add(_trapz_terms(tt, np.abs(ee)))
-        self.ise.add(_trapz_terms(tt, ee * ee))
-        self.prev = (float(t[-1]), float(e[-1]))
+        self.e.add(e)
+        self.iae.add(t, np.abs(e))
+        self.ise.add(t, e * e)
         self.t_done = float(t[-1])
         if starts is None or not len(starts):
             return
@@ -310,6 +284,12 @@ class HeadingStats:
             if t0 not in self.segs:
                 self.segs[t0] = _Segment(t0, float(ej[0]), self.opts)
             self.segs[t0].add(tj, ej)
+
+    def run_level_only(self) -> None:
+        """From now on no segments (a waypoint run after all: its reference changes every
+        step); those so far are dropped."""
+        self.source = None
+        self.segs.clear()
 
     def _table(self) -> pd.DataFrame | None:
         src = self.source
@@ -325,11 +305,8 @@ class HeadingStats:
             self._add(*self.held, starts)
             self.held = None
         vals: dict[str, float] = {
-            "heading_err_rms_deg": (math.sqrt(self.e2.value / self.n_fin) if self.n_fin
-                                    else math.nan),
-            "heading_err_max_deg": self.emax if self.n_fin else math.nan,
-            "heading_iae_deg_s": self.iae.value if self.prev is not None else math.nan,
-            "heading_ise_deg2_s": self.ise.value if self.prev is not None else math.nan,
+            "heading_err_rms_deg": self.e.rms, "heading_err_max_deg": self.e.absmax,
+            "heading_iae_deg_s": self.iae.value, "heading_ise_deg2_s": self.ise.value,
         }
         segs = (self._segment_table(table) if table is not None
                 else pd.DataFrame(columns=["kind", *SEGMENT_METRICS]))

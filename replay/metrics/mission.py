@@ -14,7 +14,7 @@ import math
 import numpy as np
 import pandas as pd
 
-from auvlog.replay.metrics.accumulate import ExactSum, OrderStats
+from auvlog.replay.metrics.accumulate import ExactSum, Moments, OrderStats
 from auvlog.replay.metrics.catalogue import DEG, LEG_METRICS, MODE_DONE, MetricOptions
 from auvlog.replay.metrics.signals import match_times
 
@@ -76,28 +76,19 @@ class AbsStats:
     (``<prefix>_rms_m``, ``_max_m``, ``_mean_abs_m``, ``_p95_m``; NaN without any)."""
 
     def __init__(self) -> None:
-        self.n = 0
-        self.a2, self.a1 = ExactSum(), ExactSum()
-        self.amax = -math.inf
+        self.m = Moments()
+        self.a1 = ExactSum()
         self.order = OrderStats()
 
     def add(self, x: np.ndarray) -> None:
-        a = np.abs(x[np.isfinite(x)])
-        if not len(a):
-            return
-        self.n += len(a)
-        self.a2.add(a * a)
+        a = np.abs(self.m.add(x))
         self.a1.add(a)
-        self.amax = max(self.amax, float(a.max()))
         self.order.add(a)
 
     def values(self, prefix: str) -> dict[str, float]:
-        n = self.n
-        if n == 0:
-            return {f"{prefix}_rms_m": math.nan, f"{prefix}_max_m": math.nan,
-                    f"{prefix}_mean_abs_m": math.nan, f"{prefix}_p95_m": math.nan}
-        return {f"{prefix}_rms_m": math.sqrt(self.a2.value / n), f"{prefix}_max_m": self.amax,
-                f"{prefix}_mean_abs_m": self.a1.value / n,
+        n = self.m.n
+        return {f"{prefix}_rms_m": self.m.rms, f"{prefix}_max_m": self.m.absmax,
+                f"{prefix}_mean_abs_m": self.a1.value / n if n else math.nan,
                 f"{prefix}_p95_m": self.order.percentile(95)}
 
 
@@ -148,8 +139,7 @@ class LegStats:
         self.wp = np.asarray(waypoints, dtype=float).reshape(-1, 3)
         self.opts = opts
         self.all, self.settled = AbsStats(), AbsStats()
-        self.guid2 = ExactSum()
-        self.n_guid = 0
+        self.guid = Moments()
         self.dts = OrderStats()
         self.legs: dict[int, _Leg] = {}
         self.t_last: float | None = None
@@ -164,10 +154,7 @@ class LegStats:
         self.dts.add(np.diff(t if self.t_last is None else np.append(self.t_last, t)))
         self.t_last = float(t[-1])
         self.all.add(x)
-        g = xt["xte_guid_m"].to_numpy(float)
-        g = g[np.isfinite(g)]
-        self.guid2.add(g * g)
-        self.n_guid += len(g)
+        self.guid.add(xt["xte_guid_m"].to_numpy(float))
         psi, self.unwrap = _unwrap(xt["psi_rad"].to_numpy(float), self.unwrap)
         psi *= DEG
         new = np.nonzero(np.concatenate([[True], leg[1:] != leg[:-1]]))[0]
@@ -196,8 +183,7 @@ class LegStats:
         s = self.settled.values("xte_settled")
         vals.update({k: s[k] for k in ("xte_settled_rms_m", "xte_settled_max_m",
                                        "xte_settled_p95_m")})
-        vals["xte_guidance_rms_m"] = (math.sqrt(self.guid2.value / self.n_guid) if self.n_guid
-                                      else math.nan)
+        vals["xte_guidance_rms_m"] = self.guid.rms
         # a leg lasts until the next leg's first sample, the last one a median step more
         last_dt = self.dts.median() if self.dts.n else 0.0
         legs = np.array(sorted(self.legs))

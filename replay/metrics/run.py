@@ -128,31 +128,41 @@ def common_end(ends: dict[str, float], dt_guess: float) -> tuple[float, str | No
                    f"{ends[long_]:.3f} s: metrics cover only 0..{t_end:.3f} s")
 
 
+#: File -> the topics whose last row is where the file ends (:func:`common_end`).
+END_TOPICS = {"plant.mcap": ("/plant/state",),
+              "controller.mcap": ("/controller/command", "/controller/guidance")}
+
+
+def note_end(ends: dict[str, float], topic: str, t_last_s: float) -> None:
+    """Count ``topic``'s last row (t_sim_s) in ``ends`` (file -> its end), when it is
+    one of :data:`END_TOPICS`."""
+    for fname, topics in END_TOPICS.items():
+        if topic in topics:
+            ends[fname] = max(ends.get(fname, -math.inf), t_last_s)
+
+
+def step_guess(t_s: np.ndarray) -> float:
+    """The median of the first 1000 plant steps (s; 0.0 with fewer than two states): how
+    far apart two files' ends may be without cutting the span."""
+    t = np.asarray(t_s, float)[:1000]
+    return float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+
+
 def compute_inputs(inp: RunInputs, opts: MetricOptions = MetricOptions()) -> RunMetrics:
     """All metrics of a run from what :func:`load_run` read (see :class:`RunMetrics`): the
     frames fed to :class:`RunStats` at once (the streamed reading feeds it chunk by chunk,
     :func:`auvlog.replay.metrics.stream.compute_stream`: the same values)."""
-    state = inp.get("/plant/state")
+    frames = {t: df for t in inp.topics if (df := inp.get(t)) is not None}
     ends: dict[str, float] = {}
-    if state is not None:
-        ends["plant.mcap"] = float(state.index[-1])
-    for topic in ("/controller/command", "/controller/guidance"):
-        df = inp.get(topic)
-        if df is not None:
-            ends["controller.mcap"] = max(ends.get("controller.mcap", -math.inf),
-                                          float(df.index[-1]))
-    dt_guess = float(np.median(np.diff(state.index.to_numpy(float)[:1000]))) if (
-        state is not None and len(state) > 1) else 0.0
-    t_end, span_note = common_end(ends, dt_guess)
-    events = inp.get("/controller/events")
-    rs = RunStats(inp.record, opts, mission_waypoints(inp.record, inp.get("/controller/mission")),
-                  external="controller.mcap" not in inp.complete)
-    if events is not None:
+    for topic, df in frames.items():
+        note_end(ends, topic, float(df.index[-1]))
+    state = frames.get("/plant/state")
+    t_end, span_note = common_end(ends, step_guess(state.index if state is not None else []))
+    rs = RunStats(inp.record, opts, external="controller.mcap" not in inp.complete)
+    rs.set_waypoints(mission_waypoints(inp.record, frames.get("/controller/mission")))
+    if (events := frames.get("/controller/events")) is not None:
         rs.add_events(events)
-    rs.add({t: df for t in inp.topics if (df := inp.get(t)) is not None}
-           if not math.isfinite(t_end) else
-           {t: (_clip(df, t_end) if t in SPAN_TOPICS else df)
-            for t in inp.topics if (df := inp.get(t)) is not None})
+    rs.add({t: (_clip(df, t_end) if t in SPAN_TOPICS else df) for t, df in frames.items()})
     notes = list(inp.warnings) + rs.notes_before()
     if span_note:
         notes.append(span_note)
@@ -168,14 +178,14 @@ class RunStats:
     (:meth:`add`; each window holds the rows of every topic in one span of t_sim_s, so that
     samples of the same time meet), then combined (:meth:`result`).
 
-    ``waypoints``: the mission flown (:func:`mission_waypoints`); ``external``: no
-    controller.mcap (another program was the controller: the heading error is against the
-    run record's reference). The reductions are exact (:mod:`auvlog.replay.metrics.
-    accumulate`): the values do not depend on where the windows were cut.
+    ``external``: no controller.mcap (another program was the controller: the heading
+    error is against the run record's reference). The mission flown comes with
+    :meth:`set_waypoints`, before the guidance rows. The reductions are exact
+    (:mod:`auvlog.replay.metrics.accumulate`): the values do not depend on where the
+    windows were cut.
     """
 
-    def __init__(self, rec: RunRecord, opts: MetricOptions, waypoints: np.ndarray | None,
-                 external: bool = False, waypoints_known: bool = True) -> None:
+    def __init__(self, rec: RunRecord, opts: MetricOptions, external: bool = False) -> None:
         self.rec, self.opts, self.external = rec, opts, external
         self.seen: set[str] = set()
         self.t0 = self.t1 = math.nan
@@ -190,8 +200,6 @@ class RunStats:
         self.targets: TargetStats | None = None
         #: False until the mission flown is given (:meth:`set_waypoints`).
         self.waypoints_set = False
-        if waypoints_known:
-            self.set_waypoints(waypoints)
         self.wi: int | None = None
         self.modes = ModeStats()
         act = rec.actuator
@@ -274,8 +282,8 @@ class RunStats:
         if self.segsrc is not None and "/controller/guidance" in self.seen:
             # a waypoint run after all (its guidance started late): no segments, whose
             # reference would change every step
-            self.segsrc = self.heading.source = None
-            self.heading.segs.clear()
+            self.segsrc = None
+            self.heading.run_level_only()
         if isinstance(self.segsrc, CommandSegments):
             self.segsrc.add(cmd)
         if state is not None and len(state):

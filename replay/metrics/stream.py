@@ -26,7 +26,7 @@ from __future__ import annotations
 import math
 import os
 import warnings
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -34,7 +34,7 @@ import numpy as np
 import pandas as pd
 
 from auvlog.mcaplog import RUN_FILES, external_controller
-from auvlog.mcaplog.stream import McapStream, open_run
+from auvlog.mcaplog.stream import merge_run, open_run
 from auvlog.record import RunRecord, read_record
 from auvlog.replay.metrics.catalogue import MetricOptions
 from auvlog.replay.metrics.inputs import TOPICS, RunInputs, mission_waypoints
@@ -45,6 +45,8 @@ from auvlog.replay.metrics.run import (
     RunStats,
     common_end,
     compute,
+    note_end,
+    step_guess,
 )
 
 __all__ = ["MARGIN_S", "Knowns", "compute_stream"]
@@ -55,7 +57,6 @@ MARGIN_S = 1.0
 #: Topics read in windows (the others: the last row, or every row of a rare topic).
 WINDOWED = ("/plant/state", "/plant/latency", "/controller/command", "/controller/guidance",
             "/controller/estimate", "/controller/internals")
-_CONTROLLER_ENDS = ("/controller/command", "/controller/guidance")
 
 
 @dataclass
@@ -65,7 +66,6 @@ class Knowns:
     waypoints: np.ndarray | None = None
     events: pd.DataFrame | None = None
     t_end: float = math.inf
-    span_note: str | None = None
 
 
 class _UnorderedError(Exception):
@@ -77,9 +77,8 @@ class _Pass:
     """One reading of the files: what it fed, and what the end of the files said."""
 
     stats: RunStats
-    inputs: RunInputs
+    inputs: RunInputs  # its warnings: the reader's notes and the span's
     knowns: Knowns
-    notes: list[str] = field(default_factory=list)
     last_rows: dict[str, pd.DataFrame | None] = field(default_factory=dict)
     consistent: bool = True
 
@@ -100,7 +99,7 @@ def compute_stream(run_dir: str | os.PathLike[str], opts: MetricOptions = Metric
         except _UnorderedError:
             break
         if p.consistent:
-            return p.stats.result(p.inputs, p.notes, p.last_rows)
+            return p.stats.result(p.inputs, p.inputs.warnings, p.last_rows)
         knowns = p.knowns
     return compute(path, opts)
 
@@ -110,10 +109,11 @@ def _read(path: Path, files: Sequence[str], rec: RunRecord, opts: MetricOptions,
     """One pass over the files (``known``: what an earlier pass found at the end)."""
     streams = open_run(path, TOPICS, files=files)
     external = len(files) == 1
-    stats = RunStats(rec, opts, known.waypoints if known else None, external=external,
-                     waypoints_known=known is not None)
-    if known is not None and known.events is not None:
-        stats.add_events(known.events)
+    stats = RunStats(rec, opts, external=external)
+    if known is not None:
+        stats.set_waypoints(known.waypoints)
+        if known.events is not None:
+            stats.add_events(known.events)
     t_end = known.t_end if known is not None else math.inf
     cut = _Cutter(stats, t_end)
     mission = None
@@ -121,7 +121,7 @@ def _read(path: Path, files: Sequence[str], rec: RunRecord, opts: MetricOptions,
     last_rows: dict[str, pd.DataFrame | None] = {}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # they are returned, and reported once by the caller
-        for frames, frontier in _merged(streams):
+        for frames, frontier in merge_run(streams):
             for topic, df in frames.items():
                 if topic in LAST_ROWS:
                     last_rows[topic] = df.iloc[-1:]
@@ -139,8 +139,9 @@ def _read(path: Path, files: Sequence[str], rec: RunRecord, opts: MetricOptions,
         cut.window(math.inf)
     ev = pd.concat(events) if events else None
     wp = mission_waypoints(rec, mission)
-    t_end2, note = common_end(cut.ends, cut.dt_guess())
-    knowns = Knowns(wp, ev, t_end2, note)
+    t_end2, note = common_end(cut.ends, step_guess(np.concatenate(cut.first_states)
+                                                   if cut.first_states else []))
+    knowns = Knowns(wp, ev, t_end2)
     same_wp = (wp is None and stats.wp is None) or (
         wp is not None and stats.wp is not None and np.array_equal(wp, stats.wp))
     consistent = known is not None or (
@@ -151,28 +152,7 @@ def _read(path: Path, files: Sequence[str], rec: RunRecord, opts: MetricOptions,
     complete = {s.path.name: s.complete for s in streams}
     damaged = [s.path.name for s in streams if s.damaged]
     inputs = RunInputs(path, {}, rec, rec.mode, notes, complete, damaged)
-    return _Pass(stats, inputs, knowns, notes, last_rows, consistent)
-
-
-def _merged(streams: Sequence[McapStream]
-            ) -> Iterator[tuple[dict[str, pd.DataFrame], float]]:
-    """The batches of the streams merged by their first t_sim_s, each with the frontier:
-    the earliest t_sim_s not yet given of any stream (inf once all have ended)."""
-    its = [iter(s) for s in streams]
-    heads: dict[int, dict[str, pd.DataFrame]] = {}
-    for k, it in enumerate(its):
-        if (b := next(it, None)) is not None:
-            heads[k] = b
-    while heads:
-        k = min(heads, key=lambda i: (_first_t(heads[i]), i))
-        frames = heads.pop(k)
-        if (b := next(its[k], None)) is not None:
-            heads[k] = b
-        yield frames, min((_first_t(h) for h in heads.values()), default=math.inf)
-
-
-def _first_t(frames: dict[str, pd.DataFrame]) -> float:
-    return min(float(df.index[0]) for df in frames.values())
+    return _Pass(stats, inputs, knowns, last_rows, consistent)
 
 
 def _cut_between(ts: np.ndarray, upto: float) -> float | None:
@@ -208,22 +188,13 @@ class _Cutter:
             return
         if t[0] < self.cut_t or np.any(np.diff(t) < 0):
             raise _UnorderedError(topic)
-        if topic == "/plant/state":
-            self.ends["plant.mcap"] = float(t[-1])
-            if self.n_first < 1000:
-                self.first_states.append(t[:1000 - self.n_first])
-                self.n_first += len(self.first_states[-1])
-        elif topic in _CONTROLLER_ENDS:
-            self.ends["controller.mcap"] = max(self.ends.get("controller.mcap", -math.inf),
-                                               float(t[-1]))
+        note_end(self.ends, topic, float(t[-1]))
+        if topic == "/plant/state" and self.n_first < 1000:  # for step_guess
+            self.first_states.append(t[:1000 - self.n_first])
+            self.n_first += len(self.first_states[-1])
         if topic in SPAN_TOPICS and t[-1] > self.t_end + 1e-9:
             df = df.iloc[: int(np.searchsorted(t, self.t_end + 1e-9, side="right"))]
         self.pending.setdefault(topic, []).append(df)
-
-    def dt_guess(self) -> float:
-        """The median of the first 1000 plant steps (s), as the whole-frame reading."""
-        t = np.concatenate(self.first_states) if self.first_states else np.zeros(0)
-        return float(np.median(np.diff(t))) if len(t) > 1 else 0.0
 
     def window(self, upto: float) -> None:
         """Feed the rows before a cut at or before ``upto`` (inf: all that is left)."""
