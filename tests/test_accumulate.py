@@ -56,6 +56,9 @@ def test_nan_and_infinity_rule_the_exact_sum_as_they_rule_np_sum():
     assert math.isnan(exact_sum(np.array([np.inf, -np.inf])))
     assert exact_sum(np.zeros(0)) == 0.0
     assert exact_sum(np.array([5e-324, 5e-324])) == 1e-323  # subnormals, exactly
+    assert exact_sum(np.array([1.7e308, 1.7e308])) == np.inf  # beyond the float range
+    assert exact_sum(np.array([-1.7e308, -1.7e308])) == -np.inf
+    assert exact_sum(np.array([1.7e308, 1.7e308, -1.7e308])) == 1.7e308  # exact on the way
 
 
 @pytest.mark.parametrize("spill", [None, 7, 300])

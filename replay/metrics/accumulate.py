@@ -96,8 +96,12 @@ class ExactSum:
     @property
     def value(self) -> float:
         # int / int is correctly rounded; a NaN or infinity among the values rules
+        try:
+            total = self._acc / (1 << 1074)
+        except OverflowError:  # beyond the float range: inf, as np.sum gives it
+            total = math.inf if self._acc > 0 else -math.inf
         with np.errstate(invalid="ignore"):
-            return float(np.float64(self._acc / (1 << 1074)) + self._special)
+            return float(np.float64(total) + self._special)
 
 
 class Moments:
