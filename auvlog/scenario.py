@@ -380,7 +380,9 @@ def _check_step(top: Table, dt: float, plant: PlantSpec, design: dict[str, Any])
         if isinstance(poles, list) and poles and all(map(is_number, poles)):
             rates[f"the controller's {key}"] = max(abs(float(p)) for p in poles)
     for what, rate in rates.items():
-        if rate * dt > MAX_POLE_DT:
+        # the rates are computed eigenvalues: a pole placed at 0.5 rad/s comes back a few
+        # ulp either side of it, and a step right at the bound must not fail on that
+        if rate * dt > MAX_POLE_DT * (1.0 + 1e-9):
             top.fail("dt_s", f"{dt:g} s is too coarse for {what} (fastest {rate:.3g} rad/s; "
                      f"dt_s x |pole| must be <= {MAX_POLE_DT:g})")
 

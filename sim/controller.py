@@ -381,7 +381,7 @@ def run(run_dir: Path, rec: RunRecord, *, port: int, key: bytes | None, peer_tim
                            system_id=VEHICLE_SYSID, component_id=CONTROLLER_COMPID,
                            key=gcs_key) if gcs else None
     # READY only once designed: the plant starts on READY, and its peer timeout must not
-    # run while this side imports scipy (seconds on a loaded machine)
+    # run while this side imports and designs (seconds on a loaded machine)
     c = ControllerProcess(rec, node, peer_timeout_s, ground, wait_plant_s)
     if ground is not None:
         ground.attach(c)

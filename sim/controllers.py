@@ -48,8 +48,9 @@ from auvlog.sim.smc import HeadingSmc, SmcGains, design_smc
 # ---------------------------------------------------------------- parameters
 
 #: Pole bounds (rad/s): poles faster than this are not a steering design (and the step
-#: bound of docs/scenarios.md would refuse them); closer than POLE_GAP place_poles
-#: cannot separate them for the single rudder input (eq. 3.9, Ackermann).
+#: bound of docs/scenarios.md would refuse them); closer than POLE_GAP they count as
+#: repeated, which the design refuses: a repeated pole of the single rudder input leaves
+#: A - B K without a full set of eigenvectors, and the sliding surface is one (eq. 3.16).
 MAX_POLE_RADPS = 100.0
 POLE_GAP_RADPS = 1e-3
 #: |gain| bound of the LOS law (eq. 3.45-3.46): finite products in every step.

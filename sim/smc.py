@@ -19,7 +19,6 @@ appendix eta = 2 (so 4); the thesis uses eta and eta^2 interchangeably.
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass
 
@@ -74,22 +73,22 @@ class SmcDesign:
 def place_gain(model: LinearModel, poles: tuple[float, ...]) -> np.ndarray:
     """State-feedback gain K with eig(A - B K) = poles (eq. 3.9).
 
-    Memoised on the exact bytes of (A, B, poles): every run of a campaign designs on the
-    same nominal model, so a warm controller process (``auvlog.sim.warmpair``) places its poles
-    once, and gets the very K a fresh process computes."""
-    A = np.ascontiguousarray(model.A, dtype=float)
-    B = np.ascontiguousarray(model.B, dtype=float).reshape(3, 1)
-    p = np.ascontiguousarray(poles, dtype=float)
-    return _place_gain(A.tobytes(), B.tobytes(), p.tobytes(), A.shape[0]).copy()
-
-
-@functools.lru_cache(maxsize=64)
-def _place_gain(a: bytes, b: bytes, poles: bytes, n: int) -> np.ndarray:
-    from scipy.signal import place_poles  # here: the plant process never designs (start-up)
-
-    res = place_poles(np.frombuffer(a).reshape(n, n), np.frombuffer(b).reshape(n, 1),
-                      np.frombuffer(poles))
-    return np.asarray(res.gain_matrix).ravel()
+    Ackermann's formula for the single rudder input: K = e3^T W^-1 phi(A), with the
+    controllability matrix W = [B, A B, A^2 B] and phi(s) = prod(s - p_i) (W is regular:
+    rank 3, ``test_open_loop_poles_and_observability``; its condition number is 16 for the
+    ARIES model). For one input the placing gain is unique, so this is the gain of
+    ``scipy.signal.place_poles`` (within 1e-14 relative, ``tests/test_smc.py``) without
+    that module's import, which costs a fresh controller process and the launcher about
+    1.5 s each on these machines (scipy 1.17). The observer's gain is the same formula on
+    the dual system (``auvlog.sim.observer.observer_gains``)."""
+    A = np.asarray(model.A, dtype=float)
+    B = np.asarray(model.B, dtype=float).reshape(-1)
+    n = A.shape[0]
+    W = np.column_stack([np.linalg.matrix_power(A, i) @ B for i in range(n)])
+    row = np.linalg.solve(W.T, np.eye(n)[-1])  # e_n^T W^-1
+    coeffs = np.real(np.poly(np.asarray(poles, dtype=complex)))
+    phi = sum(c * np.linalg.matrix_power(A, n - i) for i, c in enumerate(coeffs))
+    return row @ phi
 
 
 def sliding_surface(model: LinearModel, K: np.ndarray) -> np.ndarray:

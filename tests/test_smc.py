@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -18,7 +20,7 @@ from auvlog.sim.params import (
     AriesParams,
     LinearModel,
 )
-from auvlog.sim.smc import HeadingSmc, SmcGains, design_smc
+from auvlog.sim.smc import HeadingSmc, SmcGains, design_smc, place_gain
 
 
 def sig4(x: float) -> float:
@@ -31,6 +33,36 @@ def test_K_and_S_reproduce_the_appendix_to_4_significant_figures():
     assert [sig4(s) for s in d.S] == [sig4(s) for s in APPENDIX_S]
     assert abs(d.K[2]) < 1e-9
     assert d.StB == pytest.approx(-0.04172, abs=2e-5)
+
+
+@pytest.mark.parametrize("poles", [(0.0, -0.3, -0.5), (0.0, -0.4, -0.6), (-0.3, -0.5, -0.7),
+                                   (-1.0, -2.0, -3.0), (-0.001, -0.002, -10.0)])
+def test_ackermanns_gain_is_scipys_place_poles_gain(poles):
+    """eq. 3.9 by Ackermann's formula (no scipy.signal import): for one input the placing
+    gain is unique, so it must be place_poles' to rounding, and place the poles."""
+    from scipy.signal import place_poles
+
+    m = AriesParams().linear_model()
+    K = place_gain(m, poles)
+    ref = place_poles(m.A, np.asarray(m.B).reshape(3, 1), poles).gain_matrix.ravel()
+    assert np.max(np.abs(K - ref)) <= 1e-12 * np.max(np.abs(ref))
+    got = np.sort(np.linalg.eigvals(m.A - np.outer(m.B, K)).real)
+    assert got == pytest.approx(sorted(poles), abs=1e-9)
+
+
+def test_no_builtin_design_imports_scipy_signal():
+    """What a fresh controller process (and the launcher's design summary) pays at start:
+    scipy.signal's import alone takes ~1.5 s here, and no built-in design needs it."""
+    code = ("import sys\n"
+            "from auvlog.scenario import builtin_scenarios, load_scenario\n"
+            "from auvlog.sim.closedloop import autopilot_for, wire_task\n"
+            "for name in builtin_scenarios():\n"
+            "    rec = load_scenario(name)\n"
+            "    autopilot_for(rec).reset(wire_task(rec.task))\n"
+            "print(len(builtin_scenarios()), 'scipy.signal' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120, check=True).stdout.split()
+    assert int(out[0]) >= 14 and out[1] == "False"
 
 
 def test_design_from_the_printed_matrices_agrees_too():

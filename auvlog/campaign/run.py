@@ -78,8 +78,6 @@ def _pool(workers: int) -> Any:
 
 def _warm() -> None:
     """Pool worker start-up: import what a run needs once, not in the first run."""
-    import scipy.signal  # noqa: F401 (the controller design imports it when it runs)
-
     import auvlog.replay.metrics
     import auvlog.sim.closedloop
     import auvlog.sim.launcher

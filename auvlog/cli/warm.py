@@ -36,8 +36,6 @@ def _preload(side: str) -> None:
     if side == "plant":
         import auvlog.sim.plant
     else:
-        import scipy.signal  # noqa: F401 (the controller design's pole placement)
-
         import auvlog.sim.controller  # noqa: F401
 
 
