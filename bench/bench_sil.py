@@ -22,6 +22,13 @@ scheduler than wall time; when each side waits for the other no longer than it t
 get the CPU, a pair steps at 1 / max(CPU per step) at best: that bound against the polling
 ping-pong is printed beside target 3 (from the sleeping rounds, whose CPU is the work
 alone: a polling wait spends CPU on waiting).
+Each SIL round with logging also splits its median step period into four phases, from
+the wall times both sides logged with their datagrams (``/<side>/mavlink``: a datagram
+sent is stamped when ``sendto`` returned, one received when ``recvfrom`` did, before it is
+checked): the sensors on their way to the controller, the controller's turnaround
+(checks, autopilot, encode, sign, send), the command on its way back, and the plant's
+turnaround (checks, RK4, measurement, encode, sign, send). Each side logs after its send,
+while the other works, so logging shows only where it delays the next receive.
 The load average the run saw is printed (the machine is shared).
 Usage: ``python bench/bench_sil.py [--steps N] [--repeat R]``.
 """
@@ -30,6 +37,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import multiprocessing as mp
 import os
 import socket
@@ -42,6 +50,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
+from auvlog.link import RX, TX
 from auvlog.mcaplog import read_file
 from auvlog.scenario import load_scenario
 from auvlog.sim.closedloop import run_in_process
@@ -156,13 +167,19 @@ def maths(steps: int) -> float:
     return n / (time.perf_counter() - t0)
 
 
+#: The phases of a lockstep step period, in the order they follow each other.
+PHASES = ("to controller", "controller turnaround", "to plant", "plant turnaround")
+
+
 @dataclass(frozen=True)
 class SilRound:
-    """One SIL run: plant steps per wall second and each side's CPU us per step."""
+    """One SIL run: plant steps per wall second, each side's CPU us per step and the
+    median us of each of the step's :data:`PHASES` (logging on; NaN off)."""
 
     rate: float
     plant_us: float
     controller_us: float
+    phases_us: tuple[float, ...] = (math.nan,) * len(PHASES)
 
     @property
     def bound(self) -> float:
@@ -174,6 +191,37 @@ def _run_cpu_us(mcap: Path, side: str, steps: int) -> float:
     """CPU us per step of one side's run (its end record's run_cpu_s)."""
     end = read_file(mcap, topics=()).metadata[f"auvlog.{side}.end"]
     return 1e6 * float(end["run_cpu_s"]) / steps
+
+
+def _walls(mcap: Path, side: str, direction: int) -> np.ndarray:
+    """Wall times (ns, sorted) of one side's accepted datagrams of one direction."""
+    f = read_file(mcap, topics=[f"/{side}/mavlink"]).topics[f"/{side}/mavlink"]
+    keep = (f["direction"].to_numpy() == direction) & f["accepted"].to_numpy(bool)
+    return np.sort(f["wall_time_ns"].to_numpy(np.int64)[keep])
+
+
+def step_phases(run: Path) -> tuple[float, ...]:
+    """Median us of each of a lockstep run's :data:`PHASES`, from its datagrams' wall times.
+
+    Step k: the plant's sensors leave (``pt``), the controller has them (``cr``), its
+    command leaves (``ct``), the plant has it (``pr``), the next sensors leave. Each time
+    is the first of its kind after the one before; steps out of that order (a resend, a
+    heartbeat of its own) are left out."""
+    pt = _walls(run / "plant.mcap", "plant", TX)
+    pr = _walls(run / "plant.mcap", "plant", RX)
+    cr = _walls(run / "controller.mcap", "controller", RX)
+    ct = _walls(run / "controller.mcap", "controller", TX)
+
+    def after(times: np.ndarray, t: np.ndarray) -> np.ndarray:
+        i = np.searchsorted(times, t)
+        return np.where(i < len(times), times[np.minimum(i, len(times) - 1)], -1)
+
+    c_in = after(cr, pt[:-1])
+    c_out = after(ct, c_in)
+    p_in = after(pr, c_out)
+    marks = np.stack([pt[:-1], c_in, c_out, p_in, pt[1:]])
+    ok = (marks[1:] >= 0).all(axis=0) & (np.diff(marks, axis=0) >= 0).all(axis=0)
+    return tuple(float(np.median(d)) / 1e3 for d in np.diff(marks[:, ok], axis=0))
 
 
 def sil(steps: int, log: bool, spin_us: str | None = None) -> SilRound:
@@ -205,9 +253,11 @@ def sil(steps: int, log: bool, spin_us: str | None = None) -> SilRound:
         m = json.loads((out / "manifest.json").read_text())
         rate = m.get("plant_steps_per_s")
         nan = float("nan")
-        cpu = [_run_cpu_us(out / f"{side}.mcap", side, steps) if log else nan
+        if not log:
+            return SilRound(float(rate) if rate else steps / wall, nan, nan)
+        cpu = [_run_cpu_us(out / f"{side}.mcap", side, steps)
                for side in ("plant", "controller")]
-        return SilRound(float(rate) if rate else steps / wall, *cpu)
+        return SilRound(float(rate) if rate else steps / wall, *cpu, step_phases(out))
 
 
 def step_costs(n: int = 5000) -> list[tuple[str, float]]:
@@ -292,6 +342,7 @@ def main() -> None:
     runs: dict[str, list[float]] = {}
     ratios: dict[str, list[float]] = {}
     cpu: dict[str, list[float]] = {}  # "<case> plant" / "<case> controller": us per step
+    phases: dict[str, list[tuple[float, ...]]] = {}  # per logging case: its rounds' phases
     loads = [os.getloadavg()[0]]
 
     def keep(d: dict[str, list[float]], k: str, v: float) -> None:
@@ -306,6 +357,8 @@ def main() -> None:
             if isinstance(v, SilRound):
                 keep(cpu, f"{k} plant", v.plant_us)
                 keep(cpu, f"{k} controller", v.controller_us)
+                if not math.isnan(v.phases_us[0]):
+                    phases.setdefault(k, []).append(v.phases_us)
                 v = v.rate
             rate[k] = v
             keep(runs, k, v)
@@ -322,6 +375,17 @@ def main() -> None:
         assert isinstance(sleep, SilRound)
         keep(ratios, "bound/raw_poll", sleep.bound / rate["raw_poll"])
     _report(n, a.repeat, runs, ratios, cpu, loads)
+    _report_phases(phases, statistics.median(runs["raw_poll"]))
+
+
+def _report_phases(phases: dict[str, list[tuple[float, ...]]], raw_poll: float) -> None:
+    """Where a step's wall time goes (module doc), medians over the rounds."""
+    print("where a step's period goes (us, medians over the rounds of each case's median "
+          f"step; logging on): {' | '.join(PHASES)} | period")
+    for k, rounds in phases.items():
+        med = [statistics.median(r[i] for r in rounds) for i in range(len(PHASES))]
+        print(f"  {k:9s} " + "  ".join(f"{x:6.1f}" for x in med) + f"  {sum(med):6.1f}")
+    print(f"  a polling ping-pong's whole round trip: {1e6 / raw_poll:.1f}")
 
 
 def _report(n: int, repeat: int, runs: dict[str, list[float]],
