@@ -193,11 +193,12 @@ def _run_cpu_us(mcap: Path, side: str, steps: int) -> float:
     return 1e6 * float(end["run_cpu_s"]) / steps
 
 
-def _walls(mcap: Path, side: str, direction: int) -> np.ndarray:
-    """Wall times (ns, sorted) of one side's accepted datagrams of one direction."""
-    f = read_file(mcap, topics=[f"/{side}/mavlink"]).topics[f"/{side}/mavlink"]
-    keep = (f["direction"].to_numpy() == direction) & f["accepted"].to_numpy(bool)
-    return np.sort(f["wall_time_ns"].to_numpy(np.int64)[keep])
+def _walls(run: Path, side: str) -> tuple[np.ndarray, np.ndarray]:
+    """Wall times (ns, sorted) of one side's accepted datagrams: (sent, received)."""
+    f = read_file(run / f"{side}.mcap", topics=[f"/{side}/mavlink"]).topics[f"/{side}/mavlink"]
+    ok, way = f["accepted"].to_numpy(bool), f["direction"].to_numpy()
+    wall = f["wall_time_ns"].to_numpy(np.int64)
+    return np.sort(wall[ok & (way == TX)]), np.sort(wall[ok & (way == RX)])
 
 
 def step_phases(run: Path) -> tuple[float, ...]:
@@ -207,10 +208,8 @@ def step_phases(run: Path) -> tuple[float, ...]:
     command leaves (``ct``), the plant has it (``pr``), the next sensors leave. Each time
     is the first of its kind after the one before; steps out of that order (a resend, a
     heartbeat of its own) are left out."""
-    pt = _walls(run / "plant.mcap", "plant", TX)
-    pr = _walls(run / "plant.mcap", "plant", RX)
-    cr = _walls(run / "controller.mcap", "controller", RX)
-    ct = _walls(run / "controller.mcap", "controller", TX)
+    pt, pr = _walls(run, "plant")
+    ct, cr = _walls(run, "controller")
 
     def after(times: np.ndarray, t: np.ndarray) -> np.ndarray:
         i = np.searchsorted(times, t)

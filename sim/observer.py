@@ -31,6 +31,7 @@ import numpy as np
 
 from auvlog.sim.angles import wrap_angle
 from auvlog.sim.params import LinearModel
+from auvlog.sim.smc import ackermann_basis
 
 C = np.array([0.0, 0.0, 1.0])
 DEFAULT_OBSERVER_POLES = (-0.9, -1.0, -1.1)
@@ -41,7 +42,8 @@ def observer_gain(model: LinearModel, poles: tuple[float, ...]) -> np.ndarray:
     """L with eig(A - L C) = poles (a real triple or a conjugate pair and a real pole).
 
     Ackermann's formula for one output: L = phi(A) O^-1 e3, phi(s) = prod(s - p_i),
-    O = [C; C A; C A^2] (observable: rank 3, ``test_open_loop_poles_and_observability``).
+    O = [C; C A; C A^2] (observable: rank 3, ``test_open_loop_poles_and_observability``;
+    ``auvlog.sim.smc.ackermann_basis``, which the SMC gain uses on the dual system).
     The same gain as ``place(A^T, C^T, poles)^T`` without scipy.signal's import time.
     """
     return observer_gains(model, np.asarray([poles], dtype=complex))[0]
@@ -49,10 +51,7 @@ def observer_gain(model: LinearModel, poles: tuple[float, ...]) -> np.ndarray:
 
 def observer_gains(model: LinearModel, poles: np.ndarray) -> np.ndarray:
     """``observer_gain`` for many pole sets at once: poles (n, 3) -> L (n, 3)."""
-    A = model.A
-    O = np.vstack([C, C @ A, C @ A @ A])
-    q = np.linalg.solve(O, np.array([0.0, 0.0, 1.0]))
-    basis = np.column_stack([A @ A @ A @ q, A @ A @ q, A @ q, q])  # phi(A) q, term by term
+    basis = ackermann_basis(model.A, C)
     coeffs = np.array([np.real(np.poly(p)) for p in np.atleast_2d(poles)])
     return coeffs @ basis.T
 

@@ -70,25 +70,43 @@ class SmcDesign:
         return SmcDesign(self.model.to_si(), self.gains, self.K * Tinv, self.S * Tinv)
 
 
+def ackermann_basis(A: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """The terms of Ackermann's formula for a single output row ``c``: the columns
+    A^n q, ..., A q, q with q = O^-1 e_n, O = [c; c A; ...; c A^(n-1)], so that the gain
+    with eig(A - L c) = poles is L = basis @ phi, phi = the coefficients of prod(s - p_i)
+    (``np.poly``, highest power first).
+
+    The observer gain (eq. 3.24) is this on (A, C); the state-feedback gain of one input
+    (eq. 3.9) is it on the dual system (A^T, B^T), transposed. Many pole sets at once:
+    ``coeffs @ basis.T``."""
+    n = A.shape[0]
+    rows, r = [c], c
+    for _ in range(n - 1):
+        r = r @ A
+        rows.append(r)
+    q = np.linalg.solve(np.vstack(rows), np.eye(n)[-1])
+    cols, P = [q], None
+    for _ in range(n):
+        P = A if P is None else P @ A
+        cols.append(P @ q)
+    return np.column_stack(cols[::-1])
+
+
 def place_gain(model: LinearModel, poles: tuple[float, ...]) -> np.ndarray:
     """State-feedback gain K with eig(A - B K) = poles (eq. 3.9).
 
-    Ackermann's formula for the single rudder input: K = e3^T W^-1 phi(A), with the
-    controllability matrix W = [B, A B, A^2 B] and phi(s) = prod(s - p_i) (W is regular:
-    rank 3, ``test_open_loop_poles_and_observability``; its condition number is 16 for the
-    ARIES model). For one input the placing gain is unique, so this is the gain of
-    ``scipy.signal.place_poles`` (within 1e-14 relative, ``tests/test_smc.py``) without
+    Ackermann's formula for the single rudder input, K = e3^T W^-1 phi(A) with the
+    controllability matrix W = [B, A B, A^2 B], which is the observer's formula on the dual
+    system (:func:`ackermann_basis` of (A^T, B^T)). W is regular (rank 3,
+    ``test_open_loop_poles_and_observability``; condition number 16 for the ARIES model).
+    For one input the placing gain is unique, so this is the gain of
+    ``scipy.signal.place_poles`` (within 1e-12 relative, ``tests/test_smc.py``) without
     that module's import, which costs a fresh controller process and the launcher about
-    1.5 s each on these machines (scipy 1.17). The observer's gain is the same formula on
-    the dual system (``auvlog.sim.observer.observer_gains``)."""
+    1.5 s each on these machines (scipy 1.17)."""
     A = np.asarray(model.A, dtype=float)
     B = np.asarray(model.B, dtype=float).reshape(-1)
-    n = A.shape[0]
-    W = np.column_stack([np.linalg.matrix_power(A, i) @ B for i in range(n)])
-    row = np.linalg.solve(W.T, np.eye(n)[-1])  # e_n^T W^-1
     coeffs = np.real(np.poly(np.asarray(poles, dtype=complex)))
-    phi = sum(c * np.linalg.matrix_power(A, n - i) for i, c in enumerate(coeffs))
-    return row @ phi
+    return ackermann_basis(A.T, B) @ coeffs
 
 
 def sliding_surface(model: LinearModel, K: np.ndarray) -> np.ndarray:

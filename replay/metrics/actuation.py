@@ -156,14 +156,6 @@ class InternalsStats:
         return out
 
 
-def internals_metrics(internals: pd.DataFrame) -> dict[str, float]:
-    """RMS, max abs and final value of each internal value a controller logged on
-    ``/controller/internals`` (units: the controller's)."""
-    s = InternalsStats()
-    s.add(internals)
-    return s.result()
-
-
 class ModeStats:
     """LOS/CTE activity (``mode_*``), fed ``/controller/guidance`` frames in time order;
     see :func:`mode_metrics`. Each sample is held until the next one gives its duration
