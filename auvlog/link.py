@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 from pymavlink.dialects.v20 import common as mavlink2
 
 from auvlog.addresses import LOOPBACK, is_loopback
-from auvlog.codec import Outgoing, Packet, pack
+from auvlog.codec import Outgoing, Packet, Spec, pack, pack_values
 from auvlog.faults import FaultSpec
 from auvlog.heartbeat import Heartbeat
 
@@ -41,6 +41,7 @@ from auvlog.rxcheck import (
     SIGNING_EPOCH_UNIX_S,
     LinkStats,
     RxChecker,
+    StepRx,
     signing_timestamp_now,
 )
 from auvlog.spin import AUTO, AUTO_BUDGET_S, AdaptiveSpin, poll
@@ -60,6 +61,7 @@ __all__ = [
     "MAVLinkMessage",
     "RejectHook",
     "Rejected",
+    "StepRx",
     "finite_fields",
     "mavlink2",
     "signing_timestamp_now",
@@ -354,12 +356,15 @@ class Link:
                 mav.signing.timestamp = now
         parts = []
         for m in msgs:
-            if type(m) is not Outgoing and not isinstance(m, MAVLinkMessage):
+            if type(m) is Outgoing:  # the hot path: no message object, no type test
+                parts.append(pack_values(m.spec, m.values, mav))
+            elif isinstance(m, MAVLinkMessage):
+                parts.append(pack(m, mav))
+            else:
                 raise TypeError(
                     f"{type(m).__module__}.{type(m).__name__} is not a pymavlink.dialects."
                     "v20.common message (mavutil.mavlink is MAVLink 1 unless MAVLINK20=1)"
                 )
-            parts.append(pack(m, mav))
             mav.seq = (mav.seq + 1) & 0xFF
         return b"".join(parts)
 
@@ -394,11 +399,27 @@ class Link:
             hook(TX, data, time.time_ns(), self._peer_name(dest), True)
 
     # -- receive -------------------------------------------------------------------------
-    def recv(self, timeout_s: float | None) -> Datagram | None:
+    def step_rx(self, specs: tuple[Spec, ...], sender: tuple[int, int]) -> StepRx:
+        """The lean receive path of this link for the datagram a lockstep step expects
+        (:class:`auvlog.rxcheck.StepRx`: these message types in this order from sender),
+        to pass to :meth:`recv`."""
+        step = StepRx(self._check, specs, sender)
+        ids, types = self.peer_ids, self.peer_types
+        step.alive = ((ids is None or sender in ids)
+                      and (types is None or any(s.name in types for s in specs)))
+        return step
+
+    def recv(self, timeout_s: float | None, step: StepRx | None = None
+             ) -> Datagram | StepRx | None:
         """Wait up to timeout_s seconds (None = forever, 0 = poll) for one datagram.
 
         Returns the datagram (check ``.accepted``: it may hold no accepted packet) or None
-        on timeout. Never raises because of what was received.
+        on timeout. With ``step`` (from :meth:`step_rx`), a datagram that is the one it
+        expects and passes every check returns ``step`` itself, its fields in
+        ``step.values`` and its sender in ``step.peer``: no object is made for it (the
+        counters, the hook, the peer's life and learning are as for any datagram);
+        any other datagram comes as a :class:`Datagram`. Never raises because of what was
+        received.
         """
         if self.faults is not None:
             # Delayed outgoing datagrams leave while we wait for incoming ones.
@@ -409,10 +430,10 @@ class Link:
                 wait = None if end is None else max(end - now, 0.0)
                 if due != math.inf:
                     wait = max(due - now, 0.0) if wait is None else min(wait, max(due - now, 0.0))
-                got = self._recv_once(wait)
+                got = self._recv_once(wait, step)
                 if got is not None or (end is not None and time.monotonic() >= end):
                     return got
-        return self._recv_once(timeout_s)
+        return self._recv_once(timeout_s, step)
 
     def _recvfrom(self, timeout_s: float | None) -> tuple[int, tuple[str, int]] | None:
         """One ``recvfrom_into`` within timeout_s (None = block, 0 = poll); None if nothing.
@@ -431,7 +452,8 @@ class Link:
         except (BlockingIOError, InterruptedError, ConnectionError):  # ConnectionError: an
             return None  # ICMP error reported on the socket, not a datagram
 
-    def _recv_once(self, timeout_s: float | None) -> Datagram | None:
+    def _recv_once(self, timeout_s: float | None, step: StepRx | None = None
+                   ) -> Datagram | StepRx | None:
         got = None
         adaptive = self.adaptive
         spin = self.spin_s if adaptive is None or timeout_s == 0.0 else adaptive.budget()
@@ -445,7 +467,30 @@ class Link:
             got = self._recvfrom(timeout_s)
             if got is None:
                 return None
+        if step is not None:
+            return self._step(*got, step)
         return self._datagram(*got)
+
+    def _step(self, n: int, addr: tuple[str, int], step: StepRx) -> Datagram | StepRx:
+        """What :meth:`_datagram` does, without a Datagram, for the datagram step expects;
+        any other datagram goes to :meth:`_datagram`."""
+        hook = self.on_datagram
+        wall_ns = time.time_ns() if hook is not None else 0
+        data = bytes(self._view[:n])
+        if n > self.max_datagram or not step.check(data):
+            return self._datagram(n, addr, wall_ns, data)
+        st = self.stats
+        st.rx_datagrams += 1
+        st.rx_bytes += n
+        self.last_accepted_monotonic = now = time.monotonic()
+        if step.alive:
+            self.last_peer_monotonic = now
+        if self.peer is None:
+            self.peer = addr
+        step.peer = addr
+        if hook is not None:
+            hook(RX, data, wall_ns, self._peer_name(addr), True)
+        return step
 
     def recv_screened(self, screen: Callable[[tuple[str, int]], bool]) -> Datagram | None:
         """One waiting datagram (None: none; never waits); if ``screen(sender)`` refuses
@@ -457,9 +502,11 @@ class Link:
         self.stats.rx_bytes += got[0]
         return Datagram([], b"", peer, 0, False, SCREENED)
 
-    def _datagram(self, n: int, addr: tuple[str, int]) -> Datagram:
-        wall_ns = time.time_ns()
-        data = bytes(self._view[:n])
+    def _datagram(self, n: int, addr: tuple[str, int], wall_ns: int = 0,
+                  data: bytes | None = None) -> Datagram:
+        wall_ns = wall_ns or time.time_ns()
+        if data is None:
+            data = bytes(self._view[:n])
         st = self.stats
         st.rx_datagrams += 1
         st.rx_bytes += n

@@ -19,13 +19,14 @@ from __future__ import annotations
 
 import hashlib
 import hmac
+import struct
 import time
 from dataclasses import asdict, dataclass
 
 from fastcrc import crc16
 from pymavlink.dialects.v20 import common as mavlink2
 
-from auvlog.codec import SPECS, Packet, decode, unpack_values
+from auvlog.codec import SPECS, Packet, Spec, decode, unpack_values
 
 __all__ = [
     "NEW_STREAM_MAX_AGE",
@@ -33,6 +34,7 @@ __all__ = [
     "SIGNING_EPOCH_UNIX_S",
     "LinkStats",
     "RxChecker",
+    "StepRx",
     "signing_timestamp_now",
 ]
 
@@ -56,6 +58,9 @@ _MARKERS = (bytes([_MARKER_V2]), bytes([_MARKER_V1]))
 _sha256 = hashlib.sha256
 _compare = hmac.compare_digest
 _mcrf4xx = crc16.mcrf4xx
+# a signature's timestamp: 6 bytes read as 8 (the 2 after it are signature bytes), masked
+_TS = struct.Struct("<Q")
+_TS_MASK = (1 << 48) - 1
 
 
 def signing_timestamp_now() -> int:
@@ -126,6 +131,8 @@ class RxChecker:
         #: The receiver's own (sysid, compid), refused on receipt; None: not checked.
         self.own_ids = (mav.srcSystem, mav.srcComponent) if reject_own_ids else None
         self._key = signing_key
+        #: sha256 of the key, copied per packet (the key is hashed once: StepRx)
+        self._hasher = _sha256(signing_key) if signing_key is not None else None
         self._mav = mav
         # A key-less decoder: decode() is stateless without a key, so the signature and
         # replay checks can be ours (see the module docstring).
@@ -340,6 +347,121 @@ class RxChecker:
             miss.discard(k)
         if not miss:
             del self._missing[sk]
+
+
+class StepRx:
+    """:meth:`RxChecker.parse` for the one datagram a lockstep step expects, in one pass
+    over the receive buffer with no per-datagram object: the lean path of a step.
+
+    The datagram expected is exactly one MAVLink 2 packet of each of ``specs``, in that
+    order, from ``sender`` (sysid, compid), signed when the checker has a key (unsigned
+    when it has none). :meth:`check` accepts it only if every check of
+    :meth:`RxChecker.parse` passes: framing and length, message id, sender ids (never the
+    receiver's own), CRC with the message's CRC_EXTRA, signature, replay (a known stream,
+    its timestamp advancing, packet by packet), and the sequence in order (no gap, no
+    duplicate; gaps already on record are pruned as parse prunes them); it then updates
+    the checker's state and counters as parse would and the fields are in
+    :attr:`values` (one wire tuple per spec, see :mod:`auvlog.codec`).
+
+    Anything else (a rejection, a heartbeat riding along, a new stream, a gap in the
+    sequence, trailing bytes) returns False having changed nothing: the caller hands the
+    datagram to :meth:`RxChecker.parse`, which decides and counts. So the counters of a
+    run are those of parse alone, datagram for datagram (tests/test_steprx.py).
+    """
+
+    __slots__ = ("_check", "_flags", "_plan", "_sender", "alive", "peer", "values")
+
+    def __init__(self, checker: RxChecker, specs: tuple[Spec, ...],
+                 sender: tuple[int, int]) -> None:
+        if not specs:
+            raise ValueError("StepRx: no message to expect")
+        if checker.own_ids == sender:
+            raise ValueError(f"StepRx: sender {sender} is the receiver's own ids")
+        self._check = checker
+        self._sender = sender
+        self._flags = _IFLAG_SIGNED if checker._key is not None else 0
+        # per packet: header bytes 5-9 (sender ids, message id), CRC_EXTRA, payload struct,
+        # its size, zeros to restore a payload's trailing zeros that the sender dropped
+        self._plan = tuple((bytes([*sender, s.msgid & 0xFF, (s.msgid >> 8) & 0xFF,
+                                   s.msgid >> 16]),
+                            s.crc_extra, s.wire, s.wire.size, bytes(s.wire.size))
+                           for s in specs)
+        #: The wire tuple of each spec's packet of the last datagram :meth:`check` took.
+        self.values: list[tuple] = [()] * len(specs)
+        #: Whether this datagram proves the peer lives (set by the link that made it).
+        self.alive = True
+        #: The sender's address of the last datagram taken (set by the link).
+        self.peer: tuple[str, int] | None = None
+
+    def check(self, data: bytes) -> bool:
+        """True if ``data`` (one datagram) is the expected one and passes every check
+        (state and counters then updated, :attr:`values` filled); False if not, with
+        nothing changed (:meth:`RxChecker.parse` must decide it)."""
+        chk = self._check
+        sender = self._sender
+        last_seq = chk._last_seq.get(sender)
+        if last_seq is None or chk._behind_run.get(sender):
+            return False  # a new sender, or one in a run of duplicates
+        flags = self._flags
+        keyed = flags != 0
+        tail = 15 if keyed else 2  # CRC (+ signature) after the payload
+        n = len(data)
+        values = self.values
+        last_ts = skey = None
+        link_id = -1
+        off = 0
+        crc16 = _mcrf4xx
+        i = 0
+        for ids, extra, wire, size, pad in self._plan:
+            # marker, incompat flags, then sysid, compid, message id: one comparison
+            if (n - off < 12 or data[off] != _MARKER_V2 or data[off + 2] != flags
+                    or data[off + 5:off + 10] != ids):
+                return False
+            mlen = data[off + 1]
+            end = off + 10 + mlen
+            nxt = end + tail
+            if mlen == 0 or mlen > size or nxt > n or (data[off + 4] - last_seq - 1) & 0xFF:
+                return False  # too long for the type, truncated, or out of sequence
+            if (data[end] | (data[end + 1] << 8)) != crc16(extra,
+                                                          crc16(data[off + 1:end], 0xFFFF)):
+                return False
+            if keyed:
+                h = chk._hasher.copy()
+                h.update(data[off:nxt - 6])
+                if not _compare(h.digest()[:6], data[nxt - 6:nxt]):
+                    return False
+                if skey is None:
+                    link_id = data[end + 2]
+                    skey = (link_id, sender[0], sender[1])
+                    last_ts = chk._streams.get(skey)
+                    if last_ts is None:
+                        return False  # a new stream: parse compares it with the clock
+                elif data[end + 2] != link_id:
+                    return False
+                ts = _TS.unpack_from(data, end + 3)[0] & _TS_MASK
+                if ts <= last_ts:
+                    return False
+                last_ts = ts
+            last_seq = data[off + 4]
+            if mlen == size:
+                values[i] = wire.unpack_from(data, off + 10)
+            else:  # trailing zeros dropped by the sender
+                values[i] = wire.unpack(data[off + 10:end] + pad[mlen:])
+            off = nxt
+            i += 1
+        if off != n:
+            return False
+        # every check passed: the state parse would have left
+        if keyed:
+            chk._streams[skey] = last_ts
+            signing = chk._mav.signing
+            if last_ts > signing.timestamp:
+                signing.timestamp = last_ts
+        chk._last_seq[sender] = last_seq
+        if sender in chk._missing:  # gaps on record: those now 128 behind are lost for
+            chk._prune_missing(sender, last_seq)  # good (pruned at the last seq: the same)
+        chk.stats.rx_packets += i
+        return True
 
 
 def _resync(data: bytes, start: int) -> int:

@@ -42,11 +42,14 @@ from auvlog.sim.control import WAYPOINT_TASK, ControlStep, Task
 from auvlog.sim.processes.gcs import GroundStation
 from auvlog.sim.processes.inprocess import autopilot_for
 from auvlog.sim.processes.messages import (
+    ATTITUDE_SPEC,
     CONTROLLER_COMPID,
     PLANT_COMPID,
+    POSITION_SPEC,
     VEHICLE_SYSID,
     actuator_message,
     packet_from_messages,
+    packet_from_values,
 )
 from auvlog.sim.waypoints import Waypoint, mission_problem
 from auvlog.sim.wire import SENSOR_SETS, SensorPacket, packet_fields, rudder_to_wire
@@ -59,6 +62,7 @@ MAX_ABS = {"yaw": math.pi + 1e-3, "yawspeed": 10.0, "x": 1e7, "y": 1e7, "vx": 10
 
 #: What proves the plant lives (Link peer_types): its heartbeat and its sensor messages.
 PLANT_LIFE = frozenset({"HEARTBEAT", "ATTITUDE", "LOCAL_POSITION_NED"})
+PLANT_IDS = (VEHICLE_SYSID, PLANT_COMPID)
 #: How long (wall s) a controller waits for the plant's first packet by default.
 WAIT_PLANT_S = 60.0
 
@@ -339,10 +343,8 @@ class ControllerProcess:
             if t.startswith("MISSION_"):
                 self.on_mission_message(msg.message(),
                                         lambda r: node.link.send(r, peer=dg.peer))
-            elif (msg.sysid, msg.compid) == (VEHICLE_SYSID, PLANT_COMPID):
-                self.plant_peer = dg.peer
-                if not self.heard_plant:
-                    self.heard_plant, self.progress_at = True, time.monotonic()
+            elif (msg.sysid, msg.compid) == PLANT_IDS:
+                self.heard_from_plant(dg.peer)
                 if t == "HEARTBEAT" and msg.get("system_status") == mavlink2.MAV_STATE_POWEROFF:
                     self.finished = True
                 sensors.append(msg)
@@ -350,6 +352,18 @@ class ControllerProcess:
             p = packet_from_messages(sensors, self.dt_ms)
             if p is not None:
                 self.on_sensors(p)
+
+    def heard_from_plant(self, peer: tuple[str, int]) -> None:
+        """An accepted packet from the plant's ids: answer to where it came from."""
+        self.plant_peer = peer
+        if not self.heard_plant:
+            self.heard_plant, self.progress_at = True, time.monotonic()
+
+    def on_step(self, step) -> None:
+        """The step's sensors as the lean receive path took them (Link.step_rx)."""
+        self.heard_from_plant(step.peer)
+        v = step.values
+        self.on_sensors(packet_from_values(v[0], v[1] if len(v) > 1 else None, self.dt_ms))
 
     def check_peer(self, now: float, started: float) -> None:
         """Stop if the plant never spoke, fell silent or makes no progress (module doc)."""
@@ -381,11 +395,18 @@ class ControllerProcess:
 
     def _loop(self) -> None:
         node, link = self.node, self.node.link
+        # the lean path of the datagram a step expects: the sensors the plant sends for
+        # this sensor set (messages.sensor_messages), nothing riding along
+        position = "x" in self.field_names
+        step = link.step_rx((ATTITUDE_SPEC, POSITION_SPEC) if position else (ATTITUDE_SPEC,),
+                            PLANT_IDS)
         started = time.monotonic()
         while not self.finished:
             node.check_stop()
-            dg = link.recv(0.1)
-            if dg is None:
+            dg = link.recv(0.1, step)
+            if dg is step:
+                self.on_step(step)
+            elif dg is None:
                 node.flush_datagrams()  # idle: log what came in (garbage, retries)
             elif dg.packets:
                 self.handle(dg)
@@ -414,7 +435,7 @@ def run(run_dir: Path, rec: RunRecord, *, port: int, key: bytes | None, peer_tim
                 system_id=VEHICLE_SYSID,
                 component_id=CONTROLLER_COMPID, mav_type=mavlink2.MAV_TYPE_SUBMARINE,
                 log_enabled=log, faults=rec.faults.get("to_plant"), spin_s=spin_s,
-                peer_ids=frozenset({(VEHICLE_SYSID, PLANT_COMPID)}), peer_types=PLANT_LIFE)
+                peer_ids=frozenset({PLANT_IDS}), peer_types=PLANT_LIFE)
     ground = GroundStation(gcs, GeoOrigin(*(rec.origin or DEFAULT_ORIGIN)),
                            system_id=VEHICLE_SYSID, component_id=CONTROLLER_COMPID,
                            key=gcs_key) if gcs else None

@@ -41,6 +41,16 @@ _POSITION = _wire(_common.MAVLink_local_position_ned_message, (
 _ACTUATOR = _wire(_common.MAVLink_hil_actuator_controls_message, (
     "time_usec", "flags", "controls", "mode"))
 _ZEROS_15 = (0.0,) * 15
+#: The Specs of a step's messages: what a lockstep side's lean receive path expects
+#: (auvlog.link.Link.step_rx), in the order they are sent.
+ATTITUDE_SPEC, POSITION_SPEC, ACTUATOR_SPEC = _ATTITUDE, _POSITION, _ACTUATOR
+#: Largest |controls[0]| a plant takes (normalised rudder; beyond it: not a command).
+MAX_ABS_CONTROL = 1e3
+
+
+def plausible_control(c: float) -> bool:
+    """A received controls[0] is finite and at most MAX_ABS_CONTROL in magnitude."""
+    return math.isfinite(c) and abs(c) <= MAX_ABS_CONTROL
 
 
 def sensor_messages(p: SensorPacket) -> list[Outgoing]:
@@ -62,12 +72,26 @@ def packet_from_messages(msgs: list[Packet], dt_ms: int) -> SensorPacket | None:
             pos = msg
     if att is None:
         return None
-    t_ms = int(att.get("time_boot_ms"))
-    step, yaw, yawspeed = t_ms // dt_ms, att.get("yaw"), att.get("yawspeed")
-    if pos is not None and int(pos.get("time_boot_ms")) == t_ms:
-        return SensorPacket(step=step, t_ms=t_ms, yaw=yaw, yawspeed=yawspeed, x=pos.get("x"),
-                            y=pos.get("y"), vx=pos.get("vx"), vy=pos.get("vy"))
-    return SensorPacket(step=step, t_ms=t_ms, yaw=yaw, yawspeed=yawspeed)
+    return packet_from_values(_wire_values(att, _ATTITUDE),
+                              None if pos is None else _wire_values(pos, _POSITION), dt_ms)
+
+
+def _wire_values(msg: Packet, spec) -> tuple:
+    """A packet's wire tuple (one pymavlink decoded, a MAVLink 1 packet: from its fields)."""
+    if msg.values is not None:
+        return msg.values
+    return tuple(msg.get(n) for n in spec.cls.ordered_fieldnames)
+
+
+def packet_from_values(att: tuple, pos: tuple | None, dt_ms: int) -> SensorPacket:
+    """The SensorPacket of an ATTITUDE's and (or None) a LOCAL_POSITION_NED's wire tuples
+    (the lean receive path hands them over as they are); the position only if stamped
+    with the attitude's time."""
+    t_ms = int(att[0])
+    if pos is not None and int(pos[0]) == t_ms:
+        return SensorPacket(step=t_ms // dt_ms, t_ms=t_ms, yaw=att[3], yawspeed=att[6],
+                            x=pos[1], y=pos[2], vx=pos[4], vy=pos[5])
+    return SensorPacket(step=t_ms // dt_ms, t_ms=t_ms, yaw=att[3], yawspeed=att[6])
 
 
 def actuator_message(t_ms: int, control: float, complete: bool) -> Outgoing:

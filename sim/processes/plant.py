@@ -21,7 +21,6 @@ address it came from.
 
 from __future__ import annotations
 
-import math
 import select
 import sys
 import time
@@ -44,10 +43,12 @@ from auvlog.sidelines import PEER_FROM_LAUNCHER, parse_peer_line, ready_line
 from auvlog.sim.angles import wrap_angle
 from auvlog.sim.processes.inprocess import PlantRunner
 from auvlog.sim.processes.messages import (
+    ACTUATOR_SPEC,
     CONTROLLER_COMPID,
     FLAG_MISSION_COMPLETE,
     PLANT_COMPID,
     VEHICLE_SYSID,
+    plausible_control,
     sensor_messages,
 )
 
@@ -192,16 +193,24 @@ class PlantProcess:
                 continue
             if (msg.sysid, msg.compid) != CONTROLLER_IDS:
                 continue
-            c = msg.get("controls")[0]
-            if not math.isfinite(c) or abs(c) > 1e3:
-                self.node.rejected_values += 1  # whatever step it claims to answer
-                continue
-            if msg.get("time_usec") != t_ms * 1000:
-                continue
-            if msg.get("flags") & FLAG_MISSION_COMPLETE:
-                self.complete = True
-            return c
+            c = self._command(msg.get("time_usec"), msg.get("flags"), msg.get("controls")[0],
+                              t_ms)
+            if c is not None:
+                return c
         return None
+
+    def _command(self, time_usec: int, flags: int, control: float, t_ms: int) -> float | None:
+        """control (a HIL_ACTUATOR_CONTROLS' controls[0]) if it answers the step stamped
+        t_ms and is plausible; None if not (out of range: counted, whatever step it
+        claims to answer). The one check of a command, on the lean path and the other."""
+        if not plausible_control(control):
+            self.node.rejected_values += 1
+            return None
+        if time_usec != t_ms * 1000:
+            return None
+        if flags & FLAG_MISSION_COMPLETE:
+            self.complete = True
+        return control
 
     def stalled(self, now: float, waited_s: float) -> Exception:
         """Why no valid command came for waited_s: the controller fell silent (PeerLost,
@@ -241,6 +250,9 @@ class PlantProcess:
 
     def run_lockstep(self) -> None:
         veh, node, link = self.veh, self.node, self.node.link
+        # the lean path of the datagram a step expects: the command alone (a heartbeat or
+        # anything else riding along takes the general path, Link.recv)
+        step = link.step_rx((ACTUATOR_SPEC,), CONTROLLER_IDS)
         self.commanded_at = time.monotonic()
         while not veh.finished:
             node.check_stop()
@@ -249,8 +261,11 @@ class PlantProcess:
             resend_at = sent + self.resend_s
             control = None
             while control is None:
-                dg = link.recv(max(resend_at - time.monotonic(), 0.0))
-                if dg is not None and dg.packets:
+                dg = link.recv(max(resend_at - time.monotonic(), 0.0), step)
+                if dg is step:  # time_usec, flags, controls[0] of its wire values
+                    v = step.values[0]
+                    control = self._command(v[0], v[1], v[2], t_ms)
+                elif dg is not None and dg.packets:
                     control = self._actuator_for(dg.packets, t_ms)
                 now = time.monotonic()
                 if control is None and now >= resend_at:
