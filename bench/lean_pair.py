@@ -4,16 +4,18 @@ Issue 31 item 5: the real pair's steps/s as a ratio to a pair written for speed 
 measured in the same bench run. Two processes over loopback UDP, lockstep, one datagram
 each way per step, with every check the real link makes on a received packet (MAVLink 2
 framing, length, message id, sender ids, CRC with the message's CRC_EXTRA, SHA-256
-signature, per-stream timestamp replay window) and the real packing and signing of the
-reply, but nothing else:
+signature, per-stream timestamp replay window, sequence accounting) and the real packing
+and signing of the reply, by the real link's own lean step (auvlog.rxcheck.StepRx,
+auvlog.codec.pack_values: the same code, not a copy of its checks), but nothing else:
 
 - plant: the ARIES steering model (eq. 2.40-2.42) by RK4 in plain floats with the
   record's coefficients, the servo, the float32 rudder of the wire; it sends heading,
-  yaw rate, sway and position (ATTITUDE-sized payload of its own layout, message id 30);
+  yaw rate, sway and position (an ATTITUDE whose seven fields carry them);
 - controller: the state-feedback SMC (eq. 3.17) in plain floats with the designed K, S
-  and switching gains, answering with the rudder (HIL_ACTUATOR_CONTROLS, id 93);
-- no logging, no heartbeats, no per-datagram objects: struct formats prepared once,
-  counters as ints, a preallocated receive buffer; polling or blocking receive.
+  and switching gains, answering with the rudder (a whole HIL_ACTUATOR_CONTROLS, as the
+  real controller sends);
+- no logging, no heartbeats, no Link (a bare socket: no hook, no peer bookkeeping, no
+  adaptive wait); polling or blocking receive.
 
 Not a product: the real pair logs every datagram and value to MCAP, speaks the whole
 protocol (heartbeats, missions, parameters, ground stations) and runs any controller.
@@ -21,71 +23,59 @@ protocol (heartbeats, missions, parameters, ground stations) and runs any contro
 
 from __future__ import annotations
 
-import hashlib
-import hmac
 import math
 import multiprocessing as mp
 import socket
-import struct
 import time
 
-from fastcrc import crc16
+from auvlog.codec import SPECS, Spec, pack_values
+from auvlog.rxcheck import LinkStats, RxChecker, StepRx, mavlink2, signing_timestamp_now
 
-_HEAD = struct.Struct("<BBBBBBBHB")
-_CRC = struct.Struct("<H")
-_TS = struct.Struct("<Q")
-SENSORS = struct.Struct("<Iffffff")  # step, psi, r, v, x, y, t
-RUDDER = struct.Struct("<If")  # step, rudder (normalised, float32)
-SENSORS_ID, SENSORS_EXTRA = 30, 39
-RUDDER_ID, RUDDER_EXTRA = 93, 47
+SENSORS = SPECS[30]  # ATTITUDE's payload (<Iffffff) carrying step, psi, r, v, x, y, t
+RUDDER = SPECS[93]  # HIL_ACTUATOR_CONTROLS: time_usec = step, controls[0] = rudder
+_ZEROS_15 = (0.0,) * 15
 PLANT_IDS, CONTROLLER_IDS = (1, 1), (1, 191)
+#: The LinkStats counters of a refused packet.
+REFUSED = ("bad_crc", "bad_signature", "unsigned_rejected", "replayed", "unknown_msgid",
+           "parse_errors", "reflected")
 
 
 class Framer:
-    """Packs and checks signed MAVLink 2 frames of one message type each way."""
+    """The real link's own lean step on a bare socket: the reply packed and signed by
+    :func:`auvlog.codec.pack_values`, a received datagram checked and unpacked by
+    :class:`auvlog.rxcheck.StepRx` (every check of the real receive side: framing,
+    length, message id, sender ids, CRC with CRC_EXTRA, signature, replay window,
+    sequence), and what it leaves (a stream's first datagram, a rejection) by
+    :meth:`auvlog.rxcheck.RxChecker.parse`: one implementation of the checks for the
+    real pair and this reference."""
 
     def __init__(self, key: bytes, ids: tuple[int, int], peer_ids: tuple[int, int],
-                 out_id: int, out_extra: int, in_id: int, in_extra: int) -> None:
-        self.key, self.ids, self.peer_ids = key, ids, peer_ids
-        self.out_id, self.out_extra, self.in_id, self.in_extra = out_id, out_extra, in_id, \
-            in_extra
-        self.seq, self.ts, self.last_ts = 0, 1, 0
-        self.rejected = 0
+                 out_spec: Spec, in_spec: Spec) -> None:
+        self.mav = mav = mavlink2.MAVLink(None, srcSystem=ids[0], srcComponent=ids[1])
+        mav.signing.secret_key, mav.signing.link_id = key, 0
+        mav.signing.sign_outgoing, mav.signing.timestamp = True, signing_timestamp_now()
+        self.stats = LinkStats()
+        self.checker = RxChecker(key, mav, self.stats)
+        self.step = StepRx(self.checker, (in_spec,), peer_ids)
+        self.out, self.in_spec, self.peer_ids = out_spec, in_spec, peer_ids
 
-    def pack(self, payload: bytes) -> bytes:
-        head = _HEAD.pack(0xFD, len(payload), 1, 0, self.seq & 0xFF, self.ids[0],
-                          self.ids[1], self.out_id & 0xFFFF, self.out_id >> 16)
-        self.seq += 1
-        body = head + payload
-        body += _CRC.pack(crc16.mcrf4xx(bytes([self.out_extra]),
-                                        crc16.mcrf4xx(body[1:], 0xFFFF)))
-        body += b"\x00" + _TS.pack(self.ts)[:6]
-        self.ts += 1
-        return body + hashlib.sha256(self.key + body).digest()[:6]
+    def pack(self, values: tuple) -> bytes:
+        data = pack_values(self.out, values, self.mav)
+        self.mav.seq = (self.mav.seq + 1) & 0xFF
+        return data
 
-    def check(self, pkt: bytes, size: int) -> bool:
-        """Every check of the real receive side; False (counted) on any failure."""
-        n = len(pkt)
-        if (n != 10 + size + 2 + 13 or pkt[0] != 0xFD or pkt[1] != size or not pkt[2] & 1
-                or (pkt[5], pkt[6]) != self.peer_ids
-                or (pkt[7] | pkt[8] << 8 | pkt[9] << 16) != self.in_id):
-            self.rejected += 1
-            return False
-        end = 10 + size
-        crc = pkt[end] | pkt[end + 1] << 8
-        if crc != crc16.mcrf4xx(bytes([self.in_extra]), crc16.mcrf4xx(pkt[1:end], 0xFFFF)):
-            self.rejected += 1
-            return False
-        if not hmac.compare_digest(hashlib.sha256(self.key + pkt[:-6]).digest()[:6],
-                                   pkt[-6:]):
-            self.rejected += 1
-            return False
-        ts = int.from_bytes(pkt[-12:-6], "little")
-        if ts <= self.last_ts:
-            self.rejected += 1
-            return False
-        self.last_ts = ts
-        return True
+    def check(self, pkt: bytes) -> tuple | None:
+        """The wire values of the expected message in pkt, or None (counted)."""
+        if self.step.check(pkt):
+            return self.step.values[0]
+        for p in self.checker.parse(pkt):  # a stream's first datagram, or a rejection
+            if (p.sysid, p.compid) == self.peer_ids and p.spec is self.in_spec:
+                return p.values
+        return None
+
+    @property
+    def rejected(self) -> int:
+        return sum(getattr(self.stats, k) for k in REFUSED)
 
 
 def _recv(s: socket.socket, buf: bytearray) -> bytes:
@@ -105,10 +95,8 @@ def _controller(q: mp.Queue, key: bytes, gains: tuple[float, ...], norm: float,
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.bind(("127.0.0.1", 0))
     q.put(s.getsockname()[1])
-    f = Framer(key, CONTROLLER_IDS, PLANT_IDS, RUDDER_ID, RUDDER_EXTRA, SENSORS_ID,
-               SENSORS_EXTRA)
+    f = Framer(key, CONTROLLER_IDS, PLANT_IDS, RUDDER, SENSORS)
     buf = bytearray(2048)
-    size, unpack, pack = SENSORS.size, SENSORS.unpack_from, RUDDER.pack
     pi, two_pi = math.pi, 2.0 * math.pi
     n, addr = s.recvfrom_into(buf)  # the first one blocks: it tells where to answer
     pkt = bytes(buf[:n])
@@ -117,12 +105,13 @@ def _controller(q: mp.Queue, key: bytes, gains: tuple[float, ...], norm: float,
     while True:
         if pkt == b"end":
             break
-        if f.check(pkt, size):
-            step, psi, r, v, _, _, _ = unpack(pkt, 10)
+        got = f.check(pkt)
+        if got is not None:
+            step, psi, r, v, _, _, _ = got
             e = (psi - psi_d + pi) % two_pi - pi
             sigma = s1 * v + s2 * r + s3 * e
             u = -(k1 * v + k2 * r + k3 * e) - inv_stb * eta2 * math.tanh(sigma / eps)
-            s.send(f.pack(pack(step, u / norm)))
+            s.send(f.pack((step, 0, u / norm, *_ZEROS_15, 0)))
         pkt = _recv(s, buf)
     s.close()
 
@@ -141,11 +130,8 @@ def lean_pair(steps: int, coef: tuple[float, ...], gains: tuple[float, ...],
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.connect(("127.0.0.1", q.get(timeout=30)))
     s.setblocking(not poll)
-    f = Framer(key, PLANT_IDS, CONTROLLER_IDS, SENSORS_ID, SENSORS_EXTRA, RUDDER_ID,
-               RUDDER_EXTRA)
+    f = Framer(key, PLANT_IDS, CONTROLLER_IDS, SENSORS, RUDDER)
     buf = bytearray(2048)
-    size, unpack, pack, f32 = RUDDER.size, RUDDER.unpack_from, SENSORS.pack, \
-        struct.Struct("<f")
     v = r = psi = x = y = d = 0.0
     h, w, step_max = dt_s, dt_s / 6.0, rate_radps * dt_s
 
@@ -156,13 +142,10 @@ def lean_pair(steps: int, coef: tuple[float, ...], gains: tuple[float, ...],
 
     t0 = time.perf_counter()
     for k in range(steps):
-        s.send(f.pack(pack(k, psi, r, v, x, y, k * dt_s)))
-        while True:
-            pkt = _recv(s, buf)
-            if f.check(pkt, size):
-                break
-        _, cmd = unpack(pkt, 10)
-        cmd = f32.unpack(f32.pack(cmd))[0] * norm
+        s.send(f.pack((k, psi, r, v, x, y, k * dt_s)))
+        while (got := f.check(_recv(s, buf))) is None:
+            pass
+        cmd = got[2] * norm  # controls[0]: float32 on the wire
         cmd = min(max(cmd, -limit_rad), limit_rad)
         d = min(max(cmd, d - step_max), d + step_max)
         k1 = deriv(v, r, psi, d)
