@@ -46,7 +46,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -266,9 +266,12 @@ def step_costs(n: int = 5000) -> list[tuple[str, float]]:
     from pymavlink.dialects.v20 import common as mav
 
     from auvlog import codec
-    from auvlog.link import Link
+    from auvlog.link import Link, StepRx
     from auvlog.sim.processes.inprocess import PlantRunner, autopilot_for, wire_task
     from auvlog.sim.processes.messages import (
+        ACTUATOR_SPEC,
+        ATTITUDE_SPEC,
+        POSITION_SPEC,
         actuator_message,
         packet_from_messages,
         sensor_messages,
@@ -294,12 +297,52 @@ def step_costs(n: int = 5000) -> list[tuple[str, float]]:
         next(fresh)
         return link._parse(plant.encode(sm))  # fresh timestamps: a repeat is a replay
 
+    # the lean path (StepRx) of each side, fed fresh datagrams made beforehand (a pair of
+    # its own: the pieces above move the others' sequence numbers and timestamps)
+    lp = Link(system_id=1, component_id=25, signing_key=key)
+    lc = Link(system_id=1, component_id=1, signing_key=key)
+    ctl_step = lc.step_rx((ATTITUDE_SPEC, POSITION_SPEC), (1, 25))
+    plant_step = lp.step_rx((ACTUATOR_SPEC,), (1, 1))
+    lc._parse(lp.encode(sm))  # its streams known, as after a run's first step
+    lp._parse(lc.encode([am]))
+    sensors = iter([lp.encode(sm) for _ in range(n)])
+    commands = iter([lc.encode([am]) for _ in range(n)])
+
+    def lean(step: StepRx, data: Iterator[bytes]) -> None:
+        if not step.check(next(data)):
+            raise RuntimeError("bench: the lean path refused a step")
+
+    # the link's whole per-step cost, both sides, over loopback in this process: each
+    # side encodes, signs and sends, the other receives and checks (lean), no hook
+    a = Link(system_id=1, component_id=25, signing_key=key)
+    b = Link(system_id=1, component_id=1, signing_key=key, peer=a.address)
+    a.peer = b.address
+    a_step, b_step = a.step_rx((ACTUATOR_SPEC,), (1, 1)), b.step_rx(
+        (ATTITUDE_SPEC, POSITION_SPEC), (1, 25))
+    a.send(sm)
+    b.recv(1.0)
+    b.send([am])
+    a.recv(1.0)
+
+    def link_step() -> None:
+        a.send(sm)
+        if b.recv(1.0, b_step) is not b_step:
+            raise RuntimeError("bench: the controller's link refused a step")
+        b.send([am])
+        if a.recv(1.0, a_step) is not a_step:
+            raise RuntimeError("bench: the plant's link refused a step")
+
     pieces = [
         ("plant: measure + sensor values (codec.Outgoing)", lambda: sensor_messages(
             veh.measure())),
         ("plant: encode + sign (2 msgs), auvlog.codec", lambda: plant.encode(sm)),
         ("                               pymavlink", lambda: [m.pack(plant.mav) for m in objs]),
-        ("controller: encode + check + unpack (2 msgs)", check),
+        ("controller: encode + check + unpack (2 msgs), parse", check),
+        ("controller: check + unpack (2 msgs), lean StepRx", lambda: lean(ctl_step,
+                                                                          sensors)),
+        ("plant: check + unpack the command, lean StepRx", lambda: lean(plant_step,
+                                                                        commands)),
+        ("link, both sides: send + recv both ways, lean", link_step),
         ("          decode to pymavlink objects, codec", lambda: [codec.decode(k, rx)
                                                               for k in pkts]),
         ("                                   pymavlink", lambda: rx.parse_buffer(data)),
@@ -314,6 +357,8 @@ def step_costs(n: int = 5000) -> list[tuple[str, float]]:
         for _ in range(n):
             f()
         out.append((label, 1e6 * (time.process_time() - t0) / n))
+    for link in (plant, ctl, lp, lc, a, b):
+        link.close()
     return out
 
 
