@@ -65,11 +65,11 @@ def cpu_per_step(steps: int, scenario: str = SCENARIO) -> tuple[float, float]:
             t_ms = veh.t_ms
             plant.publish()
             t1 = clock()
-            ctl.handle(clink.recv(1.0))
+            ctl.take(clink.recv(1.0, ctl.lean))  # the lean path, as the processes
             t2 = clock()
             control = None
             while control is None:
-                control = plant._actuator_for(plink.recv(1.0).packets, t_ms)
+                control = plant.command_in(plink.recv(1.0, plant.lean), t_ms)
             veh.advance(control)
             t_plant += t1 - t0 + clock() - t2
             t_ctl += t2 - t1

@@ -26,7 +26,7 @@ from auvlog.channels import MODE_VALUES
 from auvlog.foxglove import active_waypoint_scene, mission_scene
 from auvlog.internals import TOPIC as INTERNALS_TOPIC
 from auvlog.internals import InternalsError, InternalsLog
-from auvlog.link import mavlink2
+from auvlog.link import Datagram, StepRx, mavlink2
 from auvlog.mission import GeoOrigin, MissionServer
 from auvlog.mission.commands import statustext
 from auvlog.mission.gcslink import GcsAddress
@@ -120,6 +120,11 @@ class ControllerProcess:
         #: up waiting for (``auvlog.health``: which side hung)
         self.hung: dict | None = None
         self.waited: dict | None = None
+        #: The lean path of the datagram a lockstep step expects: the sensors the plant
+        #: sends for this sensor set (messages.sensor_messages), nothing riding along.
+        self.lean = node.link.step_rx(
+            (ATTITUDE_SPEC, POSITION_SPEC) if "x" in self.field_names else (ATTITUDE_SPEC,),
+            PLANT_IDS)
 
     # ---------------------------------------------------------------- mission
     def home(self) -> Waypoint:
@@ -359,11 +364,16 @@ class ControllerProcess:
         if not self.heard_plant:
             self.heard_plant, self.progress_at = True, time.monotonic()
 
-    def on_step(self, step) -> None:
-        """The step's sensors as the lean receive path took them (Link.step_rx)."""
-        self.heard_from_plant(step.peer)
-        v = step.values
-        self.on_sensors(packet_from_values(v[0], v[1] if len(v) > 1 else None, self.dt_ms))
+    def take(self, dg: Datagram | StepRx) -> None:
+        """What ``link.recv(timeout, self.lean)`` returned: the step's sensors as the lean
+        path took them, or a datagram of the general path."""
+        if dg is self.lean:
+            self.heard_from_plant(dg.peer)
+            v = dg.values
+            self.on_sensors(packet_from_values(v[0], v[1] if len(v) > 1 else None,
+                                               self.dt_ms))
+        elif dg.packets:
+            self.handle(dg)
 
     def check_peer(self, now: float, started: float) -> None:
         """Stop if the plant never spoke, fell silent or makes no progress (module doc)."""
@@ -395,21 +405,14 @@ class ControllerProcess:
 
     def _loop(self) -> None:
         node, link = self.node, self.node.link
-        # the lean path of the datagram a step expects: the sensors the plant sends for
-        # this sensor set (messages.sensor_messages), nothing riding along
-        position = "x" in self.field_names
-        step = link.step_rx((ATTITUDE_SPEC, POSITION_SPEC) if position else (ATTITUDE_SPEC,),
-                            PLANT_IDS)
         started = time.monotonic()
         while not self.finished:
             node.check_stop()
-            dg = link.recv(0.1, step)
-            if dg is step:
-                self.on_step(step)
-            elif dg is None:
+            dg = link.recv(0.1, self.lean)
+            if dg is None:
                 node.flush_datagrams()  # idle: log what came in (garbage, retries)
-            elif dg.packets:
-                self.handle(dg)
+            else:
+                self.take(dg)
             now = time.monotonic()
             if self.gcs is not None:
                 self.gcs.idle(now)

@@ -32,7 +32,7 @@ from auvlog.arrivals import Arrivals
 from auvlog.codec import Packet
 from auvlog.foxglove import VehicleViews
 from auvlog.health import SLOW_STEP_S
-from auvlog.link import mavlink2
+from auvlog.link import Datagram, StepRx, mavlink2
 from auvlog.mission import GeoOrigin
 from auvlog.mission.geodesy import DEFAULT_ORIGIN
 from auvlog.node import Failed, Node, PeerLost
@@ -90,6 +90,9 @@ class PlantProcess:
         #: gave up waiting for (``auvlog.health``: which side hung)
         self.hung: dict | None = None
         self.waited: dict | None = None
+        #: The lean path of the datagram a lockstep step expects: the command alone (a
+        #: heartbeat or anything else riding along takes the general path, Link.recv).
+        self.lean = node.link.step_rx((ACTUATOR_SPEC,), CONTROLLER_IDS)
 
     def advance(self, control: float) -> None:
         """One integration step, timed: a vehicle (a plugin's) that takes longer than the
@@ -199,6 +202,16 @@ class PlantProcess:
                 return c
         return None
 
+    def command_in(self, dg: Datagram | StepRx | None, t_ms: int) -> float | None:
+        """The command answering t_ms in what ``link.recv(timeout, self.lean)`` returned:
+        the lean step's values, or the packets of a datagram the general path took."""
+        if dg is self.lean:  # time_usec, flags, controls[0] of its wire values
+            v = dg.values[0]
+            return self._command(v[0], v[1], v[2], t_ms)
+        if dg is not None and dg.packets:
+            return self._actuator_for(dg.packets, t_ms)
+        return None
+
     def _command(self, time_usec: int, flags: int, control: float, t_ms: int) -> float | None:
         """control (a HIL_ACTUATOR_CONTROLS' controls[0]) if it answers the step stamped
         t_ms and is plausible; None if not (out of range: counted, whatever step it
@@ -250,9 +263,7 @@ class PlantProcess:
 
     def run_lockstep(self) -> None:
         veh, node, link = self.veh, self.node, self.node.link
-        # the lean path of the datagram a step expects: the command alone (a heartbeat or
-        # anything else riding along takes the general path, Link.recv)
-        step = link.step_rx((ACTUATOR_SPEC,), CONTROLLER_IDS)
+        step = self.lean
         self.commanded_at = time.monotonic()
         while not veh.finished:
             node.check_stop()
@@ -261,12 +272,8 @@ class PlantProcess:
             resend_at = sent + self.resend_s
             control = None
             while control is None:
-                dg = link.recv(max(resend_at - time.monotonic(), 0.0), step)
-                if dg is step:  # time_usec, flags, controls[0] of its wire values
-                    v = step.values[0]
-                    control = self._command(v[0], v[1], v[2], t_ms)
-                elif dg is not None and dg.packets:
-                    control = self._actuator_for(dg.packets, t_ms)
+                control = self.command_in(link.recv(max(resend_at - time.monotonic(), 0.0),
+                                                    step), t_ms)
                 now = time.monotonic()
                 if control is None and now >= resend_at:
                     if now - self.commanded_at > self.peer_timeout_s:
