@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import hashlib
 import math
+import sys
 import types
+from pathlib import Path
 
 import pytest
 
@@ -272,3 +274,43 @@ def test_over_udp_the_link_returns_the_step_and_logs_it_as_any_datagram():
         assert plant.stats.rx_datagrams == 3 and plant.stats.rx_packets == 3
         assert plant.stats.rx_bytes == sum(len(a[1]) for a in seen)
         assert [a[4] for a in seen] == [True] * 3
+
+
+@pytest.mark.parametrize("scenario", ["fig4-01-constant-heading",
+                                      "fig4-17-waypoints-rectangle"])
+def test_the_processes_take_their_steps_through_the_lean_path(tmp_path, scenario):
+    """The plant's and the controller's lean paths expect what the other side sends (a
+    heading-only set: ATTITUDE alone; with position: ATTITUDE + LOCAL_POSITION_NED): a
+    shape that never matched would pass every other test (parse takes everything) and
+    lose the lean step. The two sides in this process, on real Nodes and Links."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "bench"))
+    from bench_step import _pair
+
+    from auvlog.scenario import load_scenario
+    from auvlog.sim.processes.launcher import prepare
+
+    rec = load_scenario(scenario)
+    run_dir, key = prepare(rec, tmp_path / "run", tmp_path, signing=True)
+    plant, ctl = _pair(run_dir, rec, key)
+    plink, clink = plant.node.link, ctl.node.link
+    lean = {"plant": 0, "controller": 0}
+    steps = 60
+    try:
+        for _ in range(steps):
+            t_ms = plant.veh.t_ms
+            plant.publish()
+            dg = clink.recv(2.0, ctl.lean)
+            lean["controller"] += dg is ctl.lean
+            ctl.take(dg)
+            control = None
+            while control is None:
+                dg = plink.recv(2.0, plant.lean)
+                lean["plant"] += dg is plant.lean
+                control = plant.command_in(dg, t_ms)
+            plant.advance(control)
+    finally:
+        for node in (plant.node, ctl.node):
+            node.close("completed", 0)
+    # all but the first (a new stream) and those with a heartbeat riding along (1 Hz wall)
+    assert lean["controller"] >= steps - 3 and lean["plant"] >= steps - 3, lean
+    assert ctl.last_step == steps - 1 and plant.veh.step == steps
