@@ -4,7 +4,10 @@ The plant and the controller each own one :class:`Link`. A step's messages go ou
 UDP datagram of concatenated MAVLink 2 packets (:meth:`Link.send`), and :meth:`Link.recv`
 returns one received datagram with the packets that passed every check (framing, CRC,
 signature, replay). Nothing a peer sends can make :meth:`Link.recv` raise; every
-rejection is counted in :class:`LinkStats`.
+rejection is counted in :class:`LinkStats`. A lockstep side passes :meth:`Link.recv` the
+lean path of the datagram its step expects (:meth:`Link.step_rx`,
+:class:`auvlog.rxcheck.StepRx`): that datagram is checked and unpacked in one pass with
+no per-datagram object, anything else takes the general path.
 
 The dialect is ``pymavlink.dialects.v20.common`` imported explicitly (MAVLink 2 wire
 format whatever ``MAVLINK20`` says); build messages with :data:`mavlink2` classes or the
