@@ -20,7 +20,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -32,7 +32,8 @@ from auvlog.addresses import LOOPBACK
 from auvlog.errors import CliError
 from auvlog.faults import FaultSpec
 from auvlog.link import Heartbeat, Link, LinkStats, Rejected
-from auvlog.mcaplog import LogWriteError, McapLog
+from auvlog.mcaplog import LogWriteError
+from auvlog.mcaplog.rows import RowLog
 from auvlog.progress import say
 from auvlog.proto import auvlog_pb2 as pb
 from auvlog.record import RECORD_METADATA, RunRecord, record_metadata
@@ -44,7 +45,8 @@ REJECTED_PER_S = 20
 #: Environment variable naming the launcher's pid: a child that has it dies with it.
 PARENT_ENV = "AUVLOG_PARENT_PID"
 #: Sim seconds of log a SIGKILL may lose at most (chunks closed by sim time too: lockstep
-#: runs many times faster than the wall clock; docs/reliability.md).
+#: runs many times faster than the wall clock; docs/reliability.md). The step's messages
+#: wait as rows until their chunk closes (auvlog.mcaplog.rows): one encoding per chunk.
 FLUSH_SIM_S = 0.5
 _PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
@@ -175,15 +177,15 @@ class Node:
         self.log_path = _fresh(run_dir, name)
         metadata = {**manifest_metadata(manifest), RECORD_METADATA: record_metadata(record)}
         self.log = (
-            McapLog(self.log_path, self.run_epoch_ns, metadata, flush_interval_s=flush_s,
-                    flush_sim_s=FLUSH_SIM_S)
+            RowLog(self.log_path, self.run_epoch_ns, metadata, flush_interval_s=flush_s,
+                   flush_sim_s=FLUSH_SIM_S)
             if log_enabled
             else None
         )
         self._pkt = pb.MavlinkPacket()
-        #: Datagrams seen but not yet logged: (t_sim_s, direction, data, wall ns, peer,
-        #: accepted). Logged by :meth:`flush_datagrams`, after the step's answer is out.
-        self._datagrams: list[tuple[float, int, bytes, int, str, bool]] = []
+        #: Datagrams seen, as rows (fill, t_sim_s, direction, data, wall ns, peer, accepted)
+        #: queued on the log by :meth:`flush_datagrams` after the step's own rows.
+        self._datagrams: list[tuple] = []
         self._rej = pb.RejectedDatagram()
         self._rej_second = -1  # the wall second (int) of the last logged summary
         self._rej_in_second = 0
@@ -228,8 +230,9 @@ class Node:
 
     def _on_datagram(self, direction: int, data: bytes, wall_ns: int, peer: str,
                      accepted: bool) -> None:
-        # Queued, not written: logging a datagram must not delay the answer to it.
-        self._datagrams.append((self.t_sim_s, direction, data, wall_ns, peer, accepted))
+        # A row, not a message: logging a datagram must not delay the answer to it.
+        self._datagrams.append((self._fill_datagram, self.t_sim_s, direction, data, wall_ns,
+                                peer, accepted))
         if len(self._datagrams) >= 64:  # a flood between steps (fuzzing): bound the queue
             self.flush_datagrams()
 
@@ -250,26 +253,32 @@ class Node:
         self.rejected_unlogged = 0
         self.log.write(f"/{self.name}/rejected", m)
 
-    def flush_datagrams(self, step: list[tuple[str, Any, float | None]] | None = None) -> None:
-        """Log the step's own messages (``step``: (topic, message, t_sim_s) items, as
-        ``McapLog.write_many`` takes them), then the queued datagrams on /<name>/mavlink,
-        in one batch (call it once the step's reply is out)."""
-        q = self._datagrams
-        if self.log is None or not (q or step):
+    def _fill_datagram(self, row: tuple) -> tuple[tuple[str, Any, None]]:
+        """A datagram row as its /<name>/mavlink message (one object, reused)."""
+        m = self._pkt
+        _, m.t_sim_s, m.direction, m.data, m.wall_time_ns, m.peer, m.accepted = row
+        return ((self._topic, m, None),)
+
+    def flush_datagrams(self, step: Iterable[tuple] = ()) -> None:
+        """Queue the step's own rows (``step``: ``(fill, value, ...)`` tuples,
+        :mod:`auvlog.mcaplog.rows`), then the datagrams seen so far, on the log, and tell
+        it the step at :attr:`t_sim_s` is logged (call it once the step's reply is out).
+        Nothing is encoded here unless the chunk closes."""
+        q, log = self._datagrams, self.log
+        if log is None:
             q.clear()
             return
-        # One message object reused (write_many serialises each item before the next) and
-        # one batch: per-datagram work is the serialisation alone.
-        m, topic = self._pkt, self._topic
+        log.queue(step)
+        if q:
+            log.queue(q)
+            q.clear()
+        log.tick(self.t_sim_s)
 
-        def items() -> Iterator[tuple[str, Any, float | None]]:
-            if step:
-                yield from step
-            for m.t_sim_s, m.direction, m.data, m.wall_time_ns, m.peer, m.accepted in q:
-                yield topic, m, None
-
-        self.log.write_many(items())
-        q.clear()
+    def queue(self, row: tuple) -> None:
+        """Queue one row ``(fill, value, ...)`` on the log now (before the datagrams seen
+        so far), encoded when its chunk closes."""
+        if self.log is not None:
+            self.log.queue((row,))
 
     def write(self, topic: str, msg: Any, t_sim_s: float | None = None) -> None:
         """Log ``msg`` (its own t_sim_s, or the one given for Foxglove messages)."""

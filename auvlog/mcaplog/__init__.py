@@ -4,7 +4,10 @@ Modules, one concept each:
 
 - :mod:`~auvlog.mcaplog.format`: magic, opcodes, record layouts, errors, the time rule
   (``log_time = run_epoch_ns + round(t_sim_s * 1e9)``, docs/channels.md);
-- :mod:`~auvlog.mcaplog.writer`: :class:`McapLog`, chunks, flushing, summary and footer;
+- :mod:`~auvlog.mcaplog.writer`: :class:`McapLog`, chunks, flushing;
+- :mod:`~auvlog.mcaplog.summary`: the summary section and footer a writer closes with;
+- :mod:`~auvlog.mcaplog.rows`: :class:`~auvlog.mcaplog.rows.RowLog`, messages a loop
+  queues as rows of plain values, encoded when their chunk closes (off the step);
 - :mod:`~auvlog.mcaplog.reader`: the linear scan of records and chunks (recovers files
   without footer);
 - :mod:`~auvlog.mcaplog.decode`: protobuf classes from schemas, :func:`iter_messages`;

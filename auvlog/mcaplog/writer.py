@@ -44,16 +44,12 @@ from auvlog.mcaplog.format import (
     _OP_CHUNK,
     _OP_CHUNK_INDEX,
     _OP_DATA_END,
-    _OP_FOOTER,
     _OP_HEADER,
     _OP_MESSAGE,
     _OP_MESSAGE_INDEX,
     _OP_METADATA,
     _OP_METADATA_INDEX,
     _OP_SCHEMA,
-    _OP_STATISTICS,
-    _OP_SUMMARY_OFFSET,
-    _REC,
     _U16,
     _U32,
     _U64,
@@ -66,6 +62,7 @@ from auvlog.mcaplog.format import (
     _str,
     file_descriptor_set,
 )
+from auvlog.mcaplog.summary import summary_and_footer
 
 # The package's logger: records keep the name they had before the split.
 log = logging.getLogger(__package__)
@@ -130,7 +127,8 @@ class McapLog:
         self._chunk_t0 = 0  # log time (ns) of the open chunk's first message
         self._compression = compression
         self._zstd = zstandard.ZstdCompressor(level=zstd_level) if compression else None
-        self._lock = threading.Lock()
+        # re-entrant: a subclass encodes queued messages while closing a chunk
+        self._lock = threading.RLock()
         #: The write error that broke the log (raised once), or None.
         self.error: LogWriteError | None = None
         self._error_raised = False
@@ -198,26 +196,7 @@ class McapLog:
         """Log (topic, message, t_sim_s) items as :meth:`write` does, in one go: one lock
         and one chunk check for all of them (a step's messages). Each message is
         serialised here: reusing one message object across items is fine."""
-        recs = []
-        for topic, message, t_sim_s in items:
-            ch = self._chans.get(topic)
-            if ch is None:
-                ch = self._register(topic, message)
-            if type(message) is not ch.cls:
-                raise TypeError(
-                    f"{topic} takes {ch.cls.DESCRIPTOR.full_name}, "
-                    f"got {type(message).__name__}"
-                )
-            if t_sim_s is None:
-                t_sim_s = message.t_sim_s  # type: ignore[attr-defined]
-            data = message.SerializeToString()
-            try:
-                t = self.run_epoch_ns + round(t_sim_s * 1e9)
-                head = _MSG.pack(_OP_MESSAGE, _MSG_FIXED + len(data), ch.id,
-                                 next(ch.seq) & 0xFFFFFFFF, t, t)
-            except (ValueError, OverflowError, struct.error, TypeError) as exc:
-                raise ValueError(f"{topic}: bad sim time t_sim_s={t_sim_s!r}: {exc}") from None
-            recs.append((ch, t, head, data))
+        recs = self._pack(items)
         if not recs:
             return
         with self._lock:
@@ -226,18 +205,9 @@ class McapLog:
             if self.error is not None:
                 self._raise_once()
                 return
-            buf = self._buf
-            for ch, t, head, data in recs:
-                ch.index += (t, len(buf))
-                buf += head
-                buf += data
-            first = self._nmsg_chunk == 0
-            self._nmsg_chunk += len(recs)
-            if first:
-                self._deadline = time.monotonic() + self._flush_interval
-                self._chunk_t0 = recs[0][1]
-            if self._nmsg_chunk > 1 and (len(buf) >= self._chunk_size or self._due
-                                         or t - self._chunk_t0 >= self._flush_sim_ns):
+            self._add(recs)
+            if self._nmsg_chunk > 1 and (len(self._buf) >= self._chunk_size or self._due
+                                         or recs[-1][1] - self._chunk_t0 >= self._flush_sim_ns):
                 self._close_chunk()
 
     def metadata(self, name: str, data: dict[str, str]) -> None:
@@ -306,6 +276,44 @@ class McapLog:
             self._error_raised = True
             raise self.error
 
+    def _pack(self, items: Iterable[tuple[str, Message, float | None]]
+              ) -> list[tuple[_Chan, int, bytes, bytes]]:
+        """Each item serialised, with its channel, log time and record head (no lock:
+        a bad item raises before anything is added)."""
+        recs = []
+        for topic, message, t_sim_s in items:
+            ch = self._chans.get(topic)
+            if ch is None:
+                ch = self._register(topic, message)
+            if type(message) is not ch.cls:
+                raise TypeError(
+                    f"{topic} takes {ch.cls.DESCRIPTOR.full_name}, "
+                    f"got {type(message).__name__}"
+                )
+            if t_sim_s is None:
+                t_sim_s = message.t_sim_s  # type: ignore[attr-defined]
+            data = message.SerializeToString()
+            try:
+                t = self.run_epoch_ns + round(t_sim_s * 1e9)
+                head = _MSG.pack(_OP_MESSAGE, _MSG_FIXED + len(data), ch.id,
+                                 next(ch.seq) & 0xFFFFFFFF, t, t)
+            except (ValueError, OverflowError, struct.error, TypeError) as exc:
+                raise ValueError(f"{topic}: bad sim time t_sim_s={t_sim_s!r}: {exc}") from None
+            recs.append((ch, t, head, data))
+        return recs
+
+    def _add(self, recs: list[tuple[_Chan, int, bytes, bytes]]) -> None:
+        """Packed records into the open chunk (lock held; the caller closes it)."""
+        buf = self._buf
+        for ch, t, head, data in recs:
+            ch.index += (t, len(buf))
+            buf += head
+            buf += data
+        if recs and self._nmsg_chunk == 0:
+            self._deadline = min(self._deadline, time.monotonic() + self._flush_interval)
+            self._chunk_t0 = recs[0][1]
+        self._nmsg_chunk += len(recs)
+
     def _write_os(self, data: bytes | bytearray) -> None:
         """All of data to the OS; an OS error breaks the log (:attr:`error`) and is raised."""
         view = memoryview(data)
@@ -372,12 +380,20 @@ class McapLog:
             _record(_OP_METADATA_INDEX, _U64.pack(offset) + _U64.pack(len(rec)) + _str(name))
         )
 
+    def _pending(self) -> bool:
+        """Messages wait in the open chunk (a subclass adds its queued ones)."""
+        return self._nmsg_chunk > 0
+
     def _flush_loop(self) -> None:
         # A busy writer thread closes the chunk itself when it sees ``_due`` (no lock
         # contention on the hot path); an idle one gets its chunk closed here a tick later.
         interval = max(0.01, self._flush_interval / 4)
         while not self._stop.wait(interval):
-            if self._nmsg_chunk and time.monotonic() >= self._deadline:
+            if not self._pending():
+                continue
+            if self._deadline == float("inf"):  # queued by a loop that set no deadline
+                self._deadline = time.monotonic() + self._flush_interval
+            if time.monotonic() >= self._deadline:
                 if not self._due:
                     self._due = True
                     continue
@@ -385,7 +401,7 @@ class McapLog:
                     if (
                         not self._closed
                         and self.error is None
-                        and self._nmsg_chunk
+                        and self._pending()
                         and time.monotonic() >= self._deadline
                     ):
                         try:
@@ -451,41 +467,6 @@ class McapLog:
 
     def _write_summary(self) -> None:
         self._emit(_record(_OP_DATA_END, _U32.pack(self._crc)))
-        summary_start = self._pos
-        groups: list[tuple[int, list[bytes]]] = [
-            (_OP_SCHEMA, self._schema_records),
-            (_OP_CHANNEL, self._channel_records),
-        ]
-        nmsg = sum(self._counts.values())
-        counts = b"".join(_U16.pack(c) + _U64.pack(n) for c, n in sorted(self._counts.items()))
-        stats = _record(
-            _OP_STATISTICS,
-            _U64.pack(nmsg) + _U16.pack(len(self._schema_records))
-            + _U32.pack(len(self._channel_records)) + _U32.pack(0)
-            + _U32.pack(len(self._metadata_indexes)) + _U32.pack(len(self._chunk_indexes))
-            + _U64.pack(self._start_time if nmsg else 0) + _U64.pack(self._end_time)
-            + _U32.pack(len(counts)) + counts,
-        )
-        groups += [
-            (_OP_STATISTICS, [stats]),
-            (_OP_CHUNK_INDEX, self._chunk_indexes),
-            (_OP_METADATA_INDEX, self._metadata_indexes),
-        ]
-        summary = bytearray()
-        offsets = bytearray()
-        for op, recs in groups:
-            if not recs:
-                continue
-            gstart = summary_start + len(summary)
-            blob = b"".join(recs)
-            summary += blob
-            offsets += _record(
-                _OP_SUMMARY_OFFSET, bytes([op]) + _U64.pack(gstart) + _U64.pack(len(blob))
-            )
-        summary_offset_start = summary_start + len(summary)
-        summary += offsets
-        footer_head = _REC.pack(_OP_FOOTER, 20) + _U64.pack(summary_start) + _U64.pack(
-            summary_offset_start
-        )
-        crc = zlib.crc32(footer_head, zlib.crc32(summary))
-        self._write_os(bytes(summary) + footer_head + _U32.pack(crc) + MAGIC)
+        self._write_os(summary_and_footer(
+            self._pos, self._schema_records, self._channel_records, self._counts,
+            (self._start_time, self._end_time), self._chunk_indexes, self._metadata_indexes))

@@ -182,43 +182,54 @@ class ControllerProcess:
 
     # ---------------------------------------------------------------- logging
     def log_step(self, p: SensorPacket, c: ControlStep) -> None:
-        node, M = self.node, self._msgs
-        batch: list = []  # one write for the step's messages
-        wall = time.time_ns()
-        t = p.t_s
-        mi = M["in"]
-        mi.t_sim_s, mi.wall_time_ns, mi.step = t, wall, p.step
-        mi.psi_rad, mi.r_radps, mi.v_mps, mi.x_m, mi.y_m = p.yaw, p.yawspeed, p.sway_mps, p.x, p.y
-        batch.append(("/controller/input", mi, None))
+        """The step's input, command, estimate and guidance as rows of plain values, with
+        the datagrams so far (encoded when the log's chunk closes: auvlog.mcaplog.rows)."""
+        node = self.node
+        wall, t, step = time.time_ns(), p.t_s, p.step
         cmd, g = c.command, c.command.guidance
-        mc = M["cmd"]
-        mc.t_sim_s, mc.wall_time_ns, mc.step = t, wall, p.step
-        mc.nominal_rad, mc.switching_rad = cmd.nominal_rad, cmd.switching_rad
-        mc.total_rad, mc.applied_rad, mc.sigma = cmd.rudder_rad, c.applied_rad, cmd.sigma
-        mc.psi_ref_rad, mc.psi_ref_rate_radps = cmd.psi_ref_rad, cmd.psi_ref_rate_radps
-        batch.append(("/controller/command", mc, None))
+        rows: list = [
+            (self._fill_input, t, wall, step, p.yaw, p.yawspeed, p.sway_mps, p.x, p.y),
+            (self._fill_command, t, wall, step, cmd.nominal_rad, cmd.switching_rad,
+             cmd.rudder_rad, c.applied_rad, cmd.sigma, cmd.psi_ref_rad,
+             cmd.psi_ref_rate_radps)]
         if cmd.estimate is not None:
-            me = M["est"]
-            me.t_sim_s, me.wall_time_ns = t, wall
-            me.v_hat_mps, me.r_hat_radps, me.psi_hat_rad = cmd.estimate
-            me.psi_err_rad = cmd.psi_err_rad
-            batch.append(("/controller/estimate", me, None))
+            rows.append((self._fill_estimate, t, wall, *cmd.estimate, cmd.psi_err_rad))
         if g is not None:
-            mg = M["gd"]
-            mg.t_sim_s, mg.wall_time_ns = t, wall
             # a mode name of the controller's own is logged as MODE_UNSPECIFIED (0), as the
             # in-process frame maps it: the channel's enum has no room for it
-            mg.wp_index, mg.mode = g.wp_index, MODE_VALUES.get(g.mode, 0)
-            mg.xte_m, mg.along_track_m, mg.wp_dist_m = g.xte_m, g.along_track_m, g.wp_dist_m
-            mg.psi_cmd_rad, mg.psi_track_rad, mg.sigma = cmd.psi_ref_rad, g.psi_track_rad, cmd.sigma
-            batch.append(("/controller/guidance", mg, None))
-        node.flush_datagrams(batch)  # with the datagrams so far (the reply is out)
+            rows.append((self._fill_guidance, t, wall, g.wp_index, MODE_VALUES.get(g.mode, 0),
+                         g.xte_m, g.along_track_m, g.wp_dist_m, cmd.psi_ref_rad,
+                         g.psi_track_rad, cmd.sigma))
+        node.flush_datagrams(rows)  # with the datagrams so far (the reply is out)
         if cmd.internals:
-            self.log_internals(t, wall, p.step, cmd.internals)
+            self.log_internals(t, wall, step, cmd.internals)
         for e in cmd.events:
             node.event(e)
-        if p.step % self._stats_every == 0:
+        if step % self._stats_every == 0:
             node.log_stats()
+
+    # One message object per channel, reused: each row is serialised before the next.
+    def _fill_input(self, row: tuple) -> tuple:
+        m = self._msgs["in"]
+        _, m.t_sim_s, m.wall_time_ns, m.step, m.psi_rad, m.r_radps, m.v_mps, m.x_m, m.y_m = row
+        return (("/controller/input", m, None),)
+
+    def _fill_command(self, row: tuple) -> tuple:
+        m = self._msgs["cmd"]
+        (_, m.t_sim_s, m.wall_time_ns, m.step, m.nominal_rad, m.switching_rad, m.total_rad,
+         m.applied_rad, m.sigma, m.psi_ref_rad, m.psi_ref_rate_radps) = row
+        return (("/controller/command", m, None),)
+
+    def _fill_estimate(self, row: tuple) -> tuple:
+        m = self._msgs["est"]
+        _, m.t_sim_s, m.wall_time_ns, m.v_hat_mps, m.r_hat_radps, m.psi_hat_rad, m.psi_err_rad = row
+        return (("/controller/estimate", m, None),)
+
+    def _fill_guidance(self, row: tuple) -> tuple:
+        m = self._msgs["gd"]
+        (_, m.t_sim_s, m.wall_time_ns, m.wp_index, m.mode, m.xte_m, m.along_track_m,
+         m.wp_dist_m, m.psi_cmd_rad, m.psi_track_rad, m.sigma) = row
+        return (("/controller/guidance", m, None),)
 
     def log_internals(self, t: float, wall: int, step: int, values: dict[str, float]) -> None:
         try:

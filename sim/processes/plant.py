@@ -76,6 +76,7 @@ class PlantProcess:
         self.veh = PlantRunner(rec)
         self.progress = progress
         self._state = pb.PlantState(u0_mps=self.veh.plant.surge_mps(self.veh.state))
+        self._latency = pb.LoopLatency()
         self._pose_every = max(1, round(0.1 / rec.dt_s))  # foxglove pose at 10 Hz sim
         self._views = VehicleViews(GeoOrigin(*(rec.origin or DEFAULT_ORIGIN)))
         self._stats_every = max(1, round(1.0 / rec.dt_s))  # link stats at 1 Hz sim
@@ -103,27 +104,39 @@ class PlantProcess:
 
     # ---------------------------------------------------------------- logging
     def log_state(self) -> None:
-        """The step's state (and at 10 Hz its pose), with the datagrams so far: one batch."""
+        """The step's state (and at 10 Hz its pose) as rows of plain values, with the
+        datagrams so far (encoded when the log's chunk closes: auvlog.mcaplog.rows)."""
         v, s, node = self.veh, self.veh.state, self.node
-        m = self._state
-        m.t_sim_s, m.wall_time_ns, m.step = v.t_ms / 1000.0, time.time_ns(), v.step
-        m.v_mps, m.r_radps, m.psi_rad, m.x_m, m.y_m = s.v, s.r, wrap_angle(s.psi), s.x, s.y
-        m.rudder_rad, m.rudder_cmd_rad = s.rudder, v.rudder_cmd
-        m.u0_mps = v.plant.surge_mps(s)  # a vehicle whose speed is a state changes it
-        items: list = [("/plant/state", m, None)]
+        # a vehicle whose speed is a state changes u0 (surge_mps)
+        rows: list = [(self._fill_state, v.t_ms / 1000.0, time.time_ns(), v.step, s.v, s.r,
+                       wrap_angle(s.psi), s.x, s.y, s.rudder, v.rudder_cmd,
+                       v.plant.surge_mps(s))]
         if v.step % self._pose_every == 0:
-            items += self.pose_items()
-        node.flush_datagrams(items)
+            rows.append((self._fill_pose, v.t_ms, s.x, s.y, s.psi))
+        node.flush_datagrams(rows)
         if v.step % self._stats_every == 0:
             node.log_stats(self.latency_summary())
 
-    def pose_items(self) -> list:
-        """Foxglove's views of the vehicle (auvlog.foxglove): pose, geodetic fix, frames,
-        as log items."""
-        s, node, t = self.veh.state, self.node, self.veh.t_ms / 1000.0
-        ts = node.run_epoch_ns + self.veh.t_ms * 1_000_000
-        pose, fix, tfs = self._views.update(ts, s.x, s.y, s.psi)
-        return [("/plant/pose", pose, t), ("/plant/location", fix, t), ("/plant/tf", tfs, t)]
+    def _fill_state(self, row: tuple) -> tuple:
+        """A state row as its /plant/state message (one object, reused)."""
+        m = self._state
+        (_, m.t_sim_s, m.wall_time_ns, m.step, m.v_mps, m.r_radps, m.psi_rad, m.x_m, m.y_m,
+         m.rudder_rad, m.rudder_cmd_rad, m.u0_mps) = row
+        return (("/plant/state", m, None),)
+
+    def _fill_latency(self, row: tuple) -> tuple:
+        """A latency row as its /plant/latency message (one object, reused)."""
+        m = self._latency
+        _, m.t_sim_s, m.wall_time_ns, m.step, m.latency_s = row
+        return (("/plant/latency", m, None),)
+
+    def _fill_pose(self, row: tuple) -> tuple:
+        """A pose row (t ms, x m, y m, psi rad) as Foxglove's views of the vehicle
+        (auvlog.foxglove): pose, geodetic fix, frames."""
+        _, t_ms, x, y, psi = row
+        pose, fix, tfs = self._views.update(self.node.run_epoch_ns + t_ms * 1_000_000, x, y, psi)
+        t = t_ms / 1000.0
+        return (("/plant/pose", pose, t), ("/plant/location", fix, t), ("/plant/tf", tfs, t))
 
     def latency_summary(self) -> tuple[float, float, float] | None:
         if not self.latencies:
@@ -302,9 +315,8 @@ class PlantProcess:
                 lat = self.commanded_at - t_sent
                 self.latencies.append(lat)
                 self.slow_steps += lat > SLOW_STEP_S
-                node.write("/plant/latency", pb.LoopLatency(
-                    t_sim_s=t_ms / 1000.0, wall_time_ns=dg.wall_time_ns,
-                    step=t_ms // veh.dt_ms, latency_s=lat))
+                node.queue((self._fill_latency, t_ms / 1000.0, dg.wall_time_ns,
+                            t_ms // veh.dt_ms, lat))
 
     def run_realtime(self) -> None:
         veh, node = self.veh, self.node
