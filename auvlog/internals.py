@@ -79,28 +79,46 @@ def internals_class(names: tuple[str, ...]) -> type[Message]:
 
 
 class InternalsLog:
-    """Builds the ``/controller/internals`` message of each step (schema fixed by the
-    first step's names)."""
+    """The ``/controller/internals`` message of each step (schema fixed by the first
+    step's names): the step takes its values as plain floats (:meth:`values`), the log
+    fills the message when it encodes (:meth:`fill`)."""
 
     def __init__(self) -> None:
         self.names: tuple[str, ...] | None = None
         self._msg: Message | None = None
         self.dropped: set[str] = set()
 
-    def message(self, t_sim_s: float, wall_ns: int, step: int,
-                values: Mapping[str, float]) -> tuple[Message, list[str]]:
-        """The message for one step, and the names newly dropped (not in the schema)."""
-        if self._msg is None:
+    def values(self, step: int, values: Mapping[str, float]
+               ) -> tuple[tuple[float, ...], list[str]]:
+        """The step's values in the schema's order (NaN for a name it lacks) and the
+        names newly dropped (not in the schema); InternalsError for one not a number."""
+        if self.names is None:
             self.names = check_names(list(values))
             self._msg = internals_class(self.names)()
-        m, names = self._msg, self.names or ()
-        m.t_sim_s, m.wall_time_ns, m.step = t_sim_s, wall_ns, step
+        names = self.names
+        out = []
         for n in names:
             v = values.get(n, math.nan)
             if isinstance(v, bool) or not isinstance(v, int | float):
                 raise InternalsError(f"internal value {n!r} at step {step}: must be a number "
                                      f"(got {type(v).__name__} {v!r:.40})")
-            setattr(m, n, float(v))
+            out.append(float(v))
         new = [n for n in values if n not in names and n not in self.dropped]
         self.dropped.update(new)
-        return m, new
+        return tuple(out), new
+
+    def fill(self, t_sim_s: float, wall_ns: int, step: int,
+             floats: tuple[float, ...]) -> Message:
+        """The message of one step's :meth:`values` (one object, reused)."""
+        m = self._msg
+        assert m is not None and self.names is not None  # values() came first
+        m.t_sim_s, m.wall_time_ns, m.step = t_sim_s, wall_ns, step
+        for n, v in zip(self.names, floats, strict=True):
+            setattr(m, n, v)
+        return m
+
+    def message(self, t_sim_s: float, wall_ns: int, step: int,
+                values: Mapping[str, float]) -> tuple[Message, list[str]]:
+        """The message for one step, and the names newly dropped (not in the schema)."""
+        floats, new = self.values(step, values)
+        return self.fill(t_sim_s, wall_ns, step, floats), new

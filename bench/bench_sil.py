@@ -36,17 +36,20 @@ Usage: ``python bench/bench_sil.py [--steps N] [--repeat R]``.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import dataclasses
 import json
 import math
 import multiprocessing as mp
 import os
+import signal
 import socket
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -308,13 +311,62 @@ def step_costs(n: int = 5000) -> list[tuple[str, float]]:
         ("controller: encode + sign HIL_ACTUATOR_CONTROLS", lambda: ctl.encode([am])),
         ("plant: RK4 step", lambda: veh.plant.step(veh.state, 0.01, 0.01)),
     ]
-    out = []
-    for label, f in pieces:
-        t0 = time.process_time()
-        for _ in range(n):
-            f()
-        out.append((label, 1e6 * (time.process_time() - t0) / n))
+    with tempfile.TemporaryDirectory() as d, _logging_pieces(Path(d), sc, p, ap.step(p), n) as lp:
+        pieces += lp
+        out = []
+        for label, f in pieces:
+            t0 = time.process_time()
+            for _ in range(n):
+                f()
+            out.append((label, 1e6 * (time.process_time() - t0) / n))
     return out
+
+
+@contextlib.contextmanager
+def _logging_pieces(run: Path, sc, p, c, n: int
+                    ) -> Iterator[list[tuple[str, Callable[[], None]]]]:
+    """Each side's MCAP logging of one step as the processes do it (log_state /
+    log_step with their datagrams, a step's sim time apart: the rows' encoding and the
+    chunk's compression and write fall in the steps that close a chunk, every 0.5 s of
+    sim time), on real files in ``run``."""
+    from auvlog.node import Node
+    from auvlog.sim.processes.controller import ControllerProcess
+    from auvlog.sim.processes.plant import PlantProcess
+
+    (run / "manifest.json").write_text(json.dumps({"run_epoch_ns": time.time_ns()}))
+    handlers = {sig: signal.getsignal(sig) for sig in (signal.SIGTERM, signal.SIGINT,
+                                                        signal.SIGHUP)}
+    nodes = [Node(side, run, sc, peer=None, key=None, system_id=1, component_id=cid,
+                  mav_type=0) for side, cid in (("plant", 25), ("controller", 1))]
+    plant = PlantProcess(sc, nodes[0], mode="lockstep", speed=1.0, peer_timeout_s=1.0,
+                         resend_s=0.1, progress=False)
+    ctl = ControllerProcess(sc, nodes[1], 1.0)
+    sensors, command = bytes(76), bytes(37)  # a step's two datagrams (sizes of the wire's)
+    packets = iter([dataclasses.replace(p, step=k, t_ms=sc.dt_ms * k) for k in range(n)])
+
+    def plant_step() -> None:
+        node, veh = plant.node, plant.veh
+        node._on_datagram(RX, command, time.time_ns(), "127.0.0.1:1", True)
+        veh.step += 1
+        node.t_sim_s = veh.t_ms / 1000.0
+        node._on_datagram(TX, sensors, time.time_ns(), "127.0.0.1:1", True)
+        plant.log_state()
+
+    def controller_step() -> None:
+        node, q = ctl.node, next(packets)
+        node._on_datagram(RX, sensors, time.time_ns(), "127.0.0.1:1", True)
+        node.t_sim_s = q.t_s
+        node._on_datagram(TX, command, time.time_ns(), "127.0.0.1:1", True)
+        ctl.log_step(q, c)
+
+    try:
+        yield [("plant: MCAP logging (state + 2 datagrams)", plant_step),
+               ("controller: MCAP logging (4 channels + 2 datagrams)", controller_step)]
+    finally:
+        for node in nodes:
+            node.close("completed")
+        for sig, h in handlers.items():
+            signal.signal(sig, h)
 
 
 def _cases(n: int, waits: dict[str, str]) -> dict[str, Callable[[], float | SilRound]]:

@@ -24,12 +24,11 @@ from __future__ import annotations
 import time
 from collections import deque
 from collections.abc import Callable, Iterable
-from itertools import chain
 from typing import Any
 
 from google.protobuf.message import Message
 
-from auvlog.mcaplog.format import _U64_MAX
+from auvlog.mcaplog.format import _MSG, _MSG_FIXED, _OP_MESSAGE, _U64_MAX
 from auvlog.mcaplog.writer import McapLog
 
 #: A row's first element: its values (the whole row, fill included) to log items.
@@ -94,10 +93,30 @@ class RowLog(McapLog):
         if not n:
             return
         pop = rows.popleft
-        batch = [pop() for _ in range(n)]
-        # lazily chained: each row is filled only once the previous one's items are
-        # serialised, so a fill may reuse its message object
-        self._add(self._pack(chain.from_iterable(r[0](r) for r in batch)))
+        # one loop, straight into the chunk (McapLog._pack + _add without their lists):
+        # each row is filled once the previous one's items are serialised, so a fill may
+        # reuse its message object
+        buf, chans, epoch, head = self._buf, self._chans, self.run_epoch_ns, _MSG.pack
+        count = 0
+        for _ in range(n):
+            row = pop()
+            for topic, message, t_sim_s in row[0](row):
+                ch = chans.get(topic) or self._register(topic, message)
+                if type(message) is not ch.cls:
+                    raise TypeError(f"{topic} takes {ch.cls.DESCRIPTOR.full_name}, "
+                                    f"got {type(message).__name__}")
+                data = message.SerializeToString()
+                t = epoch + round((message.t_sim_s if t_sim_s is None else t_sim_s) * 1e9)
+                ch.index += (t, len(buf))
+                buf += head(_OP_MESSAGE, _MSG_FIXED + len(data), ch.id,
+                            next(ch.seq) & 0xFFFFFFFF, t, t)
+                buf += data
+                if not count and not self._nmsg_chunk:
+                    self._chunk_t0 = t
+                    self._deadline = min(self._deadline,
+                                         time.monotonic() + self._flush_interval)
+                count += 1
+        self._nmsg_chunk += count
 
     def _close_chunk(self) -> None:
         self._encode_rows()

@@ -225,6 +225,10 @@ class ControllerProcess:
         _, m.t_sim_s, m.wall_time_ns, m.v_hat_mps, m.r_hat_radps, m.psi_hat_rad, m.psi_err_rad = row
         return (("/controller/estimate", m, None),)
 
+    def _fill_internals(self, row: tuple) -> tuple:
+        _, t, wall, step, floats = row
+        return ((INTERNALS_TOPIC, self._internals.fill(t, wall, step, floats), None),)
+
     def _fill_guidance(self, row: tuple) -> tuple:
         m = self._msgs["gd"]
         (_, m.t_sim_s, m.wall_time_ns, m.wp_index, m.mode, m.xte_m, m.along_track_m,
@@ -233,10 +237,10 @@ class ControllerProcess:
 
     def log_internals(self, t: float, wall: int, step: int, values: dict[str, float]) -> None:
         try:
-            msg, dropped = self._internals.message(t, wall, step, values)
+            floats, dropped = self._internals.values(step, values)
         except InternalsError as exc:
             self.fail_safe(exc)  # the plant is told at once, not left to its timeout
-        self.node.write(INTERNALS_TOPIC, msg)
+        self.node.queue((self._fill_internals, t, wall, step, floats))
         if dropped:
             self.node.event(f"internal values {', '.join(dropped)} first reported at t = "
                             f"{t:.2f} s are not logged (the schema is fixed by the first "
