@@ -40,6 +40,28 @@ def _rate_table() -> list[str]:
     return lines
 
 
+#: docs/channels.md on when the SIL processes' messages are encoded (issue 31 item 2).
+_WHEN_ENCODED = (
+    "",
+    "**When the SIL processes' messages are encoded.** Not in the step. The plant and the",
+    "controller log through `auvlog.mcaplog.rows.RowLog`, a `McapLog` whose loop queues",
+    "*rows*: one tuple per message, its fill first, then the step's values as plain",
+    "floats and ints (the state, the command and its parts, the estimate, the guidance,",
+    "the controller's internals, the loop latency) or the raw datagram's bytes",
+    "(`/<side>/mavlink`). A step appends its rows after its reply is out and tells the",
+    "log the step is done (`tick`); when the chunk closes (its rows span 0.5 s of sim",
+    "time, `auvlog.node.FLUSH_SIM_S`, or the writer thread finds it 0.5 s (wall) old",
+    "while the loop waits), the rows are filled into reused protobuf messages, serialised",
+    "and framed in one loop, and the chunk is compressed and written. Messages written",
+    "directly (events, link statistics, the mission, scenes, rejected-datagram summaries:",
+    "at most a few a second) first encode the rows queued before them, so a file holds",
+    "the same messages in the same order, with the same log and publish times and bytes,",
+    "as writing each message in its step (`tests/test_rowlog.py`). A SIGKILL loses the",
+    "rows since the last close: the same bound as above.",
+    "",
+)
+
+
 def render_markdown() -> str:
     """The full text of ``docs/channels.md`` (topics, schemas, writers, rates, fields)."""
     out = [
@@ -85,23 +107,7 @@ def render_markdown() -> str:
         "real time, sim time in lockstep; bench/bench_kill.py): the file then",
         "has no summary/footer and the reader (and `rerun mcap convert --recover`) read",
         "everything before the break.",
-        "",
-        "**When the SIL processes' messages are encoded.** Not in the step. The plant and the",
-        "controller log through `auvlog.mcaplog.rows.RowLog`, a `McapLog` whose loop queues",
-        "*rows*: one tuple per message, its fill first, then the step's values as plain",
-        "floats and ints (the state, the command and its parts, the estimate, the guidance,",
-        "the controller's internals, the loop latency) or the raw datagram's bytes",
-        "(`/<side>/mavlink`). A step appends its rows after its reply is out and tells the",
-        "log the step is done (`tick`); when the chunk closes (its rows span 0.5 s of sim",
-        "time, `auvlog.node.FLUSH_SIM_S`, or the writer thread finds it 0.5 s (wall) old",
-        "while the loop waits), the rows are filled into reused protobuf messages, serialised",
-        "and framed in one loop, and the chunk is compressed and written. Messages written",
-        "directly (events, link statistics, the mission, scenes, rejected-datagram summaries:",
-        "at most a few a second) first encode the rows queued before them, so a file holds",
-        "the same messages in the same order, with the same log and publish times and bytes,",
-        "as writing each message in its step (`tests/test_rowlog.py`). A SIGKILL loses the",
-        "rows since the last close: the same bound as above.",
-        "",
+        *_WHEN_ENCODED,
         "## Reading",
         "",
         "`auvlog.read_run(run_dir)` (also `auvlog.mcaplog.read_run`) gives one pandas",
