@@ -37,6 +37,11 @@ BENCHES: dict[str, dict[str, list[str]]] = {
         "quick": ["--steps", "1000", "--repeat", "1"],
         "smoke": ["--steps", "200", "--repeat", "1"],
         "tiny": ["--steps", "30", "--repeat", "1"]},
+    # tiny: one scenario of three
+    "bench_inprocess.py": {
+        "quick": ["--steps", "3000", "--repeat", "1"],
+        "smoke": ["--steps", "300", "--repeat", "1"],
+        "tiny": ["--steps", "30", "--repeat", "1", "--scenarios", "fig4-01-constant-heading"]},
     "bench_link.py": {
         "quick": ["--steps", "3000", "--repeat", "1"],
         "smoke": ["--steps", "300", "--repeat", "1"],
