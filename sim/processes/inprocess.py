@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from auvlog.health import Health
 from auvlog.plugins import controller_of, launched, resolve_vehicle
@@ -50,6 +50,8 @@ class PlantRunner:
         self.sensors = Sensors(rec.controller.sensors, p.noise, self.plant.surge_mps(self.state),
                                p.current_ne_mps)
         self.step = 0
+        self.steps = rec.steps
+        """The run's steps (``rec.steps``, a property computed on each call)."""
         self.dt_ms = rec.dt_ms
         self.rudder_cmd = 0.0
         """Last commanded rudder (rad) as received."""
@@ -60,7 +62,7 @@ class PlantRunner:
 
     @property
     def finished(self) -> bool:
-        return self.step >= self.rec.steps
+        return self.step >= self.steps
 
     def measure(self) -> SensorPacket:
         return self.sensors.measure(self.state, self.step, self.t_ms,
@@ -93,27 +95,58 @@ class ControllerRaisedError(RuntimeError):
     controller, what it raised, when)."""
 
 
-def step_row(t_s: float, s: PlantState, c: ControlStep, u_mps: float = math.nan) -> dict:
-    """One row of the in-process log; the same names as the MCAP channels' fields
-    (``u_mps``: the surge speed, ``/plant/state`` ``u0_mps``)."""
+#: The in-process log's columns before the controller's internal values, in the order of
+#: :func:`row_values`; the same names as the MCAP channels' fields (``u_mps``: the surge
+#: speed, ``/plant/state`` ``u0_mps``).
+ROW_COLUMNS = (
+    "t_s", "v_mps", "r_radps", "psi_rad", "x_m", "y_m", "rudder_prev_rad", "nominal_rad",
+    "switching_rad", "total_rad", "applied_rad", "sigma", "psi_ref_rad", "mode", "wp_index",
+    "xte_m", "along_track_m", "wp_dist_m", "v_hat_mps", "r_hat_radps", "psi_hat_rad",
+    "psi_err_rad", "u_mps")
+_NO_ESTIMATE = (math.nan, math.nan, math.nan)
+
+
+def row_values(t_s: float, s: PlantState, c: ControlStep, u_mps: float = math.nan) -> tuple:
+    """One row of the in-process log as a tuple in the order of :data:`ROW_COLUMNS` (the
+    loop keeps these and makes the columns once, at the end)."""
     cmd = c.command
-    est = cmd.estimate or (math.nan, math.nan, math.nan)
+    est = cmd.estimate or _NO_ESTIMATE
     g = cmd.guidance
-    row = {
-        "t_s": t_s, "v_mps": s.v, "r_radps": s.r, "psi_rad": wrap_angle(s.psi), "x_m": s.x,
-        "y_m": s.y, "rudder_prev_rad": s.rudder, "nominal_rad": cmd.nominal_rad,
-        "switching_rad": cmd.switching_rad, "total_rad": cmd.rudder_rad,
-        "applied_rad": c.applied_rad, "sigma": cmd.sigma, "psi_ref_rad": cmd.psi_ref_rad,
-        "mode": g.mode if g else HEADING_MODE, "wp_index": g.wp_index if g else -1,
-        "xte_m": g.xte_m if g else math.nan,
-        "along_track_m": g.along_track_m if g else math.nan,
-        "wp_dist_m": g.wp_dist_m if g else math.nan, "v_hat_mps": est[0],
-        "r_hat_radps": est[1], "psi_hat_rad": est[2], "psi_err_rad": cmd.psi_err_rad,
-        "u_mps": u_mps,
-    }
-    for k, v in cmd.internals.items():  # the controller's own values, as /controller/internals
+    if g is None:
+        mode, wp, xte, along, dist = HEADING_MODE, -1, math.nan, math.nan, math.nan
+    else:
+        mode, wp, xte, along, dist = g.mode, g.wp_index, g.xte_m, g.along_track_m, g.wp_dist_m
+    return (t_s, s.v, s.r, wrap_angle(s.psi), s.x, s.y, s.rudder, cmd.nominal_rad,
+            cmd.switching_rad, cmd.rudder_rad, c.applied_rad, cmd.sigma, cmd.psi_ref_rad, mode,
+            wp, xte, along, dist, est[0], est[1], est[2], cmd.psi_err_rad, u_mps)
+
+
+def step_row(t_s: float, s: PlantState, c: ControlStep, u_mps: float = math.nan) -> dict:
+    """One row of the in-process log as a dict (:data:`ROW_COLUMNS`, then the controller's
+    own values as /controller/internals, prefixed :data:`INTERNAL_COLUMN`)."""
+    row = dict(zip(ROW_COLUMNS, row_values(t_s, s, c, u_mps), strict=True))
+    for k, v in c.command.internals.items():
         row[INTERNAL_COLUMN + k] = v
     return row
+
+
+def step_frame(rows: list[tuple], internals: list[dict[str, float]]) -> pd.DataFrame:
+    """The in-process table (indexed by ``t_s``) from the loop's :func:`row_values` and each
+    step's ``Command.internals``: the frame ``pd.DataFrame([step_row(...), ...])`` makes
+    (``tests/test_inprocess_fast.py``), built by columns: a table of dicts costs pandas
+    several us a row. An internal value a step does not give is NaN there, as in that
+    frame; its columns follow :data:`ROW_COLUMNS` in the order the keys first appear."""
+    import pandas as pd  # here: the plant process imports this module, and needs no pandas
+
+    cols: dict[str, Any] = dict(zip(ROW_COLUMNS, map(list, zip(*rows, strict=True))
+                                    if rows else [[] for _ in ROW_COLUMNS], strict=True))
+    keys: dict[str, None] = {}
+    for d in internals:
+        if d:
+            keys.update(dict.fromkeys(d))
+    for k in keys:
+        cols[INTERNAL_COLUMN + k] = [d.get(k, math.nan) for d in internals]
+    return pd.DataFrame(cols).set_index("t_s")
 
 
 #: Prefix of the in-process columns of a controller's internal values.
@@ -139,7 +172,8 @@ def run_in_process(rec: RunRecord) -> Result:
     rec = launched(rec)
     veh = PlantRunner(rec)
     ap = autopilot_for(rec).reset(wire_task(rec.task))
-    rows: list[dict] = []
+    rows: list[tuple] = []
+    internals: list[dict[str, float]] = []
     completed = False
     norm = rec.rudder_norm_rad
     from auvlog.mission.params import ParamScript
@@ -147,26 +181,30 @@ def run_in_process(rec: RunRecord) -> Result:
     script = ParamScript(rec.param_changes, rec.controller.params)
     timing = StepTiming()
     clock = time.perf_counter
+    # bound once: this loop is the scalar campaigns' and plugins' engine (issue 31)
+    measure, advance, step, add_time = veh.measure, veh.advance, ap.step, timing.add
+    surge, keep, keep_internals = veh.plant.surge_mps, rows.append, internals.append
+    stop_on_complete = rec.stop_on_complete
     while not veh.finished:
-        m = veh.measure()
+        m = measure()
         for _, params in script.due(m.t_s) if script.pending else ():
             ap.set_params(params)  # a scripted change: before this step, as in the SIL
         t0 = clock()
         try:
-            c = ap.step(m)
+            c = step(m)
         except Exception as exc:
             raise ControllerRaisedError(f"controller {rec.controller.type} raised "
                                         f"{type(exc).__name__}: {exc} at t = {m.t_s:.2f} s; "
                                         "stopped") from None
-        timing.add(clock() - t0)
-        rows.append(step_row(veh.t_ms / 1000.0, veh.state, c, veh.plant.surge_mps(veh.state)))
-        veh.advance(rudder_to_wire(c.command.rudder_rad, norm))
-        if c.command.done and rec.stop_on_complete:
+        add_time(clock() - t0)
+        state, cmd = veh.state, c.command
+        keep(row_values(veh.t_ms / 1000.0, state, c, surge(state)))
+        keep_internals(cmd.internals)
+        advance(rudder_to_wire(cmd.rudder_rad, norm))
+        if cmd.done and stop_on_complete:
             completed = True
             break
-    import pandas as pd  # here: the plant process imports this module, and needs no pandas
-
-    frame = pd.DataFrame(rows).set_index("t_s")
+    frame = step_frame(rows, internals)
     # The state after the last step, so the final position is in the table too.
     frame.attrs["final_state"] = veh.state
     frame.attrs["final_u_mps"] = veh.plant.surge_mps(veh.state)
