@@ -61,3 +61,68 @@ def test_a_run_in_process_has_the_columns_of_its_rows():
     assert len(f) == 200 and f.index[1] == 0.01
     assert f["internal.los_rudder_rad"].notna().all() and f["mode"].iloc[0] in ("LOS", "CTE")
     assert f["wp_index"].dtype == np.int64 and f["x_m"].dtype == np.float64
+
+
+def _aries_plants(rng: np.random.Generator) -> list:
+    """The appendix plant, one with random coefficients and current, and their servos."""
+    from auvlog.sim.vehicles.model import Actuator, Plant
+    from auvlog.sim.vehicles.params import AriesParams, LinearModel
+
+    nominal = AriesParams().linear_model().to_si()
+    A = nominal.A * (1 + 0.2 * rng.uniform(-1, 1, (3, 3)))
+    B = nominal.B * (1 + 0.2 * rng.uniform(-1, 1, 3))
+    return [Plant(nominal), Plant(LinearModel(A=A, B=B, u0=nominal.u0, units="si"),
+                                  Actuator(None, None), *rng.normal(0, 0.3, 2))]
+
+
+def test_the_plants_written_out_rk4_is_rk4_of_its_derivative():
+    """EXACT, on random states, rudders and steps: ``Plant.step`` is ``rk4`` of
+    ``Plant.derivative`` (eq. 2.40-2.42, 2.29-2.30), the servo applied first."""
+    from auvlog.sim.vehicles import rk4
+
+    rng = np.random.default_rng(3)
+    for plant in _aries_plants(rng):
+        for _ in range(300):
+            v, r, psi, x, y, prev = rng.normal(0, [0.5, 0.3, 4.0, 300.0, 300.0, 0.3])
+            s = PlantState(v, r, psi, x, y, prev)
+            cmd, h = rng.normal(0, 0.5), rng.choice([0.01, 0.02, 0.8])
+            d = plant.actuator.apply(cmd, prev, h)
+            f = plant.derivative
+            ref = rk4(lambda z, f=f, d=d: f(z[0], z[1], z[2], d), [v, r, psi, x, y], h)
+            assert plant.step(s, cmd, h) == PlantState(*ref, rudder=d)
+
+
+@pytest.mark.parametrize("sensor_set", ["full", "heading", "heading_position",
+                                        "heading_rate_position"])
+def test_the_sensors_give_each_subscribed_value_rounded_as_the_wire(sensor_set):
+    """EXACT: each value of the sensor set float32-rounded as its wire field (the noise
+    drawn from the seeded generator in the order heading, yaw rate, x, y on every step),
+    NaN where not subscribed; on random states, with and without noise."""
+    from auvlog.sim.angles import wrap_angle
+    from auvlog.sim.vehicles.sensors import SensorNoise, Sensors
+    from auvlog.sim.wire import SENSOR_SETS, f32
+
+    rng = np.random.default_rng(5)
+    want = SENSOR_SETS[sensor_set]
+    for noise in (SensorNoise(), SensorNoise(0.01, 0.002, 0.5, seed=9)):
+        sens = Sensors(sensor_set, noise, 1.5, (0.1, -0.2))
+        twin = np.random.default_rng(noise.seed)
+        for i in range(50):
+            st = PlantState(*rng.normal(0, [0.5, 0.3, 4.0, 300.0, 300.0, 0.3]))
+            u = None if i % 2 else 1.2
+            p = sens.measure(st, i, 10 * i, u)
+            e = [float(twin.normal(0.0, sd)) for sd in (noise.heading_rad,
+                 noise.yaw_rate_radps, noise.position_m, noise.position_m)] \
+                if noise.heading_rad else [0.0] * 4
+            uu = 1.5 if u is None else u
+            c, s = math.cos(st.psi), math.sin(st.psi)
+            ref = {"yaw": f32(wrap_angle(st.psi + e[0])), "yawspeed": f32(st.r + e[1]),
+                   "x": f32(st.x + e[2]), "y": f32(st.y + e[3]),
+                   "vx": f32(uu * c - st.v * s + 0.1), "vy": f32(uu * s + st.v * c - 0.2)}
+            sent = {k for part in want for k in
+                    {"heading": ["yaw"], "yaw_rate": ["yawspeed"], "position": ["x", "y"],
+                     "velocity": ["vx", "vy"]}[part]}
+            assert (p.step, p.t_ms) == (i, 10 * i)
+            for k, v in ref.items():
+                got = getattr(p, k)
+                assert (got == v) if k in sent else math.isnan(got), (k, got, v)

@@ -89,20 +89,39 @@ class Plant:
         )
 
     def step(self, s: PlantState, command_rad: float, dt_s: float) -> PlantState:
-        """Advance by ``dt_s`` with the rudder command held (after the actuator)."""
+        """Advance by ``dt_s`` with the rudder command held (after the actuator).
+
+        Classical RK4 of :meth:`derivative` (``auvlog.sim.vehicles.rk4``), written out on
+        local floats: the four calls and their tuples were a third of the step's cost. The
+        same operations in the same order, so the same bits as ``rk4`` over
+        ``derivative`` (``tests/test_inprocess_fast.py``)."""
         d = self.actuator.apply(command_rad, s.rudder, dt_s)
-        f = self.derivative
+        a00, a01, a10, a11, b0, b1, u0 = self._coef
+        cn, ce = self.current_north_mps, self.current_east_mps
+        cos, sin = math.cos, math.sin
         h = dt_s
-        k1 = f(s.v, s.r, s.psi, d)
-        k2 = f(s.v + 0.5 * h * k1[0], s.r + 0.5 * h * k1[1], s.psi + 0.5 * h * k1[2], d)
-        k3 = f(s.v + 0.5 * h * k2[0], s.r + 0.5 * h * k2[1], s.psi + 0.5 * h * k2[2], d)
-        k4 = f(s.v + h * k3[0], s.r + h * k3[1], s.psi + h * k3[2], d)
+        hh = 0.5 * h
+        v, r, psi = s.v, s.r, s.psi
+        bv, br = b0 * d, b1 * d
+        # k1 .. k4: (v_dot, r_dot, psi_dot = r, x_dot, y_dot) of eq. 2.40-2.42, 2.29-2.30
+        c, sn = cos(psi), sin(psi)
+        k1v, k1r, k1p = a00 * v + a01 * r + bv, a10 * v + a11 * r + br, r
+        k1x, k1y = u0 * c - v * sn + cn, u0 * sn + v * c + ce
+        v2, r2, p2 = v + hh * k1v, r + hh * k1r, psi + hh * k1p
+        c, sn = cos(p2), sin(p2)
+        k2v, k2r, k2p = a00 * v2 + a01 * r2 + bv, a10 * v2 + a11 * r2 + br, r2
+        k2x, k2y = u0 * c - v2 * sn + cn, u0 * sn + v2 * c + ce
+        v3, r3, p3 = v + hh * k2v, r + hh * k2r, psi + hh * k2p
+        c, sn = cos(p3), sin(p3)
+        k3v, k3r, k3p = a00 * v3 + a01 * r3 + bv, a10 * v3 + a11 * r3 + br, r3
+        k3x, k3y = u0 * c - v3 * sn + cn, u0 * sn + v3 * c + ce
+        v4, r4, p4 = v + h * k3v, r + h * k3r, psi + h * k3p
+        c, sn = cos(p4), sin(p4)
+        k4v, k4r, k4p = a00 * v4 + a01 * r4 + bv, a10 * v4 + a11 * r4 + br, r4
+        k4x, k4y = u0 * c - v4 * sn + cn, u0 * sn + v4 * c + ce
         w = h / 6.0
-        return PlantState(
-            v=s.v + w * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0]),
-            r=s.r + w * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1]),
-            psi=s.psi + w * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2]),
-            x=s.x + w * (k1[3] + 2 * k2[3] + 2 * k3[3] + k4[3]),
-            y=s.y + w * (k1[4] + 2 * k2[4] + 2 * k3[4] + k4[4]),
-            rudder=d,
-        )
+        return PlantState(v + w * (k1v + 2 * k2v + 2 * k3v + k4v),
+                          r + w * (k1r + 2 * k2r + 2 * k3r + k4r),
+                          psi + w * (k1p + 2 * k2p + 2 * k3p + k4p),
+                          s.x + w * (k1x + 2 * k2x + 2 * k3x + k4x),
+                          s.y + w * (k1y + 2 * k2y + 2 * k3y + k4y), d)

@@ -14,7 +14,7 @@ import numpy as np
 
 from auvlog.sim.angles import wrap_angle
 from auvlog.sim.vehicles.model import PlantState
-from auvlog.sim.wire import SENSOR_SETS, SensorPacket, f32
+from auvlog.sim.wire import NAN, SENSOR_SETS, SensorPacket, f32
 
 
 @dataclass(frozen=True)
@@ -37,6 +37,10 @@ class Sensors:
         self.u0 = u0_mps
         self.current = current_ne_mps
         self._rng = np.random.default_rng(noise.seed)
+        f = self.fields
+        # which values a step fills, looked up once (a packet per step)
+        self._heading, self._rate = "heading" in f, "yaw_rate" in f
+        self._position, self._velocity = "position" in f, "velocity" in f
         self._noisy = noise.heading_rad > 0 or noise.yaw_rate_radps > 0 or noise.position_m > 0
 
     def _n(self, std: float) -> float:
@@ -45,24 +49,26 @@ class Sensors:
     def measure(self, s: PlantState, step: int, t_ms: int,
                 u_mps: float | None = None) -> SensorPacket:
         """The packet of step ``step`` from state ``s`` (any vehicle's: v, r, psi, x, y);
-        ``u_mps`` its surge speed (None: the constant given at construction)."""
-        nz = self.noise
-        f = self.fields
-        out: dict[str, float] = {}
+        ``u_mps`` its surge speed (None: the constant given at construction). Each value
+        rounded to float32 as the wire's field; the noise drawn in the order heading,
+        yaw rate, x, y on every step, whichever of them are sent."""
         if self._noisy:
+            nz = self.noise
             e_psi, e_r = self._n(nz.heading_rad), self._n(nz.yaw_rate_radps)
             e_x, e_y = self._n(nz.position_m), self._n(nz.position_m)
         else:
             e_psi = e_r = e_x = e_y = 0.0
-        if "heading" in f:
-            out["yaw"] = f32(wrap_angle(s.psi + e_psi))
-        if "yaw_rate" in f:
-            out["yawspeed"] = f32(s.r + e_r)
-        if "position" in f:
-            out["x"], out["y"] = f32(s.x + e_x), f32(s.y + e_y)
-        if "velocity" in f:
+        yaw = f32(wrap_angle(s.psi + e_psi)) if self._heading else NAN
+        rate = f32(s.r + e_r) if self._rate else NAN
+        if self._position:
+            x, y = f32(s.x + e_x), f32(s.y + e_y)
+        else:
+            x = y = NAN
+        if self._velocity:
             c, sn = math.cos(s.psi), math.sin(s.psi)
             u = self.u0 if u_mps is None else u_mps
-            out["vx"] = f32(u * c - s.v * sn + self.current[0])
-            out["vy"] = f32(u * sn + s.v * c + self.current[1])
-        return SensorPacket(step=step, t_ms=t_ms, **out)
+            vx = f32(u * c - s.v * sn + self.current[0])
+            vy = f32(u * sn + s.v * c + self.current[1])
+        else:
+            vx = vy = NAN
+        return SensorPacket(step, t_ms, yaw, rate, x, y, vx, vy)
