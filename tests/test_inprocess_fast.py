@@ -2,9 +2,12 @@
 
 Tolerances, chosen before the fast paths were written: EXACT (==, bit for bit) wherever
 the fast path does the same floating-point operations in the same order as the reference
-(the table by columns, the plant's inlined RK4, the sensors, the servo); the SIL must
-stay bit-equal to the in-process loop and earlier runs should stay the same trajectories,
-so nothing looser is needed there.
+(the table by columns, the plant's inlined RK4, the sensors, the guidance, the servo):
+earlier runs stay the same trajectories, so nothing looser is needed there. Within REL
+(1e-12 relative, below) where the per-step form sums in another order than its numpy
+matrix reference (the SMC law, the observer). The SIL runs the same per-step code on its
+controller side, so it stays bit-equal to the in-process loop either way (tests/test_sil.py).
+Each test was seen to fail with a sign planted in its fast path.
 """
 
 from __future__ import annotations
@@ -126,3 +129,122 @@ def test_the_sensors_give_each_subscribed_value_rounded_as_the_wire(sensor_set):
             for k, v in ref.items():
                 got = getattr(p, k)
                 assert (got == v) if k in sent else math.isnan(got), (k, got, v)
+
+
+#: The tolerance where the per-step form sums in another order than its numpy matrix
+#: reference (numpy's 3 x 3 products may fuse multiply-adds): 1e-12 relative to the
+#: value's size (floor 1), chosen before the comparison was run: a thousand times the
+#: rounding of these sums (~1e-15), and far below anything a run shows (a rudder's float32
+#: wire rounding is 3e-8 rad).
+REL = 1e-12
+
+
+def _close(a: float, b: float) -> bool:
+    return abs(a - b) <= REL * max(1.0, abs(b))
+
+
+def _designs():
+    """The thesis' SMC design in SI and one at other poles, eta and eps."""
+    from auvlog.sim.control.smc import SmcGains, design_smc
+    from auvlog.sim.vehicles.params import AriesParams
+
+    m = AriesParams().linear_model()
+    return [design_smc(m), design_smc(m, SmcGains((-0.1, -0.4, -0.9), 1.3, 0.2))]
+
+
+def test_the_smc_per_step_form_is_eq_3_17_in_matrix_form():
+    """Within REL on random states and references (headings across +/-pi included):
+    ``HeadingSmc.parts`` (plain floats) against ``smc_rudder`` (numpy, eq. 3.7/3.17)."""
+    from auvlog.sim.control.smc import HeadingSmc, smc_rudder
+
+    rng = np.random.default_rng(11)
+    for design in _designs():
+        law = HeadingSmc(design)
+        for _ in range(500):
+            v, r, psi, psi_d, rate = rng.normal(0, [0.5, 0.3, 4.0, 4.0, 0.1])
+            ref = smc_rudder(design, np.array([v, r, psi]), psi_d, rate)
+            got = law.parts(v, r, psi, psi_d, rate)
+            assert all(_close(a, b) for a, b in zip(got, (ref.nominal, ref.switching,
+                                                          ref.sigma), strict=True)), (got, ref)
+            assert law(v, r, psi, psi_d, rate).total == got[0] + got[1]
+
+
+def test_the_observer_per_step_form_is_the_zoh_of_eq_3_24_in_matrix_form():
+    """Within REL over random runs of 200 steps (estimates near +/-pi included):
+    ``LuenbergerObserver.update`` (plain floats) against ``zoh_update`` (numpy) of the
+    same Phi, Gamma, from the same estimate each step."""
+    from auvlog.sim.control.observer import LuenbergerObserver, observer_gain, zoh_update
+    from auvlog.sim.vehicles.params import AriesParams
+
+    m = AriesParams().linear_model().to_si()
+    rng = np.random.default_rng(12)
+    for L in (observer_gain(m, (-0.9, -1.0, -1.1)), observer_gain(m, (-0.3, -2.0, -4.0))):
+        obs = LuenbergerObserver(m, L, 0.01, rng.normal(0, [0.1, 0.1, 3.0]))
+        for _ in range(200):
+            u, y = rng.normal(0, [0.3, 3.0])
+            want = zoh_update(obs._phi, obs._gamma, obs.xhat, u, y)
+            obs.update(u, y)
+            assert all(_close(a, b) for a, b in zip(obs.estimate, want, strict=True)), (
+                obs.estimate, want)
+
+
+def _mission(rng: np.random.Generator):
+    """A random mission: legs of 5-60 m, one of zero length, watch radii 1-8 m."""
+    from auvlog.sim.waypoints import Waypoint
+
+    pts = np.cumsum(rng.uniform(-40, 40, (6, 2)), axis=0)
+    pts[3] = pts[2]  # a zero-length leg: passed at once, steered by line of sight
+    return [Waypoint(float(x), float(y), float(rng.uniform(1, 8))) for x, y in pts]
+
+
+def test_the_guidance_per_step_form_is_its_step_of_geometry_and_laws():
+    """EXACT, along random walks through random missions (every mode: LOS, CTE, leg
+    switches by radius and along-track, a zero-length leg, DONE; gains changed midway):
+    ``WaypointGuidance.step_values`` against ``step`` (``track_geometry``, ``advance_leg``,
+    ``cte_rudder``, ``los_rudder``), each on its own guidance object."""
+    from auvlog.sim.control.guidance import CTE, DONE, LOS, LosGains, WaypointGuidance
+
+    rng = np.random.default_rng(13)
+    modes: set[str] = set()
+    for _ in range(20):
+        wps = _mission(rng)
+        ref, fast = (WaypointGuidance(wps, 1.524, -0.9, -0.35) for _ in range(2))
+        x, y = wps[0].x_m, wps[0].y_m
+        for k in range(400):
+            tgt = wps[min(ref.index, len(wps) - 1)]
+            x += 0.08 * (tgt.x_m - x) + rng.normal(0, 1.0)
+            y += 0.08 * (tgt.y_m - y) + rng.normal(0, 1.0)
+            psi, r = rng.normal(0, [4.0, 0.2])
+            if k == 200:
+                ref.los = fast.los = LosGains(a1=-0.5, eta=1.5)
+            g = ref.step(x, y, psi, r)
+            events: list[str] = []
+            got = fast.step_values(x, y, psi, r, events)
+            want = (g.rudder.nominal, g.rudder.switching, g.rudder.sigma, g.psi_cmd_rad,
+                    g.los_rad, g.cte_rad, g.geom.xte_m, g.geom.along_to_go_m, g.geom.wp_dist_m,
+                    g.geom.psi_track_rad)
+            assert got == want and events == g.events, (k, got, want, events, g.events)
+            assert (fast.mode, fast.index) == (g.mode, g.wp_index) == (ref.mode, ref.index)
+            modes.add(g.mode)
+    assert modes == {LOS, CTE, DONE}
+
+
+def test_the_autopilots_applied_rudder_is_the_design_contexts():
+    """EXACT: the rudder the autopilot feeds back (written out) is
+    ``DesignContext.applied`` (wire rounding, then the servo) on random commands."""
+    from auvlog.sim.control import DesignContext, Task, make_autopilot
+    from auvlog.sim.control.thesis import SmcParams
+    from auvlog.sim.vehicles.model import Actuator
+    from auvlog.sim.vehicles.params import AriesParams
+    from auvlog.sim.wire import SensorPacket
+
+    rng = np.random.default_rng(14)
+    for act in (Actuator(), Actuator(None, None), Actuator(0.3, None)):
+        ctx = DesignContext(AriesParams(), 0.01, act, 0.4)
+        ap = make_autopilot("smc", SmcParams(), ctx).reset(Task())
+        prev = 0.0
+        for i in range(300):
+            c = ap.step(SensorPacket(i, 10 * i, *rng.normal(0, [3.0, 0.5, 1, 1, 1.5, 1.5])))
+            want = ctx.applied(c.command.rudder_rad, prev)
+            assert c.applied_rad == want, (c.command.rudder_rad, c.applied_rad, want)
+            prev = want

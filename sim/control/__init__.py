@@ -38,7 +38,7 @@ from auvlog.sim.vehicles import Linearisation
 from auvlog.sim.vehicles.model import Actuator
 from auvlog.sim.vehicles.params import AriesParams, LinearModel
 from auvlog.sim.waypoints import Waypoint
-from auvlog.sim.wire import SensorPacket, rudder_roundtrip
+from auvlog.sim.wire import SensorPacket, f32, rudder_roundtrip
 
 NAN = math.nan
 
@@ -326,6 +326,7 @@ class Autopilot:
 
     def __init__(self, controller: Controller, ctx: DesignContext) -> None:
         self.controller, self.ctx = controller, ctx
+        self._norm, self._servo, self._dt_s = ctx.rudder_norm_rad, ctx.actuator.apply, ctx.dt_s
         self._prev_applied = 0.0
         #: Commands stepped that were / were not a finite number (the run's health).
         self.valid = self.invalid = 0
@@ -390,7 +391,9 @@ class Autopilot:
         else:
             self.valid += 1
             self._bad_kind = ""
-        applied = self.ctx.applied(cmd.rudder_rad, self._prev_applied)
+        # DesignContext.applied written out: the wire's rounding, then the servo
+        applied = self._servo(f32(cmd.rudder_rad / self._norm) * self._norm,
+                              self._prev_applied, self._dt_s)
         self._prev_applied = applied
         self.controller.applied(applied)
         return ControlStep(m.step, m.t_s, cmd, applied)

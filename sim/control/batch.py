@@ -183,7 +183,7 @@ class _Observer:
     def __init__(self, feed) -> None:
         self.initial = feed.p.initial
         obs = LuenbergerObserver(feed.ctx.model, feed.L, feed.ctx.dt_s, (0.0, 0.0, 0.0))
-        self.phi, self.gamma = obs._phi, obs._gamma  # the scalar observer's own matrices
+        self.rows = obs._rows  # the scalar observer's own Phi | Gamma rows (floats)
         self.x: list[np.ndarray] | None = None
         self.y = np.zeros(0)
 
@@ -196,18 +196,15 @@ class _Observer:
         return self.x[0], self.x[1], self.x[2]
 
     def update(self, u: np.ndarray) -> None:
-        """``LuenbergerObserver.update``: innovation the short way, psi_hat wrapped."""
+        """``LuenbergerObserver.update``: innovation the short way, psi_hat wrapped; the
+        scalar's sums in its order, elementwise over the runs: bit for bit."""
         assert self.x is not None
-        x0, x1, x2 = self.x
-        y_near = x2 + wrap(self.y - x2)
-        # np.matmul over a stack runs the scalar's 3x3 @ 3 product per run: bit for bit
-        # the same sums as ``self._phi @ self.xhat + self._gamma @ [u, y]``
-        xs = np.stack([x0, x1, x2], axis=1)[:, :, None]
-        us = np.stack([u, y_near], axis=1)[:, :, None]
-        x = (np.matmul(self.phi, xs) + np.matmul(self.gamma, us))[:, :, 0]
-        nxt = [x[:, 0].copy(), x[:, 1].copy(), x[:, 2].copy()]
-        nxt[2] = wrap(nxt[2])
-        self.x = nxt
+        v, r, p = self.x
+        y = p + wrap(self.y - p)
+        (a0, a1, a2, a3, a4), (b0, b1, b2, b3, b4), (c0, c1, c2, c3, c4) = self.rows
+        self.x = [a0 * v + a1 * r + a2 * p + a3 * u + a4 * y,
+                  b0 * v + b1 * r + b2 * p + b3 * u + b4 * y,
+                  wrap(c0 * v + c1 * r + c2 * p + c3 * u + c4 * y)]
 
 
 class BatchController:

@@ -297,3 +297,79 @@ class WaypointGuidance:
             psi_cmd, parts = geom.psi_track_rad, cte
         return GuidanceStep(parts, self.mode, self.index, geom, psi_cmd, events, los.total,
                             cte.total)
+
+    def step_values(self, x: float, y: float, psi: float, r: float, events: list[str]
+                    ) -> tuple[float, float, float, float, float, float, float, float,
+                               float, float]:
+        """:meth:`step` on plain floats, the per-step form (no geometry or rudder objects):
+        (nominal, switching, sigma, psi_cmd, los total, cte total, xte, along-track to go,
+        distance to the target, psi_track), with ``self.mode`` and ``self.index`` updated
+        and the events appended to ``events``. The same operations in the same order as
+        :func:`track_geometry`, :func:`advance_leg`, :func:`cte_rudder` and
+        :func:`los_rudder`: the same bits (``tests/test_inprocess_fast.py``)."""
+        wps = self.waypoints
+        atan2, hypot = math.atan2, math.hypot
+        done = self.mode == DONE
+        i = len(wps) - 1 if done else self.index
+        while True:  # advance_leg, on eq. 3.38-3.44 (track_geometry)
+            prev, target = wps[i - 1], wps[i]
+            tx, ty = target.x_m, target.y_m
+            dxl, dyl = tx - prev.x_m, ty - prev.y_m
+            leg = hypot(dxl, dyl)
+            xt, yt = tx - x, ty - y
+            if leg < MIN_LEG_M:
+                psi_trk = psi_los = atan2(yt, xt)
+                along, xte, dist = 0.0, 0.0, hypot(xt, yt)
+            else:
+                psi_trk = atan2(dyl, dxl)
+                along = (xt * dxl + yt * dyl) / leg
+                xte = ((y - prev.y_m) * dxl - (x - prev.x_m) * dyl) / leg
+                dist, psi_los = hypot(xt, yt), atan2(yt, xt)
+            if done:
+                break
+            reached = dist <= target.watch_radius_m
+            if not (reached or along <= 0.0):
+                break
+            how = "reached" if reached else "passed (along-track)"
+            events.append(f"waypoint {i} {how} at {dist:.2f} m")
+            if i == len(wps) - 1:
+                events.append("mission complete")
+                self.mode = DONE
+                break
+            i += 1
+        self.index = i
+        # cte_rudder (eq. 3.47-3.50)
+        g, u0 = self.cte, self.u0
+        e = wrap_angle(psi - psi_trk)
+        c, s = math.cos(e), math.sin(e)
+        c = math.copysign(max(abs(c), g.cos_guard), c)
+        eps_dot = u0 * s
+        eps_ddot = u0 * r * c
+        c_sigma = eps_ddot + g.lambda1 * eps_dot + g.lambda2 * xte
+        k = 1.0 / (u0 * self.gamma2 * c)
+        c_nom = k * (-u0 * self.gamma1 * r * c + u0 * r * r * s - g.lambda1 * u0 * r * c
+                     - g.lambda2 * u0 * s)
+        c_sw = -k * g.eta * math.tanh(c_sigma / g.phi)
+        lg = self.los
+        if done or self.mode == DONE:  # mission over: hold the last track heading
+            l_sigma = lg.a1 * r + lg.a2 * wrap_angle(psi_trk - psi)
+            l_nom, l_sw = lg.a3 * r, -lg.a4 * lg.eta * math.tanh(l_sigma / lg.phi)
+            return (l_nom, l_sw, l_sigma, psi_trk, l_nom + l_sw, c_nom + c_sw, xte, along, dist,
+                    psi_trk)
+        err = abs(wrap_angle(psi - psi_trk))
+        mode = self.mode
+        if mode == CTE and err > self.switch.to_los_rad:
+            mode = LOS
+        elif mode == LOS and err < self.switch.to_cte_rad:
+            mode = CTE
+        if mode != self.mode:
+            events.append(f"mode {self.mode} -> {mode}")
+            self.mode = mode
+        # los_rudder (eq. 3.45-3.46), both laws every step
+        l_sigma = lg.a1 * r + lg.a2 * wrap_angle(psi_los - psi)
+        l_nom, l_sw = lg.a3 * r, -lg.a4 * lg.eta * math.tanh(l_sigma / lg.phi)
+        if mode == LOS:
+            return (l_nom, l_sw, l_sigma, psi_los, l_nom + l_sw, c_nom + c_sw, xte, along, dist,
+                    psi_trk)
+        return (c_nom, c_sw, c_sigma, psi_trk, l_nom + l_sw, c_nom + c_sw, xte, along, dist,
+                psi_trk)

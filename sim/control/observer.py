@@ -128,25 +128,47 @@ class LuenbergerObserver:
 
         E = expm(M * dt_s)
         self._phi, self._gamma = E[:3, :3], E[:3, 3:]
-        self.xhat = np.array(xhat0, dtype=float)
+        # the per-step form: the 3 x 3 and 3 x 2 products on plain floats (numpy's call
+        # costs more than the 15 products of a step; equal to zoh_update within 1e-12)
+        self._rows = tuple(tuple(float(a) for a in (*self._phi[i], *self._gamma[i]))
+                           for i in range(3))
+        v, r, psi = (float(a) for a in xhat0)
+        self._x = (v, r, psi)
+
+    @property
+    def xhat(self) -> np.ndarray:
+        """The estimate [v (m/s), r (rad/s), psi (rad)] as an array (a copy)."""
+        return np.array(self._x)
 
     def update(self, u: float, y: float) -> None:
-        """Advance one step with rudder ``u`` (rad) and measured heading ``y`` (rad) held.
+        """Advance one step with rudder ``u`` (rad) and measured heading ``y`` (rad) held:
+        :func:`zoh_update` of the designed Phi and Gamma, on plain floats.
 
         The measurement is unwrapped next to the estimate, so the innovation y - psi_hat is
         the short way round; psi_hat is kept wrapped to (-pi, pi].
         """
-        psi_hat = self.xhat[2]
+        v, r, psi_hat = self._x
         y_near = psi_hat + wrap_angle(y - psi_hat)
-        x = self._phi @ self.xhat + self._gamma @ np.array([u, y_near])
-        x[2] = wrap_angle(x[2])
-        self.xhat = x
+        (a0, a1, a2, a3, a4), (b0, b1, b2, b3, b4), (c0, c1, c2, c3, c4) = self._rows
+        self._x = (a0 * v + a1 * r + a2 * psi_hat + a3 * u + a4 * y_near,
+                   b0 * v + b1 * r + b2 * psi_hat + b3 * u + b4 * y_near,
+                   wrap_angle(c0 * v + c1 * r + c2 * psi_hat + c3 * u + c4 * y_near))
 
     def error(self, y: float) -> float:
         """Heading estimation error psi - psi_hat (rad), wrapped (figure 4-12)."""
-        return wrap_angle(y - self.xhat[2])
+        return wrap_angle(y - self._x[2])
 
     @property
     def estimate(self) -> tuple[float, float, float]:
-        v, r, psi = self.xhat
-        return float(v), float(r), float(psi)
+        return self._x
+
+
+def zoh_update(phi: np.ndarray, gamma: np.ndarray, xhat: np.ndarray, u: float, y: float
+               ) -> np.ndarray:
+    """One step of the discrete eq. 3.24 in its matrix form, the reference of
+    :meth:`LuenbergerObserver.update`: x_{k+1} = Phi x_k + Gamma [u, y_near], y_near the
+    measured heading unwrapped next to psi_hat; psi_hat then wrapped to (-pi, pi]."""
+    y_near = xhat[2] + wrap_angle(y - xhat[2])
+    x = phi @ xhat + gamma @ np.array([u, y_near])
+    x[2] = wrap_angle(x[2])
+    return x

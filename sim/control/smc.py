@@ -179,11 +179,41 @@ class HeadingSmc:
         self._eta2 = d.gains.eta**2
         self._eps = d.gains.eps
 
-    def __call__(self, v: float, r: float, psi: float, psi_d: float, psi_d_dot: float = 0.0):
+    def __call__(self, v: float, r: float, psi: float, psi_d: float, psi_d_dot: float = 0.0
+                 ) -> RudderParts:
+        """Eq. 3.17 at x = [v, r, psi] (SI) on the reference psi_d, psi_d_dot: the rudder
+        parts (:meth:`parts` as a :class:`RudderParts`)."""
+        return RudderParts(*self.parts(v, r, psi, psi_d, psi_d_dot))
+
+    def parts(self, v: float, r: float, psi: float, psi_d: float, psi_d_dot: float = 0.0
+              ) -> tuple[float, float, float]:
+        """(nominal, switching, sigma) of eq. 3.17 on plain floats, the per-step form of
+        :func:`smc_rudder` (equal within 1e-12, ``tests/test_inprocess_fast.py``)."""
         k1, k2, k3 = self._k
         s1, s2, s3 = self._s
         e_psi = wrap_angle(psi - psi_d)
         sigma = s1 * v + s2 * (r - psi_d_dot) + s3 * e_psi
         nominal = -(k1 * v + k2 * r + k3 * e_psi)
         switching = self._inv_stb * (s3 * psi_d_dot - self._eta2 * math.tanh(sigma / self._eps))
-        return RudderParts(nominal=nominal, switching=switching, sigma=sigma)
+        return nominal, switching, sigma
+
+
+def smc_rudder(design: SmcDesign, x: np.ndarray, psi_d: float, psi_d_dot: float = 0.0
+               ) -> RudderParts:
+    """Eq. 3.7/3.17 in its matrix form, the reference of :class:`HeadingSmc` (numpy; not
+    for every step): with x_d = [0, psi_d_dot, psi_d], xd_dot = [0, 0, psi_d_dot] and the
+    heading error wrapped, e = x - x_d (e_3 in (-pi, pi]),
+
+        sigma = S^T e,   nominal = -K [v, r, e_3],
+        switching = (S^T B)^-1 [S^T xd_dot - eta^2 tanh(sigma / eps)]
+
+    (the nominal part acts on the wrapped heading error, so that a reference across
+    +/-180 deg is steered to the short way; on the SI form of ``design``)."""
+    d = design.to_si()
+    v, r, psi = (float(a) for a in x)
+    e = np.array([v, r - psi_d_dot, wrap_angle(psi - psi_d)])
+    xd_dot = np.array([0.0, 0.0, psi_d_dot])
+    sigma = float(d.S @ e)
+    nominal = float(-(d.K @ np.array([v, r, e[2]])))
+    switching = (float(d.S @ xd_dot) - d.gains.eta**2 * math.tanh(sigma / d.gains.eps)) / d.StB
+    return RudderParts(nominal, switching, sigma)

@@ -20,6 +20,7 @@ import numpy as np
 
 from auvlog.sim.angles import wrap_angle
 from auvlog.sim.control import (
+    NAN,
     WAYPOINT_TASK,
     Command,
     Controller,
@@ -283,10 +284,10 @@ class _HeadingSmcBase(Controller):
 
     def _command(self, m: Measurement, v: float, r: float, psi: float) -> Command:
         psi_d, psi_d_dot = self.reference(m.t_s)
-        split = self.law(v, r, psi, psi_d, psi_d_dot)
-        return Command(rudder_rad=split.total, nominal_rad=split.nominal,
-                       switching_rad=split.switching, sigma=split.sigma,
-                       psi_ref_rad=wrap_angle(psi_d), psi_ref_rate_radps=psi_d_dot)
+        nominal, switching, sigma = self.law.parts(v, r, psi, psi_d, psi_d_dot)
+        # positional: rudder, nominal, switching, sigma, psi_ref, psi_ref_rate
+        return Command(nominal + switching, nominal, switching, sigma, wrap_angle(psi_d),
+                       psi_d_dot)
 
     def design_summary(self) -> dict[str, Any]:
         return {**_smc_summary(self.law, self._design),
@@ -424,15 +425,14 @@ class WaypointTracker(Controller):
             return cmd
         if self.guidance is None:
             raise RuntimeError("waypoint controller stepped before it was given a mission")
-        g = self.guidance.step(m.x, m.y, m.yaw, r)
-        parts = g.rudder
-        cmd = Command(
-            rudder_rad=parts.total, nominal_rad=parts.nominal, switching_rad=parts.switching,
-            sigma=parts.sigma, psi_ref_rad=g.psi_cmd_rad,
-            guidance=GuidanceStatus(g.mode, g.wp_index, g.geom.xte_m, g.geom.along_to_go_m,
-                                    g.geom.wp_dist_m, g.geom.psi_track_rad),
-            done=g.mode == DONE, events=g.events,
-            internals={LOS_EFFORT: g.los_rad, CTE_EFFORT: g.cte_rad})
+        # WaypointGuidance.step on plain floats (the same bits, no per-step objects)
+        g, events = self.guidance, []
+        nom, sw, sigma, psi_cmd, los, cte, xte, along, dist, psi_trk = g.step_values(
+            m.x, m.y, m.yaw, r, events)
+        mode = g.mode
+        cmd = Command(nom + sw, nom, sw, sigma, psi_cmd, NAN, None, NAN,
+                      GuidanceStatus(mode, g.index, xte, along, dist, psi_trk), mode == DONE,
+                      events, {LOS_EFFORT: los, CTE_EFFORT: cte})
         if self.feed is not None:
             cmd.estimate, cmd.psi_err_rad = est, self.feed.error()
         return cmd
