@@ -8,9 +8,11 @@ the current tree is imported, the same way, by another child. Rounds alternate t
 (and their order), so both see the same machine load; per scenario the medians and the
 [min-max] of the rounds are printed, and the ratio of the medians.
 
-Each child times, after a warm-up run (pandas imported, the design made):
+Each child times, after a warm-up run (pandas imported, the design made), in steps per
+second of its own CPU time (``time.process_time``: on a shared machine far steadier than
+the wall clock, and the loop never waits, so on an idle core the two agree):
 
-  inproc   ``run_in_process`` of the scenario, table included (steps per wall second);
+  inproc   ``run_in_process`` of the scenario, table included;
   maths    the loop's maths alone, the calls a lockstep step makes in turn (the plant's
            measurement, the autopilot, the plant's RK4 with the wire-rounded rudder): no
            table, no timing, no parameter script; the bound of the loop without its table.
@@ -64,18 +66,19 @@ def child(scenario: str, steps: int) -> dict[str, float]:
             over["mission"] = {"stop_on_complete": False}
         return load_scenario(scenario, over)
 
+    clock = time.process_time
     run_in_process(rec(50))
     sc = rec(steps)
-    t0 = time.perf_counter()
+    t0 = clock()
     r = run_in_process(sc)
-    inproc = len(r.frame) / (time.perf_counter() - t0)
+    inproc = len(r.frame) / (clock() - t0)
     veh, ap = PlantRunner(sc), autopilot_for(sc).reset(wire_task(sc.task))
     norm, n = sc.rudder_norm_rad, 0
-    t0 = time.perf_counter()
+    t0 = clock()
     while not veh.finished:
         veh.advance(rudder_to_wire(ap.step(veh.measure()).command.rudder_rad, norm))
         n += 1
-    return {"inproc": inproc, "maths": n / (time.perf_counter() - t0)}
+    return {"inproc": inproc, "maths": n / (clock() - t0)}
 
 
 def _package_tree(rev: str, into: Path) -> Path:
@@ -134,7 +137,7 @@ def main() -> None:
                         got.setdefault((sc, side, k), []).append(v)
     print(f"bench_inprocess: {a.steps} steps x {a.repeat} rounds, base {a.base}, load average "
           f"{load0:.1f}-{os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs; steps/s, median "
-          "[min-max]")
+          "[min-max], per CPU second")
     ratios = []
     for sc in a.scenarios.split(","):
         for k in ("inproc", "maths"):

@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from auvlog.health import Health
 from auvlog.plugins import controller_of, launched, resolve_vehicle
@@ -133,20 +133,20 @@ def step_row(t_s: float, s: PlantState, c: ControlStep, u_mps: float = math.nan)
 def step_frame(rows: list[tuple], internals: list[dict[str, float]]) -> pd.DataFrame:
     """The in-process table (indexed by ``t_s``) from the loop's :func:`row_values` and each
     step's ``Command.internals``: the frame ``pd.DataFrame([step_row(...), ...])`` makes
-    (``tests/test_inprocess_fast.py``), built by columns: a table of dicts costs pandas
-    several us a row. An internal value a step does not give is NaN there, as in that
-    frame; its columns follow :data:`ROW_COLUMNS` in the order the keys first appear."""
+    (``tests/test_inprocess_fast.py``), built from the tuples at once: a table of dicts
+    costs pandas several us a row. An internal value a step does not give is NaN there, as
+    in that frame; its columns follow :data:`ROW_COLUMNS` in the order the keys first
+    appear."""
     import pandas as pd  # here: the plant process imports this module, and needs no pandas
 
-    cols: dict[str, Any] = dict(zip(ROW_COLUMNS, map(list, zip(*rows, strict=True))
-                                    if rows else [[] for _ in ROW_COLUMNS], strict=True))
+    frame = pd.DataFrame(rows, columns=list(ROW_COLUMNS))  # per column: pandas' inference
     keys: dict[str, None] = {}
     for d in internals:
         if d:
             keys.update(dict.fromkeys(d))
     for k in keys:
-        cols[INTERNAL_COLUMN + k] = [d.get(k, math.nan) for d in internals]
-    return pd.DataFrame(cols).set_index("t_s")
+        frame[INTERNAL_COLUMN + k] = [d.get(k, math.nan) for d in internals]
+    return frame.set_index("t_s")
 
 
 #: Prefix of the in-process columns of a controller's internal values.
