@@ -12,6 +12,7 @@ Each test was seen to fail with a sign planted in its fast path.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -112,6 +113,8 @@ def test_the_sensors_give_each_subscribed_value_rounded_as_the_wire(sensor_set):
         twin = np.random.default_rng(noise.seed)
         for i in range(50):
             st = PlantState(*rng.normal(0, [0.5, 0.3, 4.0, 300.0, 300.0, 0.3]))
+            if i == 7:  # beyond float32: +/-inf, as f32 rounds (the wire would refuse it)
+                st = dataclasses.replace(st, x=-1e39, y=3e38 * 2)
             u = None if i % 2 else 1.2
             p = sens.measure(st, i, 10 * i, u)
             e = [float(twin.normal(0.0, sd)) for sd in (noise.heading_rad,

@@ -8,6 +8,7 @@ fields of the controller's sensor set are filled; the rest stay NaN and are not 
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import dataclass
 
 import numpy as np
@@ -15,6 +16,9 @@ import numpy as np
 from auvlog.sim.angles import wrap_angle
 from auvlog.sim.vehicles.model import PlantState
 from auvlog.sim.wire import NAN, SENSOR_SETS, SensorPacket, f32
+
+#: The packet's six values (yaw, yawspeed, x, y, vx, vy) as float32, little-endian.
+_F6 = struct.Struct("<6f")
 
 
 @dataclass(frozen=True)
@@ -41,6 +45,7 @@ class Sensors:
         # which values a step fills, looked up once (a packet per step)
         self._heading, self._rate = "heading" in f, "yaw_rate" in f
         self._position, self._velocity = "position" in f, "velocity" in f
+        self._all = all((self._heading, self._rate, self._position, self._velocity))
         self._noisy = noise.heading_rad > 0 or noise.yaw_rate_radps > 0 or noise.position_m > 0
 
     def _n(self, std: float) -> float:
@@ -58,17 +63,29 @@ class Sensors:
             e_x, e_y = self._n(nz.position_m), self._n(nz.position_m)
         else:
             e_psi = e_r = e_x = e_y = 0.0
-        yaw = f32(wrap_angle(s.psi + e_psi)) if self._heading else NAN
-        rate = f32(s.r + e_r) if self._rate else NAN
+        yaw = wrap_angle(s.psi + e_psi) if self._heading else NAN
+        rate = s.r + e_r if self._rate else NAN
         if self._position:
-            x, y = f32(s.x + e_x), f32(s.y + e_y)
+            x, y = s.x + e_x, s.y + e_y
         else:
             x = y = NAN
         if self._velocity:
             c, sn = math.cos(s.psi), math.sin(s.psi)
             u = self.u0 if u_mps is None else u_mps
-            vx = f32(u * c - s.v * sn + self.current[0])
-            vy = f32(u * sn + s.v * c + self.current[1])
+            vx = u * c - s.v * sn + self.current[0]
+            vy = u * sn + s.v * c + self.current[1]
         else:
             vx = vy = NAN
+        if self._all:  # the six float32 roundings in one pack
+            try:
+                return SensorPacket(step, t_ms, *_F6.unpack(_F6.pack(yaw, rate, x, y, vx, vy)))
+            except OverflowError:  # beyond float32: f32's +/-inf, value by value
+                pass
+        # a subset: NaN (the one NAN object, as the defaults) where not sent
+        yaw = f32(yaw) if self._heading else NAN
+        rate = f32(rate) if self._rate else NAN
+        if self._position:
+            x, y = f32(x), f32(y)
+        if self._velocity:
+            vx, vy = f32(vx), f32(vy)
         return SensorPacket(step, t_ms, yaw, rate, x, y, vx, vy)
