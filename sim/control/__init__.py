@@ -327,6 +327,9 @@ class Autopilot:
     def __init__(self, controller: Controller, ctx: DesignContext) -> None:
         self.controller, self.ctx = controller, ctx
         self._norm, self._servo, self._dt_s = ctx.rudder_norm_rad, ctx.actuator.apply, ctx.dt_s
+        #: The controller has its own ``applied`` (the base class's does nothing): a call
+        #: per step saved for those without.
+        self._feeds = getattr(type(controller), "applied", None) is not Controller.applied
         self._prev_applied = 0.0
         #: Commands stepped that were / were not a finite number (the run's health).
         self.valid = self.invalid = 0
@@ -390,12 +393,14 @@ class Autopilot:
             cmd.rudder_rad = 0.0
         else:
             self.valid += 1
-            self._bad_kind = ""
+            if self._bad_kind:
+                self._bad_kind = ""
         # DesignContext.applied written out: the wire's rounding, then the servo
         applied = self._servo(f32(cmd.rudder_rad / self._norm) * self._norm,
                               self._prev_applied, self._dt_s)
         self._prev_applied = applied
-        self.controller.applied(applied)
+        if self._feeds:
+            self.controller.applied(applied)
         return ControlStep(m.step, m.t_s, cmd, applied)
 
 

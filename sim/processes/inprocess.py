@@ -53,6 +53,7 @@ class PlantRunner:
         self.steps = rec.steps
         """The run's steps (``rec.steps``, a property computed on each call)."""
         self.dt_ms = rec.dt_ms
+        self._norm, self._dt_s = rec.rudder_norm_rad, rec.dt_s  # read once, not per step
         self.rudder_cmd = 0.0
         """Last commanded rudder (rad) as received."""
 
@@ -65,13 +66,14 @@ class PlantRunner:
         return self.step >= self.steps
 
     def measure(self) -> SensorPacket:
-        return self.sensors.measure(self.state, self.step, self.t_ms,
-                                    self.plant.surge_mps(self.state))
+        s = self.state
+        return self.sensors.measure(s, self.step, self.step * self.dt_ms,
+                                    self.plant.surge_mps(s))
 
     def advance(self, control: float) -> None:
         """Integrate one step holding the rudder decoded from controls[0] = ``control``."""
-        self.rudder_cmd = rudder_from_wire(control, self.rec.rudder_norm_rad)
-        self.state = self.plant.step(self.state, self.rudder_cmd, self.rec.dt_s)
+        self.rudder_cmd = rudder_from_wire(control, self._norm)
+        self.state = self.plant.step(self.state, self.rudder_cmd, self._dt_s)
         self.step += 1
 
 
