@@ -154,6 +154,7 @@ def pieces(scenario: str, steps: int) -> list[tuple[str, float]]:
             for i in range(n):
                 call(f, i)
         out.append((label, 1e6 * (time.process_time() - t0) / n))
+    step_frame(rows[:50], ints[:50])  # pandas' first call (its lazy set-up) not counted
     t0 = time.process_time()
     step_frame(rows, ints)
     out.append(("table: the frame, per row (step_frame)", 1e6 * (time.process_time() - t0) / n))
