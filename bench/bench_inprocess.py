@@ -295,8 +295,13 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as d:
         for side in ("base", "now"):
             (Path(d) / side).mkdir()
-        trees = {"base": _package_tree(a.base, Path(d) / "base"),
-                 "now": _current_tree(Path(d) / "now")}
+        try:
+            base = _package_tree(a.base, Path(d) / "base")
+        except (subprocess.CalledProcessError, OSError) as exc:  # a shallow clone, no git
+            print(f"bench_inprocess: base {a.base} cannot be exported here ({exc}): the "
+                  "current tree stands in for it (ratios 1 by construction)")
+            base = _current_tree(Path(d) / "base")
+        trees = {"base": base, "now": _current_tree(Path(d) / "now")}
         got: dict[tuple[str, str, str], list[float]] = {}
         for i in range(a.repeat):
             for sc in a.scenarios.split(","):
