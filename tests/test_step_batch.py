@@ -101,3 +101,32 @@ def test_a_campaign_whose_step_batch_fails_runs_it_on_the_scalar_loop_saying_why
     assert len(t) == 4 and (t["status"] == "ok").all() and (t["mode"] == "in-process").all()
     assert t["warnings"].str.contains("batch engine refused").all()
     assert t["heading_settle_s"].notna().all()  # the scalar loop's metrics
+
+
+def test_a_case_of_another_controller_than_its_scenarios_runs_on_the_batch_engine():
+    """``auvlog compare`` flies each controller on every suite scenario of its task: the
+    SMC on the observer scenario (whose [controller] has observer_design, unknown to the
+    SMC) must load in the batch worker as ``load_scenario`` loads it (the controller table
+    replaced, not merged into), not fall back silently to the scalar loop."""
+    from auvlog.campaign.batch import execute_batch
+
+    spec = parse_spec("""
+name = "other-controller"
+runs = 2
+seed = 20
+[[case]]
+name = "smc"
+scenario = "fig4-12-observer-estimation-error"
+controller = "smc"
+overrides = { duration_s = 5.0 }
+limits = ["heading_overshoot_deg<20"]
+[vary.perturb]
+percent = 20
+""", "other.toml")
+    tasks = list(generate(spec, mode="batch"))
+    rows = execute_batch(tasks)
+    assert [r["mode"] for r in rows] == ["batch", "batch"], [r.get("warnings") for r in rows]
+    for task, row in zip(tasks, rows, strict=True):
+        ref = compute_inputs(frame_inputs(run_in_process(load_scenario(
+            task.scenario, task.overrides)))).values
+        assert abs(row["heading_overshoot_deg"] - ref["heading_overshoot_deg"]) <= 1e-9

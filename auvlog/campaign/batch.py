@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from auvlog.campaign.draw import RunTask, _record_inputs
-from auvlog.campaign.spec import CaseSpec, merge
+from auvlog.campaign.spec import CaseSpec
 from auvlog.campaign.worker import _judge, execute_here
 from auvlog.files import MAX_TOML_BYTES, parse_toml, read_input_text
 from auvlog.plugins import controller_of
@@ -140,23 +140,34 @@ def _scalar_row(task: RunTask, rec: RunRecord | None) -> dict[str, Any]:
     return execute_here(dataclasses.replace(task, mode="in-process", inputs=inputs))
 
 
+def _warned(row: dict[str, Any], why: str) -> dict[str, Any]:
+    """``row`` with ``why`` (if any) added to its warnings."""
+    if why and row.get("status") == "ok":
+        row["warnings"] = "; ".join(w for w in (row.get("warnings", ""), why) if w)
+    return row
+
+
 class _Loader:
-    """``load_scenario`` of many draws of one base scenario: the file is read and parsed
-    once, each draw's overrides merged into the parsed tables (``record_from_data``, the
-    same validation and resolution; ``Table`` never changes the data it reads)."""
+    """``load_scenario`` of many draws of one base scenario: the file is read, parsed and
+    its ``base`` chain resolved once, each draw's overrides merged as ``load_scenario``
+    merges them (``auvlog.scenario.scenario_data``: a controller table of another type
+    replaces the scenario's, as every ``auvlog compare`` case of a controller other than
+    the scenario's own needs), then ``record_from_data``, the same validation and
+    resolution (``Table`` never changes the data it reads)."""
 
     def __init__(self) -> None:
         self.raw: dict[str, tuple[dict[str, Any], Path]] = {}
 
     def __call__(self, scenario: str, overrides: dict[str, Any]) -> RunRecord:
-        from auvlog.scenario import load_scenario, record_from_data
+        from auvlog.scenario import load_scenario, record_from_data, scenario_data
 
         if scenario not in self.raw:
             rec = load_scenario(scenario)  # resolves the name, and the errors say it
             p = Path(rec.source)
-            self.raw[scenario] = (parse_toml(read_input_text(p, MAX_TOML_BYTES), str(p)), p)
+            raw = parse_toml(read_input_text(p, MAX_TOML_BYTES), str(p))
+            self.raw[scenario] = (scenario_data(raw, p), p)
         raw, p = self.raw[scenario]
-        return record_from_data(merge(raw, overrides) if overrides else raw, p)
+        return record_from_data(scenario_data(raw, p, overrides), p)
 
 
 def execute_batch(tasks: list[RunTask]) -> list[dict[str, Any]]:
@@ -167,12 +178,14 @@ def execute_batch(tasks: list[RunTask]) -> list[dict[str, Any]]:
     rows: dict[str, dict[str, Any]] = {}
     groups: dict[tuple[Any, ...], list[tuple[RunTask, RunRecord]]] = {}
     for task in tasks:
+        why = ""
         try:
             rec = load_scenario(task.scenario, task.overrides)
-        except Exception:  # execute_here records why
+        except Exception as exc:  # execute_here records why, or succeeds: then say it
             rec = None
+            why = f"batch loader failed ({type(exc).__name__}: {exc}); run on the scalar loop"
         if rec is None or _scalar_only(rec) or task.mode == "in-process":
-            rows[task.run_id] = _scalar_row(task, rec)
+            rows[task.run_id] = _warned(_scalar_row(task, rec), why)
             continue
         groups.setdefault(_shared(rec), []).append((task, rec))
     batch_ids: set[str] = set()
@@ -183,9 +196,7 @@ def execute_batch(tasks: list[RunTask]) -> list[dict[str, Any]]:
         except Exception as exc:  # a plugin's step_batch: its runs go to the scalar loop
             why = f"batch engine refused ({type(exc).__name__}: {exc}); run on the scalar loop"
             for task, rec in members:
-                row = _scalar_row(task, rec)
-                row["warnings"] = "; ".join(w for w in (row.get("warnings", ""), why) if w)
-                rows[task.run_id] = row
+                rows[task.run_id] = _warned(_scalar_row(task, rec), why)
             continue
         for j, (task, rec) in enumerate(members):
             rows[task.run_id] = _row(task, rec, {k: float(v[j]) for k, v in vals.items()})
