@@ -31,6 +31,10 @@ of each leg left out, 0.31 m against the thesis LOS/CTE controller's 0.71 m on t
 current (sigma = 1 or more makes the integral overshoot: 3.3 m and worse).
 
 Internals: ``y_int`` (m), ``psi_d`` (rad), ``y_e`` (m).
+
+``step_batch``: the same law over many runs at once for the batch engine of campaigns and
+``auvlog compare`` (``Controller.step_batch``): the leg switch of every run by
+``auvlog.sim.control.batch.BatchLegs``, the integrator one value per run.
 """
 
 from __future__ import annotations
@@ -38,6 +42,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from typing import Any
+
+import numpy as np
 
 from auvlog.sim.angles import wrap_angle
 from auvlog.sim.control import (
@@ -49,6 +55,7 @@ from auvlog.sim.control import (
     Measurement,
     Task,
 )
+from auvlog.sim.control.batch import BatchLegs, wrap
 from auvlog.sim.guidance import TrackGeometry, advance_leg, track_geometry
 from auvlog.sim.waypoints import Waypoint
 
@@ -102,6 +109,7 @@ class IlosTracker(Controller):
             raise ValueError("ILOS needs a mission of at least two waypoints")
         self.waypoints = list(task.waypoints)
         self.index, self.done, self.y_int = 1, False, 0.0
+        self.batch: tuple[BatchLegs, np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def _advance(self, x: float, y: float, events: list[str]) -> TrackGeometry:
         """The active leg's geometry, switching legs as the thesis controller does."""
@@ -135,6 +143,29 @@ class IlosTracker(Controller):
                                     g.along_to_go_m, g.wp_dist_m, g.psi_track_rad),
             done=self.done, events=events,
             internals={"y_int": self.y_int, "psi_d": psi_d, "y_e": y_e})
+
+    def step_batch(self, m: dict[str, np.ndarray], t_s: float
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`step` for many runs at once (``Controller.step_batch``): target index,
+        done flag and integrator one value per run, the leg switch by ``BatchLegs``."""
+        x, y = m["x"], m["y"]
+        if self.batch is None:
+            n = len(x)
+            self.batch = (BatchLegs(self.waypoints), np.full(n, self.index, np.int64),
+                          np.full(n, self.done), np.full(n, self.y_int))
+        legs, index, done, y_int = self.batch
+        was = index.copy()
+        g = legs.advance(index, done, x, y)
+        p, D = self.p, self.p.lookahead_m
+        if p.reset_integral_on_leg:
+            y_int = np.where(index != was, 0.0, y_int)  # the crab angle of the old leg
+        y_e = g.xte_m
+        ye_i = y_e + p.sigma * y_int
+        psi_d = np.where(done, g.psi_track_rad, wrap(g.psi_track_rad - np.arctan(ye_i / D)))
+        y_int = np.where(done, y_int, y_int + self.ctx.dt_s * D * y_e / (D * D + ye_i * ye_i))
+        self.batch = (legs, index, done, y_int)
+        e = wrap(psi_d - m["yaw"])
+        return self.kp * e - self.kd * m["yawspeed"], psi_d, index.copy(), done.copy()
 
     def design_summary(self) -> dict[str, Any]:
         p = self.p

@@ -63,6 +63,71 @@ def test_step_batch_equals_the_scalar_step_run_by_run(example):
             assert (math.isnan(a) and math.isnan(b)) or abs(a - b) <= 1e-9 * max(1, abs(b)), k
 
 
+MISSIONS = """
+name = "ilos-batch"
+runs = 2
+seed = 20
+[[case]]
+name = "ilos"
+scenario = "{scenario}"
+controller = "{ilos}"
+overrides = {{ dt_s = {dt}, duration_s = {duration} }}
+limits = ["wp_all_reached>0.5", "mission_complete>0.5", "orbit_legs<0.5"]
+[vary.perturb]
+percent = 20
+"""
+
+
+#: The thesis' missions at the thesis suite's step: fig 4-13 to its end (mission complete,
+#: the run stopped), the rectangles' first 300 s (two corners, with fillet arcs or
+#: sharp: a CI budget; bench/bench_compare.py checks whole missions table by table).
+THESIS_MISSIONS = [("fig4-13-waypoints-offset", 0.01, 200.0),
+                   ("fig4-17-waypoints-rectangle", 0.02, 300.0),
+                   ("fig4-18-waypoints-rectangle-corners", 0.02, 300.0)]
+
+
+@pytest.mark.parametrize("mission,dt,duration", THESIS_MISSIONS)
+def test_the_ilos_step_batch_equals_its_step_on_the_thesis_missions(mission, dt, duration,
+                                                                    monkeypatch):
+    """The example waypoint plugin on the batch engine against its scalar ``step``, run by
+    run over +/-20 % draws: the heading within 1e-9 rad and the target waypoint equal at
+    every step, the same step of completion, and the batch metrics equal to the per-run
+    ones."""
+    from auvlog.plugins import ALLOW_PATH_ENV
+
+    monkeypatch.setenv(ALLOW_PATH_ENV, "1")  # the example beside no built-in scenario
+    spec = parse_spec(MISSIONS.format(scenario=mission, dt=dt, duration=duration,
+                                      ilos=ROOT / "examples" / "ilos.py:IlosTracker"),
+                      "ilos-batch.toml")
+    recs = [load_scenario(t.scenario, t.overrides) for t in generate(spec, mode="batch")]
+    assert case_fallback(spec.cases[0], recs[0]) is None  # the batch engine takes it
+    psi: list[np.ndarray] = []
+    wpi: list[np.ndarray] = []
+
+    def watch(v):
+        psi.append(wrap(v.state[2]))
+        wpi.append(v.out.wp_index)
+
+    vals = run_group(recs, watch)
+    hist, idx = np.array(psi), np.array(wpi)
+    for j, rec in enumerate(recs):
+        ref = run_in_process(rec)
+        f = ref.frame
+        last = len(rec.task.waypoints) - 1
+        if mission.startswith("fig4-13"):
+            assert ref.completed and f["wp_index"].iloc[-1] == last
+            assert len(f) < rec.steps and vals["mission_complete"][j] == 1.0
+        else:
+            assert 3 <= f["wp_index"].iloc[-1] < last  # corners passed, mission not over
+        diff = np.abs(wrap_angles(hist[: len(f), j] - f["psi_rad"].to_numpy()))
+        assert diff.max() <= 1e-9, (j, diff.max())
+        assert (idx[: len(f), j] == f["wp_index"].to_numpy()).all(), j
+        m = compute_inputs(frame_inputs(ref)).values
+        for k, v in vals.items():
+            a, b = float(v[j]), m[k]
+            assert (math.isnan(a) and math.isnan(b)) or abs(a - b) <= 1e-9 * max(1, abs(b)), k
+
+
 def test_a_plugin_without_step_batch_runs_on_the_scalar_loop():
     from auvlog.sim.control.batch import unsupported
     from tests.plugins.heading_plugins import PdPlugin
@@ -70,11 +135,7 @@ def test_a_plugin_without_step_batch_runs_on_the_scalar_loop():
 
     why = unsupported(PdPlugin)
     assert why is not None and "has no step_batch" in why
-    Los.step_batch = lambda self, m, t_s: (m["yaw"] * 0, 0.0)  # a waypoint law: not taken
-    try:
-        assert "heading controllers only" in unsupported(Los)
-    finally:
-        del Los.step_batch
+    assert "has no step_batch" in unsupported(Los)  # a waypoint plugin alike
 def test_a_step_batch_of_the_wrong_shape_is_refused_not_broadcast(monkeypatch):
     """One rudder for every run (or a wrong count) would broadcast into a plausible
     campaign: refused in one line naming the plugin."""

@@ -10,7 +10,7 @@ metrics of :data:`auvlog.replay.metrics.batch.BATCH_METRICS` only (the scalar ro
 
 What the batch engine does not do falls back to the scalar in-process loop, said once:
 a case whose limits or keep metric are not batch metrics, or whose controller is neither
-one of the thesis' three nor a heading plugin with ``step_batch``, runs in-process
+one of the thesis' three nor a plugin with ``step_batch``, runs in-process
 (``case_fallback``); a run with sensor noise runs
 on the scalar loop inside its chunk. Link faults are ignored, as in every in-process run.
 """
@@ -85,7 +85,7 @@ def _metrics(recs: list[RunRecord], ctl: BatchController, times: np.ndarray) -> 
     bps = ([[t, h * DEG] for t, h in zip(ref.times_s, ref.headings_rad, strict=True)]
            if ref is not None else None)
     wps = None
-    if ctl.guidance is not None:
+    if ctl.mission:
         wps = np.array([[w.x_m, w.y_m, w.watch_radius_m]
                         for w in mission_roundtrip(rec.task.waypoints)], float)
     u0 = np.array([r.plant.u0_mps for r in recs])
@@ -115,7 +115,7 @@ def run_group(recs: list[RunRecord], watch: Callable[[StepView], None] | None = 
             watch(v)
 
     run_batch(plant, ctl, rec.actuator, rec.dt_ms, rec.steps, rec.rudder_norm_rad,
-              rec.stop_on_complete, on_step, kinematics=ctl.guidance is not None)
+              rec.stop_on_complete, on_step, kinematics=ctl.kinematics)
     return acc.result()
 
 

@@ -6,7 +6,7 @@ whose task kind fits it, each under ``OUT/campaigns/<scenario>/`` (a campaign fo
 any other: ``auvlog campaign-report`` reads it), then ``auvlog.replay.scorecard`` writes
 ``OUT/compare.json``, ``compare.md`` and ``compare.html``.
 
-Engines: ``batch`` (the default: the thesis' controllers and heading plugins with a
+Engines: ``batch`` (the default: the thesis' controllers and plugins with a
 ``step_batch`` stepped together as arrays, any other controller falls back to the
 in-process loop; a scenario whose compared
 metrics are not all batch metrics runs in-process), ``in-process``, or ``sil`` (real SIL

@@ -212,9 +212,11 @@ class Controller(ABC):
         """Gains as an engineer checks them, for manifests and reports."""
         return {}
 
-    #: Optional, for the batch engine of campaigns and ``auvlog compare`` (heading
-    #: controllers): ``step_batch(self, m, t_s) -> (rudder_rad, psi_ref_rad)``, one step of
-    #: many runs at once. ``m`` maps the sensor set's ``Measurement`` field names (``yaw``,
+    #: Optional, for the batch engine of campaigns and ``auvlog compare``:
+    #: ``step_batch(self, m, t_s) -> (rudder_rad, psi_ref_rad)`` (a heading controller) or
+    #: ``-> (rudder_rad, psi_ref_rad, wp_index, done)`` (a waypoint one: each run's target
+    #: index, int, and whether its mission is complete, bool), one step of many runs at
+    #: once. ``m`` maps the sensor set's ``Measurement`` field names (``yaw``,
     #: ``yawspeed``, ``x``, ``y``, ``vx``, ``vy``) to float64 arrays (one value per run,
     #: float32-rounded as the wire's); ``t_s`` is the step's time (s, shared). Return the
     #: commanded rudder (rad) per run and the heading reference (rad, wrapped: an array or
@@ -223,7 +225,7 @@ class Controller(ABC):
     #: of heading); the engine then steps every draw of a case together instead of one
     #: ``step`` call per run and step. ``applied_batch(self, rudder_rad)``: the applied
     #: rudder per run, as :meth:`applied`. None: the controller runs on the scalar loop.
-    step_batch: ClassVar[Callable[..., tuple[Any, Any]] | None] = None
+    step_batch: ClassVar[Callable[..., tuple[Any, ...]] | None] = None
     applied_batch: ClassVar[Callable[..., None] | None] = None
 
 

@@ -7,9 +7,10 @@ the runs: the plant RK4 of eq. 2.40-2.42
 (``auvlog.sim.wire``), the servo, and the thesis' three controllers: state-feedback SMC (eq. 3.17,
 ``auvlog.sim.control.smc``), observer-based SMC (eq. 3.24/3.28, ``auvlog.sim.control.observer``)
 and LOS/CTE waypoint tracking (eq. 3.38-3.50, ``auvlog.sim.control.guidance``) with per-run masks
-for its mode and waypoint
-index; and any heading plugin with a vectorised ``step_batch`` (``Controller.step_batch``:
-the plugin's own arithmetic on arrays). Gains are never computed here: a batch
+for its mode and waypoint index (the leg switch: ``auvlog.sim.control.batchlegs.BatchLegs``,
+re-exported here for plugins); and any heading or waypoint plugin with a vectorised
+``step_batch`` (``Controller.step_batch``: the plugin's own arithmetic on arrays). Gains
+are never computed here: a batch
 controller is built from the designed scalar controller object
 (``BatchController.from_scalar``), so K, S, L and the guidance gains come from the same
 design code.
@@ -26,7 +27,6 @@ ends when every run has finished or at ``steps``.
 
 from __future__ import annotations
 
-import itertools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -36,7 +36,8 @@ from typing import Any
 import numpy as np
 
 from auvlog.sim.angles import wrap_angle
-from auvlog.sim.control import HEADING_TASK, Controller, Task
+from auvlog.sim.control import HEADING_TASK, WAYPOINT_TASK, Controller, Task
+from auvlog.sim.control.batchlegs import BatchLegs, LegsGeometry
 from auvlog.sim.control.guidance import WaypointGuidance
 from auvlog.sim.control.observer import LuenbergerObserver
 from auvlog.sim.control.thesis import ObserverSmc, StateFeedbackSmc, WaypointTracker
@@ -44,8 +45,8 @@ from auvlog.sim.vehicles.model import Actuator, PlantState
 from auvlog.sim.vehicles.params import LinearModel
 from auvlog.sim.wire import SENSOR_SETS
 
-__all__ = ["BatchController", "BatchPlant", "BatchResult", "StepView", "f32", "run_batch",
-           "unsupported", "wrap"]
+__all__ = ["BatchController", "BatchLegs", "BatchPlant", "BatchResult", "LegsGeometry",
+           "StepView", "f32", "run_batch", "unsupported", "wrap"]
 
 #: Guidance modes as array codes (``auvlog.sim.control.guidance`` names: LOS, CTE, DONE).
 LOS, CTE, DONE = 0, 1, 2
@@ -222,6 +223,7 @@ class BatchController:
         self.plugin: Controller | None = None
         feed = getattr(scalar, "feed", None)
         self.observer = _Observer(feed) if feed is not None else None
+        self.mission = bool(task.waypoints)
         if type(scalar).step_batch is not None:  # a plugin's own vectorised step
             self.plugin, self.guidance, self.law = scalar, None, None
             self.reference = task.reference
@@ -235,6 +237,12 @@ class BatchController:
             self.law = (tuple(float(k) for k in d.K), tuple(float(s) for s in d.S),
                         1.0 / d.StB, d.gains.eta**2, d.gains.eps)
             self.reference = scalar.reference
+
+    @property
+    def kinematics(self) -> bool:
+        """The runs need x and y (``run_batch(kinematics=...)``): a mission, or a plugin
+        that measures its position (the thesis' heading laws never read it)."""
+        return self.mission or (self.plugin is not None and "position" in self.sensors)
 
     def step(self, m: dict[str, np.ndarray], t_s: float) -> Out:
         if self.plugin is not None:
@@ -259,19 +267,29 @@ class BatchController:
             self.plugin.applied_batch(rudder)
 
     def _plugin(self, m: dict[str, np.ndarray], t_s: float) -> Out:
-        """A plugin's ``step_batch`` (``Controller.step_batch``); a reference it leaves
-        unset is the task's, as the scalar loop's fallback."""
+        """A plugin's ``step_batch`` (``Controller.step_batch``): (rudder, psi_ref) of a
+        heading controller, (rudder, psi_ref, wp_index, done) of a waypoint one; a
+        reference it leaves unset is the task's, as the scalar loop's fallback."""
         assert self.plugin is not None and self.plugin.step_batch is not None
-        rudder, psi_ref = self.plugin.step_batch(m, t_s)
-        total = np.array(rudder, float, copy=True)
+        got = self.plugin.step_batch(m, t_s)
+        name = f"{type(self.plugin).__name__}.step_batch"
+        want = 4 if self.mission else 2
+        if not isinstance(got, tuple) or len(got) != want:
+            raise ValueError(f"{name} returned {type(got).__name__} "
+                             f"{len(got) if isinstance(got, tuple) else ''}, not a tuple of "
+                             + ("(rudder_rad, psi_ref_rad, wp_index, done)" if self.mission
+                                else "(rudder_rad, psi_ref_rad)"))
         n = len(next(iter(m.values())))
-        if total.shape != (n,):  # a scalar or a wrong length would broadcast silently
-            raise ValueError(f"{type(self.plugin).__name__}.step_batch returned rudder of "
-                             f"shape {total.shape} for {n} runs (want ({n},))")
+        total = _per_run(name, "rudder", got[0], n, float)
+        psi_ref = got[1]
         if psi_ref is None and self.reference is not None:
             psi_ref = wrap_angle(self.reference(t_s)[0])
         nan = np.full_like(total, np.nan)
-        return Out(total, nan, nan, psi_ref if psi_ref is not None else math.nan)
+        out = Out(total, nan, nan, psi_ref if psi_ref is not None else math.nan)
+        if self.mission:
+            out.wp_index = _per_run(name, "wp_index", got[2], n, np.int64)
+            out.done = _per_run(name, "done", got[3], n, bool)
+        return out
 
     def _smc(self, t_s: float, v, r, psi) -> Out:
         """``HeadingSmc.__call__`` (eq. 3.17) on the reference of ``t_s``."""
@@ -284,12 +302,22 @@ class BatchController:
         return Out(nominal + switching, nominal, switching, wrap_angle(psi_d))
 
 
+def _per_run(name: str, what: str, value: Any, n: int, dtype: type) -> np.ndarray:
+    """``value`` as a fresh array of ``n`` (one per run): a scalar or a wrong length would
+    broadcast into a plausible campaign, so it is refused in one line."""
+    a = np.array(value, dtype, copy=True)
+    if a.shape != (n,):
+        raise ValueError(f"{name} returned {what} of shape {a.shape} for {n} runs "
+                         f"(want ({n},))")
+    return a
+
+
 def unsupported(cls: type[Controller]) -> str | None:
     """Why the batch engine cannot run this controller class (None: it can)."""
     if cls.step_batch is not None:
-        if cls.task_kind != HEADING_TASK:
-            return (f"controller {cls.__module__}.{cls.__name__} has step_batch, which the "
-                    "batch engine takes from heading controllers only")
+        if cls.task_kind not in (HEADING_TASK, WAYPOINT_TASK):
+            return (f"controller {cls.__module__}.{cls.__name__} has step_batch, but a task "
+                    f"kind {cls.task_kind!r} the batch engine does not know")
         return None
     if cls not in (StateFeedbackSmc, ObserverSmc, WaypointTracker):
         return (f"controller {cls.__module__}.{cls.__name__} is not one of the thesis' "
@@ -299,53 +327,14 @@ def unsupported(cls: type[Controller]) -> str | None:
 
 
 class _Guidance:
-    """``auvlog.sim.control.guidance.WaypointGuidance`` over the runs: index and mode per run."""
+    """``auvlog.sim.control.guidance.WaypointGuidance`` over the runs: index and mode per run
+    (the leg switch: ``BatchLegs``)."""
 
     def __init__(self, g: WaypointGuidance) -> None:
         self.g = g
-        wps = g.waypoints
-        legs = list(itertools.pairwise(wps))
-        # per leg (index i = target), the scalar track_geometry's constant parts
-        self.px = np.array([0.0] + [p.x_m for p, _ in legs])
-        self.py = np.array([0.0] + [p.y_m for p, _ in legs])
-        self.tx = np.array([0.0] + [q.x_m for _, q in legs])
-        self.ty = np.array([0.0] + [q.y_m for _, q in legs])
-        self.radius = np.array([0.0] + [q.watch_radius_m for _, q in legs])
-        self.dx = np.array([1.0] + [q.x_m - p.x_m for p, q in legs])
-        self.dy = np.array([0.0] + [q.y_m - p.y_m for p, q in legs])
-        self.length = np.array([1.0] + [math.hypot(q.x_m - p.x_m, q.y_m - p.y_m)
-                                        for p, q in legs])
-        self.psi_t = np.array([0.0] + [math.atan2(q.y_m - p.y_m, q.x_m - p.x_m)
-                                       for p, q in legs])
-        self.last = len(wps) - 1
+        self.legs = BatchLegs(g.waypoints)
         self.index: np.ndarray | None = None
         self.mode: np.ndarray | None = None
-
-    def _geometry(self, i: np.ndarray, x: np.ndarray, y: np.ndarray):
-        """``track_geometry`` of leg ``i``: (along to go, xte, wp_dist, psi_los)."""
-        dx, dy, L = self.dx[i], self.dy[i], self.length[i]
-        xt, yt = self.tx[i] - x, self.ty[i] - y
-        return ((xt * dx + yt * dy) / L, ((y - self.py[i]) * dx - (x - self.px[i]) * dy) / L,
-                np.hypot(xt, yt), np.arctan2(yt, xt))
-
-    def _advance(self, x: np.ndarray, y: np.ndarray):
-        """``WaypointGuidance._advance``: move on while the target is reached or passed."""
-        idx, mode = self.index, self.mode
-        assert idx is not None and mode is not None
-        along, xte, dist, los = self._geometry(idx, x, y)
-        hit = (dist <= self.radius[idx]) | (along <= 0.0)
-        todo = np.nonzero(hit & (mode != DONE))[0] if hit.any() else hit[:0].nonzero()[0]
-        while len(todo):
-            i = idx[todo]
-            end = i == self.last
-            mode[todo[end]] = DONE
-            todo = todo[~end]
-            idx[todo] += 1
-            a, e, d, ll = self._geometry(idx[todo], x[todo], y[todo])
-            along[todo], xte[todo], dist[todo], los[todo] = a, e, d, ll
-            hit = (d <= self.radius[idx[todo]]) | (a <= 0.0)
-            todo = todo[hit]
-        return xte, los
 
     def step(self, x, y, psi, r) -> Out:
         """``WaypointGuidance.step``: the mode switch on |psi - psi_trk| and the LOS
@@ -353,10 +342,12 @@ class _Guidance:
         if self.index is None:
             self.index = np.full(len(x), self.g.index, dtype=np.int64)
             self.mode = np.full(len(x), LOS if self.g.mode == "LOS" else CTE, np.int64)
-        xte, psi_los = self._advance(x, y)
         idx, mode = self.index, self.mode
         assert mode is not None
-        psi_t = self.psi_t[idx]
+        done = mode == DONE
+        geom = self.legs.advance(idx, done, x, y)
+        mode[done] = DONE
+        xte, psi_los, psi_t = geom.xte_m, geom.psi_los_rad, geom.psi_track_rad
         err = np.abs(wrap(psi - psi_t))
         sw = self.g.switch
         to_los = (mode == CTE) & (err > sw.to_los_rad)
