@@ -52,12 +52,22 @@ class PluginError(ValueError):
     """A controller or vehicle type that cannot be found or is not one (one line)."""
 
 
-def _entry_points(group: str = ENTRY_POINT_GROUP) -> dict[str, importlib.metadata.EntryPoint]:
-    # here: a built-in controller never needs the package metadata (its import is a
-    # tenth of a SIL process's start-up)
-    import importlib.metadata
+#: (group, sys.path) -> its entry points: scanning every installed distribution's
+#: metadata costs ~25 ms, and a campaign worker resolves its plugin three times a run
+#: (the scenario, the record's controller, the autopilot): 0.1 s of a 1 s draw.
+_EP_CACHE: dict[tuple[str, tuple[str, ...]], dict[str, Any]] = {}
 
-    return {ep.name: ep for ep in importlib.metadata.entry_points(group=group)}
+
+def _entry_points(group: str = ENTRY_POINT_GROUP) -> dict[str, importlib.metadata.EntryPoint]:
+    """The installed entry points of ``group`` by name, scanned once per ``sys.path``."""
+    key = (group, tuple(sys.path))
+    if key not in _EP_CACHE:
+        # here: a built-in controller never needs the package metadata (its import is a
+        # tenth of a SIL process's start-up)
+        import importlib.metadata
+
+        _EP_CACHE[key] = {ep.name: ep for ep in importlib.metadata.entry_points(group=group)}
+    return dict(_EP_CACHE[key])
 
 
 def _module_from_file(path: Path) -> object:

@@ -87,6 +87,12 @@ BENCHES: dict[str, dict[str, list[str]]] = {
         "quick": ["--runs", "40"],
         "smoke": ["--runs", "4", "--workers", "1"],
         "tiny": ["--runs", "2", "--workers", "1"]},
+    # tiny: scenarios cut to 5 s, no SIL re-run of the kept runs (smoke has it)
+    "bench_compare.py": {
+        "quick": ["--runs", "20", "--waypoint-runs", "4"],
+        "smoke": ["--runs", "2", "--waypoint-runs", "1", "--duration", "5", "--workers", "1"],
+        "tiny": ["--runs", "2", "--waypoint-runs", "1", "--duration", "5", "--no-sil-rerun",
+                 "--workers", "1"]},
 }
 
 #: The exit code of a bench that ran and missed its own target (bench_kill, bench_gcs_flood):
