@@ -12,13 +12,17 @@ SIL re-run of the kept runs unless ``--no-sil-rerun``, the scorecard):
   ``waypoint`` + ILOS without it: the mission scenarios, ``--waypoint-runs`` draws
   (0: skipped).
 
-Printed per comparison: wall time, CPU time (this process and its children: the
-pool's workers and the SIL pairs they start; the steadier figure on a shared machine),
-CPU per draw, and the **projection** to 1,000 draws on 2 idle cores, CPU per draw x
-1,000 / 2 (linear in the draws: the fixed costs, imports and the SIL re-runs, are scaled
-with them, so it over-states; it assumes both cores busy all along, which under-states
-a pool's tail), against issue 31's targets: within 10 min without ``step_batch``, 2 min
-with it (heading; the mission rows are for information). Then the ratio without / with
+Each compare is timed in two parts: the draws (``run_compare`` without the SIL re-run:
+every campaign's runs and the scorecard), then the SIL re-runs of the kept runs the suite
+asks for (each campaign resumed with every row done: the re-run alone; a fixed cost, the
+same few runs at any number of draws). Printed per comparison: wall time and CPU time of
+each (this process and its children: the pool's workers and the SIL pairs they start; the
+steadier figure on a shared machine), CPU per draw, and the **projection** to 1,000 draws
+on 2 idle cores, (CPU of the draws x 1,000 / draws + CPU of the re-runs) / 2 (linear in
+the draws: the draws' own fixed costs, imports and designs, are scaled with them, which
+over-states; both cores busy all along, which under-states a pool's tail), against issue
+31's targets: within 10 min without ``step_batch``, 2 min with it (heading; the mission
+rows are for information). Then the ratio without / with
 of the same run, and whether the plugin's rows agree run by run between the two (pass /
 fail and every batch metric within 1e-9 relative: whole missions, where
 tests/test_step_batch.py checks 300 s of them).
@@ -41,8 +45,9 @@ from pathlib import Path
 
 import pandas as pd
 
+from auvlog.campaign import run_campaign
 from auvlog.campaign.compare import run_compare
-from auvlog.campaign.suite import contender, load_suite
+from auvlog.campaign.suite import contender, load_suite, suite_campaigns
 from auvlog.replay.metrics.batch import BATCH_METRICS
 
 HERE = Path(__file__).resolve().parent
@@ -97,19 +102,45 @@ def _agree(a: pd.DataFrame, b: pd.DataFrame) -> bool:
                         for m in metrics for x, y in zip(a[m], b[m], strict=True))
 
 
-def _one(task: str, way: str, runs: int, a: argparse.Namespace, tmp: Path
-         ) -> tuple[float, float, pd.DataFrame, list[str]]:
-    """One compare: (wall s, CPU s, the plugin's rows, engines of the plugin's cases)."""
+@dataclasses.dataclass
+class Measured:
+    """One compare: the draws (every campaign's runs and the scorecard) and then the SIL
+    re-runs of the kept runs the suite asks for (a fixed cost: the same few runs at any
+    number of draws), each wall and CPU (s)."""
+
+    wall_s: float
+    cpu_s: float
+    rerun_wall_s: float
+    rerun_cpu_s: float
+    rows: pd.DataFrame
+    """The plugin's rows."""
+
+    def projected_s(self, runs: int) -> float:
+        """Wall time (s) at 1,000 draws on 2 idle cores: the draws' CPU scaled, the
+        re-runs' as they are, both cores busy."""
+        return (self.cpu_s / runs * 1000 + self.rerun_cpu_s) / 2
+
+
+def _one(task: str, way: str, runs: int, a: argparse.Namespace, tmp: Path) -> Measured:
+    """``auvlog compare`` of the thesis controller and the plugin (``way``: with or
+    without ``step_batch``), in two timed parts: ``run_compare`` without the SIL re-run,
+    then each campaign resumed (every row done) for its re-run alone."""
     thesis, batched, scalar = PAIRS[task]
     cons = [contender(thesis, ROOT), contender(batched if way == "batch" else scalar, ROOT)]
     out = tmp / f"{task}-{way}"
+    suite = _suite(a.suite, task, a.duration)
     c0, t0 = _cpu_s(), time.perf_counter()
-    res = run_compare(cons, _suite(a.suite, task, a.duration), out, runs=runs,
-                      workers=a.workers, sil_rerun=False if a.no_sil_rerun else None,
+    res = run_compare(cons, suite, out, runs=runs, workers=a.workers, sil_rerun=False,
                       progress=False)
-    wall, cpu = time.perf_counter() - t0, _cpu_s() - c0
-    rows = _plugin_rows(res.out, cons[1].name)
-    return wall, cpu, rows, sorted(set(rows["mode"]))
+    c1, t1 = _cpu_s(), time.perf_counter()
+    if not a.no_sil_rerun:
+        for c, e in zip(suite_campaigns(suite, cons, runs), res.entries, strict=True):
+            if c.spec is not None:
+                run_campaign(c.spec, Path(e["dir"]), workers=a.workers, resume=True,
+                             batch=e["engine"] == "batch",
+                             in_process=e["engine"] == "in-process", progress=False)
+    c2, t2 = _cpu_s(), time.perf_counter()
+    return Measured(t1 - t0, c1 - c0, t2 - t1, c2 - c1, _plugin_rows(res.out, cons[1].name))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -134,22 +165,25 @@ def main(argv: list[str] | None = None) -> int:
             print(f"auvlog compare {thesis} + plugin, suite {a.suite} ({task} scenarios), "
                   f"{runs} draws, {a.workers} workers, SIL re-run "
                   f"{'off' if a.no_sil_rerun else 'as the suite says'}:")
-            for way, (wall, cpu, _, modes) in got.items():
-                proj = cpu / runs * 1000 / 2
+            for way, m in got.items():
+                proj = m.projected_s(runs)
                 ok = proj <= TARGET_S[way]
                 if task == "heading" and not ok:
                     rc = max(rc, TARGET_MISSED)
                 label = "with step_batch" if way == "batch" else "without step_batch"
-                print(f"  {label:20s} wall {wall:7.1f} s  CPU {cpu:7.1f} s  "
-                      f"{cpu / runs:6.3f} CPU-s/draw  plugin on {'+'.join(modes)}; "
-                      f"PROJECTED to 1,000 draws on 2 idle cores {proj:6.0f} s "
-                      f"(target {TARGET_S[way]:.0f} s: {'met' if ok else 'MISSED'})")
-            (wb, cb, rb, _), (ws, cs, rs, _) = got["batch"], got["scalar"]
-            same = _agree(rb, rs)
+                print(f"  {label}: draws wall {m.wall_s:.1f} s, CPU {m.cpu_s:.1f} s "
+                      f"({m.cpu_s / runs:.3f} CPU-s/draw, plugin on "
+                      f"{'+'.join(sorted(set(m.rows['mode'])))}); SIL re-runs wall "
+                      f"{m.rerun_wall_s:.1f} s, CPU {m.rerun_cpu_s:.1f} s; end to end "
+                      f"{m.wall_s + m.rerun_wall_s:.1f} s")
+                print(f"    PROJECTED to 1,000 draws on 2 idle cores: {proj:.0f} s (target "
+                      f"{TARGET_S[way]:.0f} s: {'met' if ok else 'MISSED'})")
+            b, sc = got["batch"], got["scalar"]
+            same = _agree(b.rows, sc.rows)
             rc = rc if same else 1
-            print(f"  without / with: wall {ws / wb:.1f} x, CPU {cs / cb:.1f} x; the "
-                  f"plugin's rows agree run by run: {same} ({int(rb['passed'].sum())} / "
-                  f"{len(rb)} pass)")
+            print(f"  without / with, the draws: wall {sc.wall_s / b.wall_s:.1f} x, CPU "
+                  f"{sc.cpu_s / b.cpu_s:.1f} x; the plugin's rows agree run by run: {same} "
+                  f"({int(b.rows['passed'].sum())} / {len(b.rows)} pass)")
     print(f"load {load0:.1f} -> {os.getloadavg()[0]:.1f}, {os.cpu_count()} CPUs")
     return rc
 
