@@ -36,6 +36,7 @@ def frame_inputs(result: Any) -> Any:
     ``/controller/guidance``, ``/controller/estimate``, ``/controller/mission``) with the run
     record, so the same pure metric functions give the same numbers as for the SIL run
     folder."""
+    import numpy as np
     import pandas as pd
 
     from auvlog.channels import MODE_VALUES
@@ -43,13 +44,19 @@ def frame_inputs(result: Any) -> Any:
     from auvlog.replay.metrics import RunInputs
     from auvlog.sim.angles import wrap_angle
     from auvlog.sim.processes.inprocess import INTERNAL_COLUMN
-    from auvlog.sim.wire import mission_roundtrip, rudder_roundtrip
+    from auvlog.sim.wire import mission_roundtrip
 
     rec, f = result.record, result.frame
     # the surge speed as the plant logs it (/plant/state u0_mps): constant for ARIES
     u0 = f.get("u_mps", rec.plant.u0_mps)
-    # rudder_cmd_rad as the plant logs it: at t_k, the command received at step k-1
-    received = [rudder_roundtrip(c, rec.rudder_norm_rad) for c in f["total_rad"]]
+    # rudder_cmd_rad as the plant logs it: at t_k, the command received at step k-1;
+    # ``rudder_roundtrip`` over the column at once (float32 of the normalised command,
+    # beyond its range +/-inf as there: bit for bit; a Python call per step was 6 % of
+    # a scalar campaign run)
+    norm = rec.rudder_norm_rad
+    with np.errstate(over="ignore"):
+        received = list((f["total_rad"].to_numpy(float) / norm).astype(np.float32)
+                        .astype(float) * norm)
     st = pd.DataFrame({"v_mps": f["v_mps"], "r_radps": f["r_radps"], "psi_rad": f["psi_rad"],
                        "x_m": f["x_m"], "y_m": f["y_m"], "rudder_rad": f["rudder_prev_rad"],
                        "rudder_cmd_rad": [0.0, *received[:-1]][: len(f)], "u0_mps": u0})
