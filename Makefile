@@ -51,8 +51,10 @@ test-fast: $(STAMP)
 # that guard it; `$(BIN)/mutmut results` lists the survivors, `$(BIN)/mutmut show N` one.
 # Needs a clean checkout of the module (mutmut restores it; do not edit meanwhile).
 # MUTATE=smc runs one module; LINES=124-299 (with one module) only those of its lines.
-# The runner is wrapped so that any failing pytest exit counts as a kill: mutmut 2.5 takes
-# only exit 1 as one, and a mutant that breaks an import exits 2 or 4 ("survived").
+# Only pytest's exit 1 (a test failed) counts as a kill: bench/mutate_runner.sh logs a
+# mutant that makes pytest exit otherwise (2: collection error, 4: conftest import error)
+# to mutate-<name>-errors.txt with its diff, mutmut lists it as survived, and the recipe
+# prints the count: an import breakage is reported, neither a kill nor hidden.
 # The observer line leaves out the two slowest tests (19 of its 28 s per mutant).
 PYTEST_MUT = $(BIN)/python -m pytest -x -q -p no:cacheprovider -m 'not e2e'
 MUT_smc = sim/control/smc.py|tests/test_smc.py -k 'not 50_random and not each_coefficient and not scipy'
@@ -64,19 +66,25 @@ MUT_rxcheck = auvlog/rxcheck.py|tests/test_rxcheck.py tests/test_link.py
 MUT_record = auvlog/record.py|tests/test_record.py tests/test_frozen.py
 MUT_metrics = replay/metrics/signals.py|tests/test_metrics.py tests/test_accumulate.py
 MUT_panels = replay/panels.py|tests/test_rerun_values.py
-MUTATE ?= smc guidance observer model wire rxcheck record metrics panels
+MUT_heading = replay/metrics/heading.py|tests/test_metrics.py tests/test_accumulate.py
+MUT_accumulate = replay/metrics/accumulate.py|tests/test_accumulate.py tests/test_metrics.py
+MUTATE ?= smc guidance observer model wire rxcheck record metrics panels heading accumulate
 mutate: $(STAMP)
 	$(BIN)/python -m pip install -q -e '.[mutate]'
 	@for m in $(MUTATE); do \
 	  spec="$$(make -s -f $(firstword $(MAKEFILE_LIST)) mut-spec-$$m)"; \
 	  path="$${spec%%|*}"; tests="$${spec#*|}"; \
 	  echo "=== mutate $$m: $$path ($$tests)"; \
-	  rm -f .mutmut-cache .coverage; cov=; \
+	  rm -f .mutmut-cache .coverage "mutate-$$m-errors.txt"; cov=; \
 	  if [ -n "$(LINES)" ]; then $(BIN)/python bench/mutate_lines.py "$$path" "$(LINES)" \
 	    && cov=--use-coverage; fi; \
 	  $(BIN)/mutmut run --paths-to-mutate "$$path" --no-progress $$cov \
-	    --runner "sh -c \"$(PYTEST_MUT) $$tests || exit 1\"" >/dev/null; \
+	    --runner "sh bench/mutate_runner.sh $$path mutate-$$m-errors.txt $(PYTEST_MUT) $$tests" \
+	    >/dev/null; \
 	  $(BIN)/mutmut results | tee "mutate-$$m.txt"; \
+	  n=$$(grep -c '^=== pytest exit' "mutate-$$m-errors.txt" 2>/dev/null); \
+	  echo "errors (pytest exit not 0 or 1; listed as survived above, not killed):" \
+	    "$${n:-0}$${n:+, in mutate-$$m-errors.txt}" | tee -a "mutate-$$m.txt"; \
 	done
 
 mut-spec-%:

@@ -198,3 +198,34 @@ def test_make_mutate_names_modules_and_tests_that_exist():
         assert (root / module).is_file(), (name, module)
         files = [t for t in shlex.split(tests) if t.startswith("tests/")]
         assert files and all((root / f).is_file() for f in files), (name, files)
+
+
+@pytest.mark.parametrize("rc, mutated, want_rc, logged", [
+    (0, True, 0, False),   # the tests pass: survived
+    (1, True, 1, False),   # a test failed: the only kill
+    (2, True, 0, True),    # collection error (a broken import): an error, logged
+    (4, True, 0, True),    # conftest import error: the same
+    (2, False, 2, False),  # the baseline run (no MODULE.bak) fails as pytest did
+])
+def test_the_mutation_runner_counts_only_a_failed_test_as_a_kill(tmp_path, rc, mutated,
+                                                                 want_rc, logged):
+    """bench/mutate_runner.sh, mutmut's test command in ``make mutate``: mutmut 2.5 takes
+    exit 1 as killed and any other as survived, so pytest's 1 passes through, and any
+    other failing exit is written to the errors file with the mutant's diff (MODULE.bak
+    vs MODULE) and exits 0: listed as survived and counted by the recipe, never a kill."""
+    import subprocess
+
+    mod = tmp_path / "m.py"
+    mod.write_text("x = 1\n")
+    if mutated:
+        (tmp_path / "m.py.bak").write_text("x = 0\n")
+    errors = tmp_path / "errors.txt"
+    run = subprocess.run(["sh", str(ROOT / "bench" / "mutate_runner.sh"), str(mod),
+                          str(errors), "sh", "-c", f"exit {rc}"], capture_output=True)
+    assert run.returncode == want_rc
+    if logged:
+        text = errors.read_text()
+        assert text.startswith(f"=== pytest exit {rc} (an error, not a kill)\n")
+        assert "-x = 0\n+x = 1\n" in text
+    else:
+        assert not errors.exists()
