@@ -357,3 +357,104 @@ def test_guidance_gains_are_frozen_values(cls, field):
         setattr(g, name, 1.0)
     assert tp() == g and hash(tp()) == hash(g)
     assert dataclasses.replace(g, **{name: 1.0}) != g
+
+
+def test_an_error_exactly_at_a_threshold_keeps_the_mode():
+    """The switch is strict both ways (section 3.2: LOS when the error *exceeds* the
+    angle, CTE when it *falls below* it): an error of exactly the threshold keeps either
+    mode. 45 deg, because wrap_angle(radians(45)) is radians(45) to the last bit (40 deg
+    is not), so the comparison sees exactly the threshold."""
+    a = math.radians(45.0)
+    from auvlog.sim.angles import wrap_angle
+
+    assert wrap_angle(a) == a and wrap_angle(-a) == -a
+    at = SwitchGains(to_los_rad=a, to_cte_rad=a)
+    for start in (LOS, CTE):
+        for psi in (a, -a):
+            step = _guidance(start, at).step(1.0, 0.0, psi, 0.0)
+            assert (step.mode, step.events) == (start, []), (start, psi)
+
+
+def test_a_mode_change_is_one_event_naming_both_modes():
+    """The change is said once, as "mode OLD -> NEW" (the events channel and the report
+    quote it), and only on the step that changes."""
+    gd = _guidance(LOS)
+    assert gd.step(1.0, 0.0, math.radians(10), 0.0).events == ["mode LOS -> CTE"]
+    assert gd.step(1.0, 0.0, math.radians(10), 0.0).events == []
+    assert gd.step(1.0, 0.0, math.radians(60), 0.0).events == ["mode CTE -> LOS"]
+
+
+def test_a_mission_of_one_waypoint_is_refused():
+    m = AriesParams().linear_model().to_si()
+    with pytest.raises(ValueError, match=r"^a waypoint mission needs at least two waypoints$"):
+        WaypointGuidance([Waypoint(0, 0, 1)], m.u0, m.A[1, 1], m.B[1])
+
+
+def test_a_finished_mission_holds_the_last_legs_heading():
+    """After the last waypoint (mode DONE, ``done`` True and not before) each step steers
+    by the LOS law to the last leg's track heading (section 3.2; docs/mavlink.md), with
+    the last leg's geometry wherever the vehicle drifts; three waypoints, so that the
+    first leg (0,0)->(50,0), the diagonal (0,0)->(50,50) and the last (50,0)->(50,50)
+    all differ: psi_trk = pi/2 is only the last one's."""
+    from auvlog.sim.control.guidance import DONE, cte_rudder
+
+    m = AriesParams().linear_model().to_si()
+    wps = [Waypoint(0, 0, 1), Waypoint(50, 0, 1), Waypoint(50, 50, 1)]
+    gd = WaypointGuidance(wps, m.u0, m.A[1, 1], m.B[1])
+    assert gd.done is False
+    first = gd.step(49.5, 0.0, 0.0, 0.0)  # inside wp 1's watch radius: the last leg
+    assert (first.mode, first.wp_index, gd.done) == (LOS, 2, False)  # 90 deg off it
+    end = gd.step(50.0, 49.5, 1.0, 0.0)  # inside the last one's
+    assert (end.mode, end.wp_index, gd.done) == (DONE, 2, True)
+    assert end.events[-1] == "mission complete"
+    x, y, psi, r = 30.0, 70.0, 0.3, 0.02  # drifted off, past the end, turning
+    s = gd.step(x, y, psi, r)
+    geom = track_geometry(wps[1], wps[2], x, y)
+    assert (s.mode, s.wp_index, s.events, s.geom) == (DONE, 2, [], geom)
+    assert s.psi_cmd_rad == geom.psi_track_rad == math.pi / 2
+    los = los_rudder(r, psi, math.pi / 2, gd.los)
+    assert s.rudder == los and s.los_rad == los.total
+    assert s.cte_rad == cte_rudder(r, psi, geom, m.u0, m.A[1, 1], m.B[1], gd.cte).total
+    assert gd.done is True
+
+
+def test_a_guidance_step_starts_with_no_events_and_no_efforts():
+    """GuidanceStep's defaults: a fresh (unshared) empty event list, and NaN efforts
+    (a controller that fills neither logs NaN, not a number it never computed)."""
+    from auvlog.sim.control.guidance import GuidanceStep
+
+    geom = track_geometry(Waypoint(0, 0, 1), Waypoint(10, 0, 1), 0.0, 0.0)
+    parts = los_rudder(0.0, 0.0, 0.0, LosGains())
+    a, b = (GuidanceStep(parts, LOS, 1, geom, 0.0) for _ in range(2))
+    a.events.append("x")
+    assert b.events == [] and math.isnan(b.los_rad) and math.isnan(b.cte_rad)
+
+
+def test_mode_and_effort_names_are_the_logged_and_documented_ones():
+    """The mode names are the /controller/guidance enum's (auvlog.channels, HEADING=1 ..
+    DONE=4: a renamed mode is logged as MODE_UNSPECIFIED) and the two efforts are the
+    /controller/internals names docs/metrics.md and old logs use."""
+    from auvlog.channels import MODE_VALUES
+    from auvlog.sim.control.guidance import CTE_EFFORT, DONE, HEADING, LOS_EFFORT
+
+    assert {HEADING: 1, LOS: 2, CTE: 3, DONE: 4} == MODE_VALUES
+    assert (LOS_EFFORT, CTE_EFFORT) == ("los_rudder_rad", "cte_rudder_rad")
+    doc = (Path(__file__).parents[1] / "docs" / "metrics.md").read_text()
+    assert f"`{LOS_EFFORT}`, `{CTE_EFFORT}`" in doc
+
+
+def test_a_ground_station_may_set_the_switch_angles_within_1_to_180_deg():
+    """docs/mavlink.md's table: SWI_TO_LOS_DEG and SWI_TO_CTE_DEG in [1, 180] deg (every
+    heading error the guidance can see); a value just outside is refused."""
+    from auvlog.mission.params import changed, tunables
+    from auvlog.sim.control.thesis import WaypointParams
+
+    p = WaypointParams()
+    t = tunables(p)
+    for name, field in (("SWI_TO_LOS_DEG", "to_los_rad"), ("SWI_TO_CTE_DEG", "to_cte_rad")):
+        assert (t[name].lo, t[name].hi) == pytest.approx((1.0, 180.0), abs=1e-12)
+        assert t[name].path == ("switch", field)
+        assert getattr(changed(p, name, 1.0).switch, field) == pytest.approx(math.radians(1))
+        for bad in (0.999, 180.001):
+            with pytest.raises(ValueError, match=name):
+                changed(p, name, bad)
