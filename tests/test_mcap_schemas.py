@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import importlib.util
+import os
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -76,8 +78,10 @@ def test_generated_module_matches_regeneration(tmp_path: Path) -> None:
     if importlib.util.find_spec("grpc_tools") is None:
         pytest.skip("grpc_tools not installed (dev tool: pip install --no-deps "
                     "grpcio-tools==1.66.2)")
+    # the generator of this interpreter (the one find_spec saw), not regen.sh's default
+    # .venv/bin/python, which a worktree or an installed checkout may not have
     res = subprocess.run(["bash", str(PROTO / "regen.sh"), str(tmp_path)], capture_output=True,
-                         text=True, timeout=120)
+                         text=True, timeout=120, env={**os.environ, "PYTHON": sys.executable})
     assert res.returncode == 0, res.stderr
     fresh = (tmp_path / "auvlog_pb2.py").read_text()
     committed = (PROTO / "auvlog_pb2.py").read_text()
