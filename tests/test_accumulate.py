@@ -16,7 +16,14 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from auvlog.replay.metrics.accumulate import ExactSum, OrderStats, Settle, exact_sum
+from auvlog.replay.metrics.accumulate import (
+    ExactSum,
+    Moments,
+    OrderStats,
+    Settle,
+    Trapezoid,
+    exact_sum,
+)
 from auvlog.replay.metrics.heading import CommandSegments, segments_from_command
 from auvlog.replay.metrics.mission import _unwrap
 from auvlog.replay.metrics.signals import settling_time
@@ -157,3 +164,50 @@ def test_match_times_is_the_brute_force_nearest_partner_within_the_tolerance():
     assert match_times([0.0, 5.0], [0.9e-6, 5.0 + 1.5e-6])[0].tolist() == [0]
     e = match_times([], [1.0])
     assert len(e[0]) == len(e[1]) == 0 and len(match_times([1.0], [])[0]) == 0
+
+
+def test_the_trapezoid_fed_in_chunks_is_the_exact_trapezoid_on_uneven_times():
+    """Trapezoid: sum of (f_k + f_k+1) / 2 * (t_k+1 - t_k), computed in Fractions, on
+    uneven steps (dt in (0, 1): every other test of it had dt = 1, where ``/ dt`` is
+    ``* dt``), cut into chunks whose last sample is carried; NaN without samples, 0 with
+    one."""
+    for _ in range(20):
+        n = int(RNG.integers(2, 300))
+        t = np.cumsum(RNG.random(n) * 0.9 + 0.05)
+        f = RNG.standard_normal(n)
+        tz = Trapezoid()
+        for i, j in _cuts(n):
+            tz.add(t[i:j], f[i:j])
+        ft, ff = [Fraction(x) for x in t], [Fraction(x) for x in f]
+        want = sum((ff[k] + ff[k + 1]) / 2 * (ft[k + 1] - ft[k]) for k in range(n - 1))
+        assert abs(tz.value - float(want)) <= 1e-12 * max(1.0, abs(float(want)))
+    empty, one = Trapezoid(), Trapezoid()
+    empty.add(np.zeros(0), np.zeros(0))
+    one.add(np.array([3.0]), np.array([7.0]))
+    assert math.isnan(empty.value) and one.value == 0.0
+
+
+def test_moments_are_the_rms_and_max_abs_of_the_finite_samples():
+    """Moments against numpy on the finite samples of chunks holding NaN and inf; NaN
+    for both with no finite sample (an all-NaN chunk counts none)."""
+    x = RNG.standard_normal(500) * 3.0
+    x[RNG.integers(0, 500, 40)] = np.nan
+    x[[7, 300]] = [np.inf, -np.inf]
+    m = Moments()
+    for i, j in _cuts(len(x)):
+        m.add(x[i:j])
+    fin = x[np.isfinite(x)]
+    assert m.n == len(fin)
+    assert m.rms == pytest.approx(math.sqrt(np.mean(fin * fin)), rel=1e-14)
+    assert m.absmax == float(np.abs(fin).max())
+    none = Moments()
+    assert len(none.add(np.array([np.nan, np.inf]))) == 0
+    assert none.n == 0 and math.isnan(none.rms) and math.isnan(none.absmax)
+
+
+def test_a_settling_time_without_samples_is_nan_even_with_its_start_given():
+    """A segment that got no samples has no settling time (NaN), not 0 s: _Segment
+    gives Settle its start t0 before any sample."""
+    s = Settle(0.5, t0=5.0)
+    s.add(np.zeros(0), np.zeros(0))
+    assert math.isnan(s.value)
