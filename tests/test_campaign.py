@@ -290,9 +290,15 @@ def test_dask_local_cluster_same_code_path(tmp_path):
                                   dashboard_address=None) as cluster:
         res = run_campaign(spec, tmp_path / "c", dask_address=cluster.scheduler_address,
                            progress=False)
+        with distributed.Client(cluster) as client:
+            workers = set(client.run(os.getpid).values())
     t = res.table
     assert len(t) == 2 and (t["status"] == "ok").all() and (t["mode"] == "sil").all()
-    assert t["pid"].nunique() >= 1 and res.workers == 2
+    # a SIL run in a Dask worker thread goes through its own child process
+    # (campaign.worker.execute): two runs, two pids, neither ours nor a worker's
+    pids = set(t["pid"])
+    assert len(workers) == 2 and res.workers == 2
+    assert len(pids) == 2 and not pids & (workers | {os.getpid()}), (pids, workers)
     for d in t["run_dir"]:
         assert (Path(d) / "controller.mcap").is_file()
 
