@@ -60,9 +60,10 @@ T5 = [0.0, 1.0, 2.0, 3.0, 4.0]
 PSI5_DEG = [0.0, 5.0, 12.0, 10.2, 10.0]   # e = ref - psi = 10, 5, -2, -0.2, 0
 
 
-def step_err() -> pd.DataFrame:
-    cmd = frame(T5, psi_ref_rad=np.full(5, 10 * D), psi_ref_rate_radps=np.zeros(5))
-    st = frame(T5, psi_rad=np.array(PSI5_DEG) * D)
+def step_err(sign: float = 1.0) -> pd.DataFrame:
+    """The 10 deg step of PSI5_DEG; ``sign = -1``: its mirror image, a -10 deg step."""
+    cmd = frame(T5, psi_ref_rad=np.full(5, sign * 10 * D), psi_ref_rate_radps=np.zeros(5))
+    st = frame(T5, psi_rad=sign * np.array(PSI5_DEG) * D)
     return rm.heading_error(cmd, st)
 
 
@@ -74,9 +75,12 @@ def test_wrap_and_heading_error_wraps_to_180():
     assert rm.heading_error(cmd, st)["err_rad"].iloc[0] / D == pytest.approx(-2.0)
 
 
-def test_heading_metrics_hand_computed():
-    err = step_err()
-    segs = rm.segments_from_breakpoints([[0.0, 10.0]], 4.0, psi0_deg=0.0)
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_heading_metrics_hand_computed(sign):
+    """The same numbers for the -10 deg mirror image (overshoot is past the target in
+    the step's direction), but the steady-state error, which changes sign."""
+    err = step_err(sign)
+    segs = rm.segments_from_breakpoints([[0.0, sign * 10.0]], 4.0, psi0_deg=0.0)
     vals, tab = rm.heading_metrics(err, segs, rm.MetricOptions(ss_window_s=1.5))
     assert vals["heading_err_rms_deg"] == pytest.approx(math.sqrt(129.04 / 5))
     assert vals["heading_err_max_deg"] == pytest.approx(10.0)
@@ -88,8 +92,41 @@ def test_heading_metrics_hand_computed():
     # band max(2 % of 10, 0.5) = 0.5 deg; last outside t=2 (2 deg), next 0.2 deg
     assert tab["band_deg"].iloc[0] == pytest.approx(0.5)
     assert vals["heading_settle_s"] == pytest.approx(2 + 1.5 / 1.8)
-    assert vals["heading_ss_err_deg"] == pytest.approx(-0.1)   # mean of t = 3, 4
-    assert tab["kind"].iloc[0] == "step" and tab["step_deg"].iloc[0] == pytest.approx(10)
+    assert vals["heading_ss_err_deg"] == pytest.approx(-0.1 * sign)   # mean of t = 3, 4
+    assert tab["kind"].iloc[0] == "step" and tab["step_deg"].iloc[0] == pytest.approx(10 * sign)
+
+
+def test_two_steps_run_level_values_by_hand():
+    """Two step segments, +10 deg at 0 s then -10 deg at 4 s (from 10 deg: a -20 deg step),
+    by hand: each segment's overshoot is past its target in its own direction (e = ref -
+    psi; 2 deg, then 1 deg), the run's overshoot and settling are the larger over the
+    steps (the first's overshoot, the second's settling), its steady-state error is the
+    last segment's and its ITAE the sum of the segments' (time from each start)."""
+    t = np.arange(9.0)
+    ref = np.where(t < 4, 10.0, -10.0)
+    e = np.array([10.0, 5.0, -2.0, -0.2, -20.0, -5.0, 1.0, 0.8, 0.0])
+    err = rm.heading_error(frame(t, psi_ref_rad=ref * D, psi_ref_rate_radps=np.zeros(9)),
+                           frame(t, psi_rad=(ref - e) * D))
+    segs = rm.segments_from_breakpoints([[0.0, 10.0], [4.0, 10.0], [4.0, -10.0]], 8.0)
+    vals, tab = rm.heading_metrics(err, segs, rm.MetricOptions(ss_window_s=1.5))
+    assert list(tab["kind"]) == ["step", "step"]
+    assert list(tab["step_deg"]) == pytest.approx([10.0, -20.0])
+    assert list(tab["overshoot_deg"]) == pytest.approx([2.0, 1.0])
+    assert list(tab["overshoot_pct"]) == pytest.approx([20.0, 5.0])
+    # bands max(2 % of |step|, 0.5) = 0.5; last outside: t = 2 (2 -> 0.2), t = 7 (0.8 -> 0)
+    settle = [2 + 1.5 / 1.8, 3 + 0.3 / 0.8]
+    assert list(tab["settle_s"]) == pytest.approx(settle)
+    assert list(tab["ss_err_deg"]) == pytest.approx([-1.1, 0.4])  # t in [last - 1.5, last]
+    itae = [0.5 * (0 + 5) + 0.5 * (5 + 4) + 0.5 * (4 + 0.6),      # (t - 0) |e|, t = 0..3
+            0.5 * (0 + 5) + 0.5 * (5 + 2) + 0.5 * (2 + 2.4) + 0.5 * (2.4 + 0)]  # (t - 4) |e|
+    assert list(tab["itae_deg_s2"]) == pytest.approx(itae)
+    assert vals["heading_segments"] == 2.0
+    assert vals["heading_itae_deg_s2"] == pytest.approx(sum(itae))
+    assert vals["heading_overshoot_deg"] == pytest.approx(2.0)
+    assert vals["heading_overshoot_pct"] == pytest.approx(20.0)
+    assert vals["heading_settle_s"] == pytest.approx(max(settle))
+    assert vals["heading_ss_err_deg"] == pytest.approx(0.4)
+    assert vals["heading_err_max_deg"] == pytest.approx(20.0)
 
 
 def test_settling_time_edges():
