@@ -26,7 +26,6 @@ from auvlog.replay.metrics.accumulate import (
 )
 from auvlog.replay.metrics.heading import CommandSegments, segments_from_command
 from auvlog.replay.metrics.mission import _unwrap
-from auvlog.replay.metrics.signals import settling_time
 
 RNG = np.random.default_rng(20261221)
 
@@ -98,17 +97,55 @@ def test_a_spilling_accumulator_holds_a_bounded_number_of_values():
     o.close()
 
 
-def test_the_settling_time_fed_in_chunks_is_settling_time():
+def _settle_brute(t: np.ndarray, a: np.ndarray, band: float, t0: float) -> float:
+    """The settling time written out sample by sample, independently of Settle (and of
+    signals.settling_time, which is Settle fed once): walk back from the end to the
+    last sample outside the band (a > band; a == band is inside) and interpolate the
+    crossing linearly towards the sample after it."""
+    for k in range(len(t) - 1, -1, -1):
+        if a[k] > band:
+            if k == len(t) - 1:
+                return math.nan
+            frac = (a[k] - band) / (a[k] - a[k + 1])
+            return float(t[k] + frac * (t[k + 1] - t[k]) - t0)
+    return 0.0
+
+
+def test_the_settling_time_fed_in_chunks_is_the_brute_force_one():
+    """Settle on uneven steps (dt in (0.05, 1)) against the brute force above, fed in
+    random chunks and in chunks cut right after the last sample outside (the sample
+    after it comes in the next chunk); decaying errors so that most series settle, with
+    each outcome (settled, never outside, outside at the end) seen."""
+    kinds = set()
     for _ in range(40):
-        n = int(RNG.integers(2, 2000))
-        t = np.cumsum(RNG.random(n))
-        a = np.abs(RNG.standard_normal(n)) * np.exp(-5 * t / t[-1])
-        band = float(RNG.choice([0.01, 0.05, 0.3, 10.0]))
-        s = Settle(band, float(t[0]))
-        for i, j in _cuts(n):
-            s.add(t[i:j], a[i:j])
-        want = settling_time(t, a, band)
-        assert s.value == want or (math.isnan(s.value) and math.isnan(want))
+        n = int(RNG.integers(2, 400))
+        t = np.cumsum(RNG.random(n) * 0.95 + 0.05)
+        a = np.abs(RNG.standard_normal(n)) * np.exp(-8 * t / t[-1])
+        band = float(RNG.choice([0.003, 0.05, 0.3, 10.0]))
+        if RNG.random() < 0.2:
+            a[-1] = 2 * band  # one last excursion: not settled
+        t0 = float(t[0]) - float(RNG.random())
+        want = _settle_brute(t, a, band, t0)
+        kinds.add("nan" if math.isnan(want) else ("zero" if want == 0.0 else "settled"))
+        out = np.nonzero(a > band)[0]
+        cuts = [_cuts(n)]
+        if len(out) and out[-1] + 1 < n:
+            k = int(out[-1]) + 1
+            cuts.append([(0, k), (k, n)])
+        for cut in cuts:
+            s = Settle(band, t0)
+            for i, j in cut:
+                s.add(t[i:j], a[i:j])
+            assert s.value == pytest.approx(want, rel=1e-12, abs=1e-12, nan_ok=True), cut
+    assert kinds == {"nan", "zero", "settled"}
+
+
+def test_a_sample_on_the_band_edge_is_inside_it():
+    """|e| == band is settled (docs/metrics.md: outside means above the band): the last
+    sample outside is t = 0 (1.0), the crossing at t = 1 where the error reaches 0.5."""
+    s = Settle(0.5, 0.0)
+    s.add(np.array([0.0, 1.0, 2.0, 3.0]), np.array([1.0, 0.5, 0.5, 0.2]))
+    assert s.value == 1.0
 
 
 def test_unwrap_carried_across_chunks_is_np_unwrap():
