@@ -97,24 +97,34 @@ def test_heading_metrics_hand_computed(sign):
 
 
 def test_two_steps_run_level_values_by_hand():
-    """Two step segments, +10 deg at 0 s then -10 deg at 4 s (from 10 deg: a -20 deg step),
-    by hand: each segment's overshoot is past its target in its own direction (e = ref -
-    psi; 2 deg, then 1 deg), the run's overshoot and settling are the larger over the
-    steps (the first's overshoot, the second's settling), its steady-state error is the
-    last segment's and its ITAE the sum of the segments' (time from each start)."""
+    """Two step segments, +10 deg at 0 s then -20 deg at 4 s (from 10 deg: a -30 deg step,
+    large enough that its band is 2 % of it, 0.6 deg, not the 0.5 deg floor), by hand:
+    each segment's values over its own samples, its overshoot past its target in its own
+    direction (e = ref - psi; 2 deg, then 1 deg); the run's overshoot and settling the
+    larger over the steps (the first's overshoot, the second's settling), its
+    steady-state error the last segment's and its ITAE the sum of the segments' (time
+    from each start)."""
     t = np.arange(9.0)
-    ref = np.where(t < 4, 10.0, -10.0)
-    e = np.array([10.0, 5.0, -2.0, -0.2, -20.0, -5.0, 1.0, 0.8, 0.0])
+    ref = np.where(t < 4, 10.0, -20.0)
+    e = np.array([10.0, 5.0, -2.0, -0.2, -30.0, -5.0, 1.0, 0.8, 0.0])
     err = rm.heading_error(frame(t, psi_ref_rad=ref * D, psi_ref_rate_radps=np.zeros(9)),
                            frame(t, psi_rad=(ref - e) * D))
-    segs = rm.segments_from_breakpoints([[0.0, 10.0], [4.0, 10.0], [4.0, -10.0]], 8.0)
+    segs = rm.segments_from_breakpoints([[0.0, 10.0], [4.0, 10.0], [4.0, -20.0]], 8.0)
     vals, tab = rm.heading_metrics(err, segs, rm.MetricOptions(ss_window_s=1.5))
     assert list(tab["kind"]) == ["step", "step"]
-    assert list(tab["step_deg"]) == pytest.approx([10.0, -20.0])
+    assert list(tab["step_deg"]) == pytest.approx([10.0, -30.0])
+    assert list(tab["band_deg"]) == pytest.approx([0.5, 0.6])
+    assert list(tab["err_max_deg"]) == pytest.approx([10.0, 30.0])
+    assert list(tab["err_rms_deg"]) == pytest.approx([math.sqrt(129.04 / 4),
+                                                      math.sqrt(926.64 / 5)])
+    # trapezoids within each segment (t = 0..3, then 4..8)
+    assert list(tab["iae_deg_s"]) == pytest.approx([7.5 + 3.5 + 1.1, 17.5 + 3 + 0.9 + 0.4])
+    assert list(tab["ise_deg2_s"]) == pytest.approx([62.5 + 14.5 + 2.02,
+                                                     462.5 + 13 + 0.82 + 0.32])
     assert list(tab["overshoot_deg"]) == pytest.approx([2.0, 1.0])
-    assert list(tab["overshoot_pct"]) == pytest.approx([20.0, 5.0])
-    # bands max(2 % of |step|, 0.5) = 0.5; last outside: t = 2 (2 -> 0.2), t = 7 (0.8 -> 0)
-    settle = [2 + 1.5 / 1.8, 3 + 0.3 / 0.8]
+    assert list(tab["overshoot_pct"]) == pytest.approx([20.0, 100 / 30])
+    # last outside: t = 2 (2 -> 0.2, band 0.5), t = 7 (0.8 -> 0, band 0.6)
+    settle = [2 + 1.5 / 1.8, 3 + 0.2 / 0.8]
     assert list(tab["settle_s"]) == pytest.approx(settle)
     assert list(tab["ss_err_deg"]) == pytest.approx([-1.1, 0.4])  # t in [last - 1.5, last]
     itae = [0.5 * (0 + 5) + 0.5 * (5 + 4) + 0.5 * (4 + 0.6),      # (t - 0) |e|, t = 0..3
@@ -126,7 +136,7 @@ def test_two_steps_run_level_values_by_hand():
     assert vals["heading_overshoot_pct"] == pytest.approx(20.0)
     assert vals["heading_settle_s"] == pytest.approx(max(settle))
     assert vals["heading_ss_err_deg"] == pytest.approx(0.4)
-    assert vals["heading_err_max_deg"] == pytest.approx(20.0)
+    assert vals["heading_err_max_deg"] == pytest.approx(30.0)
 
 
 def test_settling_time_edges():
