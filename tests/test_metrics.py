@@ -139,6 +139,24 @@ def test_two_steps_run_level_values_by_hand():
     assert vals["heading_err_max_deg"] == pytest.approx(30.0)
 
 
+def test_a_one_sided_approach_has_no_overshoot_and_the_window_edge_counts():
+    """A 10 deg step approached from one side (e = 10, 5, 2, 1, 0 at t = 0..4): overshoot
+    0 deg (not a floor: the two-step test's second overshoot is exactly 1 deg), settled at
+    3.5 s (last outside t = 3 at 1 deg, band 0.5), and with a 2 s window the steady state
+    is the mean over t in [2, 4], the sample on the window's edge included (docs/metrics.md:
+    the last ss_window_s): (2 + 1 + 0) / 3."""
+    t = np.arange(5.0)
+    e = np.array([10.0, 5.0, 2.0, 1.0, 0.0])
+    err = rm.heading_error(frame(t, psi_ref_rad=np.full(5, 10 * D),
+                                 psi_ref_rate_radps=np.zeros(5)),
+                           frame(t, psi_rad=(10.0 - e) * D))
+    segs = rm.segments_from_breakpoints([[0.0, 10.0]], 4.0)
+    vals, tab = rm.heading_metrics(err, segs, rm.MetricOptions(ss_window_s=2.0))
+    assert tab["overshoot_deg"].iloc[0] == 0.0 and vals["heading_overshoot_pct"] == 0.0
+    assert vals["heading_settle_s"] == pytest.approx(3.5)
+    assert vals["heading_ss_err_deg"] == pytest.approx(1.0)
+
+
 def test_settling_time_edges():
     assert rm.settling_time([0, 1, 2], [0.1, 0.1, 0.1], 0.5) == 0.0
     assert math.isnan(rm.settling_time([0, 1, 2], [1, 0.1, 1], 0.5))
