@@ -155,6 +155,9 @@ def test_a_one_sided_approach_has_no_overshoot_and_the_window_edge_counts():
     assert tab["overshoot_deg"].iloc[0] == 0.0 and vals["heading_overshoot_pct"] == 0.0
     assert vals["heading_settle_s"] == pytest.approx(3.5)
     assert vals["heading_ss_err_deg"] == pytest.approx(1.0)
+    # a window shorter than the sample step holds the last sample alone
+    short, _ = rm.heading_metrics(err, segs, rm.MetricOptions(ss_window_s=0.5))
+    assert short["heading_ss_err_deg"] == 0.0
 
 
 def test_settling_time_edges():
