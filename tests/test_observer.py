@@ -167,3 +167,31 @@ def test_the_default_pole_placement_is_the_thesis_notes_working_design():
     L = observer_gain(m, g.poles)
     assert sorted(np.real(observer_poles(m, L))) == pytest.approx([-1.1, -1.0, -0.9], abs=1e-9)
     assert pytest.approx([-44.23, 2.262, 2.744], rel=3e-3) == L
+
+
+def test_the_kalman_noise_defaults_are_the_documented_ones():
+    """docs/scenarios.md's `[controller.observer_noise]` defaults: 0.002 m/s^2 and
+    0.005 rad/s^2 per sqrt(Hz) of process noise, 0.5 deg of heading noise per sample (a
+    default changes every "kalman" design's gain, so it is a documented choice)."""
+    from pathlib import Path
+
+    from auvlog.sim.control.observer import KalmanNoise
+
+    k = KalmanNoise()
+    assert (k.sway_accel_mps2, k.yaw_accel_radps2) == (0.002, 0.005)
+    assert k.heading_rad == pytest.approx(math.radians(0.5), rel=1e-15)
+    doc = (Path(__file__).parents[1] / "docs" / "scenarios.md").read_text()
+    assert "| 0.002, 0.286 (0.005 rad/s^2), 0.5 |" in doc
+    assert round(math.degrees(k.yaw_accel_radps2), 3) == 0.286
+
+
+def test_the_observer_design_inputs_are_not_ground_station_parameters():
+    """ObserverGains says TUNABLE = False: L is designed before the run from its fields,
+    so none of them (design, box_percent, the Kalman noise) may be a live parameter; the
+    SMC's eta and eps next to it are."""
+    from auvlog.mission.params import tunables
+    from auvlog.sim.control.thesis import ObserverSmcParams
+
+    paths = [t.path for t in tunables(ObserverSmcParams()).values()]
+    assert ("smc", "eta") in paths and ("smc", "eps") in paths
+    assert not [p for p in paths if p[0] == "observer"], paths
