@@ -10,6 +10,7 @@ counts, the lazy ones inside functions included (the real import graph).
 from __future__ import annotations
 
 import ast
+import os
 import sys
 from pathlib import Path
 
@@ -206,6 +207,7 @@ def test_make_mutate_names_modules_and_tests_that_exist():
     (2, True, 0, True),    # collection error (a broken import): an error, logged
     (4, True, 0, True),    # conftest import error: the same
     (2, False, 2, False),  # the baseline run (no MODULE.bak) fails as pytest did
+    ("hang", True, 0, True),  # past MUTATE_TIMEOUT_S: killed, exit 124 logged
 ])
 def test_the_mutation_runner_counts_only_a_failed_test_as_a_kill(tmp_path, rc, mutated,
                                                                  want_rc, logged):
@@ -220,12 +222,15 @@ def test_the_mutation_runner_counts_only_a_failed_test_as_a_kill(tmp_path, rc, m
     if mutated:
         (tmp_path / "m.py.bak").write_text("x = 0\n")
     errors = tmp_path / "errors.txt"
+    cmd = ["sleep", "60"] if rc == "hang" else ["sh", "-c", f"exit {rc}"]
     run = subprocess.run(["sh", str(ROOT / "bench" / "mutate_runner.sh"), str(mod),
-                          str(errors), "sh", "-c", f"exit {rc}"], capture_output=True)
+                          str(errors), *cmd], capture_output=True, timeout=50,
+                         env={**os.environ, "MUTATE_TIMEOUT_S": "1"})
     assert run.returncode == want_rc
     if logged:
         text = errors.read_text()
-        assert text.startswith(f"=== pytest exit {rc} (an error, not a kill)\n")
+        code = 124 if rc == "hang" else rc
+        assert text.startswith(f"=== pytest exit {code} (an error, not a kill)\n")
         assert "-x = 0\n+x = 1\n" in text
     else:
         assert not errors.exists()
