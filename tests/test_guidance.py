@@ -458,3 +458,24 @@ def test_a_ground_station_may_set_the_switch_angles_within_1_to_180_deg():
         for bad in (0.999, 180.001):
             with pytest.raises(ValueError, match=name):
                 changed(p, name, bad)
+
+
+def test_every_guidance_gain_bound_is_the_documented_one():
+    """docs/mavlink.md's bounds table, row by row, is what a ground station's PARAM_SET
+    is checked against (the LOS, CTE and switch gains' ``BOUNDS``; the SMC's)."""
+    import re
+
+    from auvlog.mission.params import tunables
+    from auvlog.sim.control.thesis import SmcParams, WaypointParams
+
+    doc = (Path(__file__).parents[1] / "docs" / "mavlink.md").read_text()
+    rows = re.findall(r"(?m)^\| ((?:[A-Z0-9_]+(?:, )?)+) \| \[([-0-9.e]+), ([-0-9.e]+)\] \|", doc)
+    table = {**tunables(WaypointParams()), **tunables(SmcParams())}
+    seen = set()
+    for names, lo, hi in rows:
+        for name in names.split(", "):
+            assert (table[name].lo, table[name].hi) == pytest.approx(
+                (float(lo), float(hi)), rel=1e-12, abs=1e-12), name
+            seen.add(name)
+    assert {n for n in table if n.startswith(("LOS_", "CTE_", "SWI_", "SMC_"))} <= seen
+    assert len(seen) >= 15
