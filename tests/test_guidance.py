@@ -469,7 +469,8 @@ def test_every_guidance_gain_bound_is_the_documented_one():
     from auvlog.sim.control.thesis import SmcParams, WaypointParams
 
     doc = (Path(__file__).parents[1] / "docs" / "mavlink.md").read_text()
-    rows = re.findall(r"(?m)^\| ((?:[A-Z0-9_]+(?:, )?)+) \| \[([-0-9.e]+), ([-0-9.e]+)\] \|", doc)
+    rows = re.findall(r"(?m)^\| ([A-Z][A-Z0-9_]*(?:, [A-Z][A-Z0-9_]*)*) \| "
+                      r"\[([-0-9.e]+), ([-0-9.e]+)\] \|", doc)
     table = {**tunables(WaypointParams()), **tunables(SmcParams())}
     seen = set()
     for names, lo, hi in rows:
