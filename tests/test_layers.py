@@ -10,6 +10,7 @@ counts, the lazy ones inside functions included (the real import graph).
 from __future__ import annotations
 
 import ast
+import os
 import sys
 from pathlib import Path
 
@@ -198,3 +199,38 @@ def test_make_mutate_names_modules_and_tests_that_exist():
         assert (root / module).is_file(), (name, module)
         files = [t for t in shlex.split(tests) if t.startswith("tests/")]
         assert files and all((root / f).is_file() for f in files), (name, files)
+
+
+@pytest.mark.parametrize("rc, mutated, want_rc, logged", [
+    (0, True, 0, False),   # the tests pass: survived
+    (1, True, 1, False),   # a test failed: the only kill
+    (2, True, 0, True),    # collection error (a broken import): an error, logged
+    (4, True, 0, True),    # conftest import error: the same
+    (2, False, 2, False),  # the baseline run (no MODULE.bak) fails as pytest did
+    ("hang", True, 0, True),  # past MUTATE_TIMEOUT_S: killed, exit 124 logged
+])
+def test_the_mutation_runner_counts_only_a_failed_test_as_a_kill(tmp_path, rc, mutated,
+                                                                 want_rc, logged):
+    """bench/mutate_runner.sh, mutmut's test command in ``make mutate``: mutmut 2.5 takes
+    exit 1 as killed and any other as survived, so pytest's 1 passes through, and any
+    other failing exit is written to the errors file with the mutant's diff (MODULE.bak
+    vs MODULE) and exits 0: listed as survived and counted by the recipe, never a kill."""
+    import subprocess
+
+    mod = tmp_path / "m.py"
+    mod.write_text("x = 1\n")
+    if mutated:
+        (tmp_path / "m.py.bak").write_text("x = 0\n")
+    errors = tmp_path / "errors.txt"
+    cmd = ["sleep", "60"] if rc == "hang" else ["sh", "-c", f"exit {rc}"]
+    run = subprocess.run(["sh", str(ROOT / "bench" / "mutate_runner.sh"), str(mod),
+                          str(errors), *cmd], capture_output=True, timeout=50,
+                         env={**os.environ, "MUTATE_TIMEOUT_S": "1"})
+    assert run.returncode == want_rc
+    if logged:
+        text = errors.read_text()
+        code = 124 if rc == "hang" else rc
+        assert text.startswith(f"=== pytest exit {code} (an error, not a kill)\n")
+        assert "-x = 0\n+x = 1\n" in text
+    else:
+        assert not errors.exists()

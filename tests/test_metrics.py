@@ -60,9 +60,10 @@ T5 = [0.0, 1.0, 2.0, 3.0, 4.0]
 PSI5_DEG = [0.0, 5.0, 12.0, 10.2, 10.0]   # e = ref - psi = 10, 5, -2, -0.2, 0
 
 
-def step_err() -> pd.DataFrame:
-    cmd = frame(T5, psi_ref_rad=np.full(5, 10 * D), psi_ref_rate_radps=np.zeros(5))
-    st = frame(T5, psi_rad=np.array(PSI5_DEG) * D)
+def step_err(sign: float = 1.0) -> pd.DataFrame:
+    """The 10 deg step of PSI5_DEG; ``sign = -1``: its mirror image, a -10 deg step."""
+    cmd = frame(T5, psi_ref_rad=np.full(5, sign * 10 * D), psi_ref_rate_radps=np.zeros(5))
+    st = frame(T5, psi_rad=sign * np.array(PSI5_DEG) * D)
     return rm.heading_error(cmd, st)
 
 
@@ -74,9 +75,12 @@ def test_wrap_and_heading_error_wraps_to_180():
     assert rm.heading_error(cmd, st)["err_rad"].iloc[0] / D == pytest.approx(-2.0)
 
 
-def test_heading_metrics_hand_computed():
-    err = step_err()
-    segs = rm.segments_from_breakpoints([[0.0, 10.0]], 4.0, psi0_deg=0.0)
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_heading_metrics_hand_computed(sign):
+    """The same numbers for the -10 deg mirror image (overshoot is past the target in
+    the step's direction), but the steady-state error, which changes sign."""
+    err = step_err(sign)
+    segs = rm.segments_from_breakpoints([[0.0, sign * 10.0]], 4.0, psi0_deg=0.0)
     vals, tab = rm.heading_metrics(err, segs, rm.MetricOptions(ss_window_s=1.5))
     assert vals["heading_err_rms_deg"] == pytest.approx(math.sqrt(129.04 / 5))
     assert vals["heading_err_max_deg"] == pytest.approx(10.0)
@@ -88,8 +92,72 @@ def test_heading_metrics_hand_computed():
     # band max(2 % of 10, 0.5) = 0.5 deg; last outside t=2 (2 deg), next 0.2 deg
     assert tab["band_deg"].iloc[0] == pytest.approx(0.5)
     assert vals["heading_settle_s"] == pytest.approx(2 + 1.5 / 1.8)
-    assert vals["heading_ss_err_deg"] == pytest.approx(-0.1)   # mean of t = 3, 4
-    assert tab["kind"].iloc[0] == "step" and tab["step_deg"].iloc[0] == pytest.approx(10)
+    assert vals["heading_ss_err_deg"] == pytest.approx(-0.1 * sign)   # mean of t = 3, 4
+    assert tab["kind"].iloc[0] == "step" and tab["step_deg"].iloc[0] == pytest.approx(10 * sign)
+
+
+def test_two_steps_run_level_values_by_hand():
+    """Two step segments, +10 deg at 0 s then -20 deg at 4 s (from 10 deg: a -30 deg step,
+    large enough that its band is 2 % of it, 0.6 deg, not the 0.5 deg floor), by hand:
+    each segment's values over its own samples, its overshoot past its target in its own
+    direction (e = ref - psi; 2 deg, then 1 deg); the run's overshoot and settling the
+    larger over the steps (the first's overshoot, the second's settling), its
+    steady-state error the last segment's and its ITAE the sum of the segments' (time
+    from each start)."""
+    t = np.arange(9.0)
+    ref = np.where(t < 4, 10.0, -20.0)
+    e = np.array([10.0, 5.0, -2.0, -0.2, -30.0, -5.0, 1.0, 0.8, 0.0])
+    err = rm.heading_error(frame(t, psi_ref_rad=ref * D, psi_ref_rate_radps=np.zeros(9)),
+                           frame(t, psi_rad=(ref - e) * D))
+    segs = rm.segments_from_breakpoints([[0.0, 10.0], [4.0, 10.0], [4.0, -20.0]], 8.0)
+    vals, tab = rm.heading_metrics(err, segs, rm.MetricOptions(ss_window_s=1.5))
+    assert list(tab["kind"]) == ["step", "step"]
+    assert list(tab["step_deg"]) == pytest.approx([10.0, -30.0])
+    assert list(tab["band_deg"]) == pytest.approx([0.5, 0.6])
+    assert list(tab["err_max_deg"]) == pytest.approx([10.0, 30.0])
+    assert list(tab["err_rms_deg"]) == pytest.approx([math.sqrt(129.04 / 4),
+                                                      math.sqrt(926.64 / 5)])
+    # trapezoids within each segment (t = 0..3, then 4..8)
+    assert list(tab["iae_deg_s"]) == pytest.approx([7.5 + 3.5 + 1.1, 17.5 + 3 + 0.9 + 0.4])
+    assert list(tab["ise_deg2_s"]) == pytest.approx([62.5 + 14.5 + 2.02,
+                                                     462.5 + 13 + 0.82 + 0.32])
+    assert list(tab["overshoot_deg"]) == pytest.approx([2.0, 1.0])
+    assert list(tab["overshoot_pct"]) == pytest.approx([20.0, 100 / 30])
+    # last outside: t = 2 (2 -> 0.2, band 0.5), t = 7 (0.8 -> 0, band 0.6)
+    settle = [2 + 1.5 / 1.8, 3 + 0.2 / 0.8]
+    assert list(tab["settle_s"]) == pytest.approx(settle)
+    assert list(tab["ss_err_deg"]) == pytest.approx([-1.1, 0.4])  # t in [last - 1.5, last]
+    itae = [0.5 * (0 + 5) + 0.5 * (5 + 4) + 0.5 * (4 + 0.6),      # (t - 0) |e|, t = 0..3
+            0.5 * (0 + 5) + 0.5 * (5 + 2) + 0.5 * (2 + 2.4) + 0.5 * (2.4 + 0)]  # (t - 4) |e|
+    assert list(tab["itae_deg_s2"]) == pytest.approx(itae)
+    assert vals["heading_segments"] == 2.0
+    assert vals["heading_itae_deg_s2"] == pytest.approx(sum(itae))
+    assert vals["heading_overshoot_deg"] == pytest.approx(2.0)
+    assert vals["heading_overshoot_pct"] == pytest.approx(20.0)
+    assert vals["heading_settle_s"] == pytest.approx(max(settle))
+    assert vals["heading_ss_err_deg"] == pytest.approx(0.4)
+    assert vals["heading_err_max_deg"] == pytest.approx(30.0)
+
+
+def test_a_one_sided_approach_has_no_overshoot_and_the_window_edge_counts():
+    """A 10 deg step approached from one side (e = 10, 5, 2, 1, 0 at t = 0..4): overshoot
+    0 deg (not a floor: the two-step test's second overshoot is exactly 1 deg), settled at
+    3.5 s (last outside t = 3 at 1 deg, band 0.5), and with a 2 s window the steady state
+    is the mean over t in [2, 4], the sample on the window's edge included (docs/metrics.md:
+    the last ss_window_s): (2 + 1 + 0) / 3."""
+    t = np.arange(5.0)
+    e = np.array([10.0, 5.0, 2.0, 1.0, 0.0])
+    err = rm.heading_error(frame(t, psi_ref_rad=np.full(5, 10 * D),
+                                 psi_ref_rate_radps=np.zeros(5)),
+                           frame(t, psi_rad=(10.0 - e) * D))
+    segs = rm.segments_from_breakpoints([[0.0, 10.0]], 4.0)
+    vals, tab = rm.heading_metrics(err, segs, rm.MetricOptions(ss_window_s=2.0))
+    assert tab["overshoot_deg"].iloc[0] == 0.0 and vals["heading_overshoot_pct"] == 0.0
+    assert vals["heading_settle_s"] == pytest.approx(3.5)
+    assert vals["heading_ss_err_deg"] == pytest.approx(1.0)
+    # a window shorter than the sample step holds the last sample alone
+    short, _ = rm.heading_metrics(err, segs, rm.MetricOptions(ss_window_s=0.5))
+    assert short["heading_ss_err_deg"] == 0.0
 
 
 def test_settling_time_edges():
