@@ -168,6 +168,10 @@ def run(args: argparse.Namespace) -> int:
         except KeyboardInterrupt:
             return 0
         finally:
+            # the recording lets go of the server while it lives: a sink left pointing at
+            # a stopped server makes the SDK's flush at exit retry it (minutes, once)
+            if res.recording is not None:
+                res.recording.disconnect()
             if res.server is not None:
                 res.server.stop()
     return 0
