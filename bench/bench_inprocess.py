@@ -283,7 +283,7 @@ def _run_child(tree: Path, scenario: str, steps: int, what: str = "child") -> An
     return json.loads(p.stdout.splitlines()[-1])
 
 
-def main() -> None:
+def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=20000)
     ap.add_argument("--repeat", type=int, default=5, help="rounds (medians are reported)")
@@ -336,7 +336,9 @@ def main() -> None:
     worst = min(ratios)
     print(f"target: run_in_process >= {TARGET}x the base's steps/s in every scenario: "
           f"{'met' if worst >= TARGET else 'NOT met'} (worst {worst:.2f}x)")
+    # 3: it ran and missed its target (run_all.TARGET_MISSED), as the other benches
+    return 0 if worst >= TARGET else 3
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
