@@ -71,12 +71,12 @@ def make_run(out: Path) -> Path:
 
 
 @contextlib.contextmanager
-def web_viewer_page(rrd: Path, *, width: int = 1600,
-                    height: int = 1000) -> Iterator[tuple[Any, str]]:
+def web_viewer_page(rrd: Path, *, width: int = 1600, height: int = 1000,
+                    extra_args: tuple[str, ...] = ()) -> Iterator[tuple[Any, str]]:
     """``rrd`` served by ``rerun --serve-web`` on loopback (a scratch HOME, analytics off)
     and a headless Chromium page: yields the Playwright page and the viewer's URL (the
     caller opens it, and times from there); the server and the browser end with the
-    block (bench/bench_viewer.py too)."""
+    block (bench/bench_viewer.py too). ``extra_args``: more Chromium flags."""
     from playwright.sync_api import sync_playwright
 
     from auvlog.sim.processes.launcher import end_process
@@ -102,7 +102,7 @@ def web_viewer_page(rrd: Path, *, width: int = 1600,
             url = f"http://127.0.0.1:{web_port}/?url={quote(proxy, safe='')}"
             with sync_playwright() as pw:
                 browser = pw.chromium.launch(executable_path=CHROMIUM, headless=True,
-                                             args=CHROMIUM_ARGS)
+                                             args=[*CHROMIUM_ARGS, *extra_args])
                 page = browser.new_page(viewport={"width": width, "height": height})
                 try:
                     yield page, url
