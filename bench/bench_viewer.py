@@ -89,9 +89,10 @@ def count_pixels(img: np.ndarray, colours: tuple[tuple[int, int, int], ...]) -> 
 
 #: ``--webgpu``: the flag that gives Chromium 156 a WebGPU adapter (SwiftShader) here.
 WEBGPU_ARGS = ("--enable-unsafe-webgpu",)
-QUIET_CONSOLE = ("(() => { const f = () => {}; const info = console.info.bind(console);"
-                 " console.debug = f; console.log = f; console.info = (...a) => {"
-                 " if (String(a[0]).includes('App started')) info(...a); }; })();")
+#: ``--quiet-console``: console.debug/log dropped but the page's own "App started."
+QUIET_CONSOLE = ("(() => { const keep = console.debug.bind(console); console.log = () => {};"
+                 " console.debug = (...a) => { if (String(a[0]).includes('App started'))"
+                 " keep(...a); }; })();")
 
 
 def measure(rrd: Path, window_s: float, poll_s: float, png: Path | None = None,
