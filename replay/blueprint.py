@@ -161,6 +161,8 @@ class RunPanels:
     overviews: dict[str, str] = field(default_factory=dict)
     """Full-rate series path -> the path of its decimated overview (offline replay of a
     long enough run): the panel shows the overview, the full series hidden beside it."""
+    pictures: list[str] = field(default_factory=list)
+    """Entity paths of the run's overview pictures (:mod:`auvlog.replay.overview`)."""
 
 
 def _map_view(run: RunPanels, multi: bool) -> rrb.Spatial2DView:
@@ -234,11 +236,18 @@ def build_blueprint(runs: Sequence[RunPanels]) -> rrb.Blueprint:
     left: list[rrb.Container | rrb.View] = []
     if maps:
         left.append(maps[0] if len(maps) == 1 else rrb.Horizontal(*maps))
+    # the report's figures as pictures: drawn with the map, long before the series views
+    # under software rendering (docs/replay.md)
+    pictures = [rrb.Spatial2DView(origin=p, name=f"{r.label}: {p.rsplit('/', 1)[1]} (picture)"
+                                  if multi else f"Overview: {p.rsplit('/', 1)[1]} (picture)")
+                for r in runs for p in r.pictures]
+    if pictures:
+        left.append(rrb.Horizontal(*pictures))
     if event_paths:
         left.append(rrb.TextLogView(origin="/", contents=event_paths, name="Events"))
     columns: list[rrb.Container | rrb.View] = []
     if left:
-        shares = [3.0, 1.0] if len(left) == 2 else [1.0]
+        shares = {1: [1.0], 2: [3.0, 1.0], 3: [3.0, 1.5, 1.0]}[len(left)]
         columns.append(rrb.Vertical(*left, row_shares=shares))
     if series:
         columns.append(_tabs(runs))

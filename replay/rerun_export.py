@@ -51,6 +51,7 @@ from auvlog.replay.batches import (  # noqa: F401  (re-exported)
 )
 from auvlog.replay.blueprint import RunPanels, build_blueprint
 from auvlog.replay.map_panel import HEADING_TRAJ_COLOR, MODE_COLORS  # noqa: F401  (re-exported)
+from auvlog.replay.overview import log_pictures
 from auvlog.replay.panels import LOG_LEVELS, _RunBuilder  # noqa: F401  (re-exported)
 from auvlog.replay.runs import (  # noqa: F401  (re-exported)
     ReplayRun,
@@ -155,9 +156,12 @@ def _stream(rec: rr.RecordingStream, runs: list[ReplayRun], prog: Callable[[str]
     panels = []
     for k, r in enumerate(runs):
         prog(f"streaming run {k + 1}/{len(runs)}: {r.path}")
+        # before the run's rows: the viewer ingests in file order (docs/replay.md)
+        pictures = log_pictures(rec, r.path, f"/runs/{r.label}")
         b = stream_run(rec, r, k, len(runs) > 1, prog, header if k == 0 else None)
         counts.update(b.counts)
         panels.append(b.run_panels())
+        panels[-1].pictures = pictures
     rec.send_blueprint(build_blueprint(panels), make_active=True, make_default=True)
     return panels, counts
 

@@ -47,6 +47,20 @@ PLOT_Y0, PLOT_DY = 78, 227
 LABEL_X = (643, 700)
 #: Fewer trace pixels than this in a plot: its trace is not drawn.
 MIN_TRACE_PX = 200
+#: The heading picture's view (replay/overview.py), below the map in the left-hand
+#: column (the run has no events): x, y ranges at W x H (Rerun 0.41, measured on this
+#: test's screenshot: title bar at y = 752, the pane's right edge at x = 640).
+PICTURE_X, PICTURE_Y = (0, 636), (770, 965)
+
+
+def picture_px(img: np.ndarray) -> int:
+    """Pixels of the heading picture's psi line: matplotlib's blue (31, 119, 180), blended
+    with the white figure where the picture is scaled down (blue > 150, blue - red > 60)
+    but at most half white (blue < 215: not the map's trajectory, (40, 170, 255), which
+    runs through this box when the map fills the column)."""
+    box = img[PICTURE_Y[0]:PICTURE_Y[1], PICTURE_X[0]:PICTURE_X[1]].astype(int)
+    r, g, b = box[..., 0], box[..., 1], box[..., 2]
+    return int(((b - r > 60) & (b > 150) & (b < 215) & (g < b)).sum())
 
 
 def _band(img: np.ndarray, k: int) -> np.ndarray:
@@ -91,9 +105,12 @@ def test_steering_tab_draws_the_overview_and_labels_the_sigma_ticks(tmp_path, mo
         while time.monotonic() < end:
             shot = page.screenshot(timeout=180_000)
             img = np.asarray(Image.open(io.BytesIO(shot)).convert("RGB"))
-            if trace_px(img, 0) >= MIN_TRACE_PX and y_labels(img, 3) >= 3:
+            if (trace_px(img, 0) >= MIN_TRACE_PX and y_labels(img, 3) >= 3
+                    and picture_px(img) >= MIN_TRACE_PX):
                 break
             time.sleep(2.0)
     Image.fromarray(img).save(tmp_path / "steering.png")  # kept by pytest for a look
     assert trace_px(img, 0) >= MIN_TRACE_PX, tmp_path / "steering.png"
     assert y_labels(img, 3) >= 3, tmp_path / "steering.png"
+    # the overview picture beside the series (replay/overview.py) shows the heading
+    assert picture_px(img) >= MIN_TRACE_PX, (picture_px(img), tmp_path / "steering.png")
