@@ -1,6 +1,7 @@
 """The default Rerun blueprint of a replay: a map, the thesis' time series and the event log.
 
-Layout (left to right): the map of each run (side by side for several runs) above the event
+Layout (left to right): the map of each run (side by side for several runs) above the
+run's overview pictures (the report's figures, :mod:`auvlog.replay.overview`) and the event
 log; the time series on the right in tabs (Steering, Motion, Guidance, Link), one
 full-width column per tab so the sim-time axis is labelled every minute. A time series
 panel shows up only when some run has data for it (heading scenarios have no guidance
