@@ -11,7 +11,9 @@ import pytest
 from pymavlink.dialects.v10 import common as mavlink1
 
 from auvlog.codec import SPECS
-from auvlog.rxcheck import LinkStats, RxChecker, mavlink2
+from auvlog.rxcheck import NEW_STREAM_MAX_AGE, LinkStats, RxChecker, mavlink2, signing_timestamp_now
+
+KEY = bytes(range(32))
 
 
 def _checker() -> tuple[RxChecker, LinkStats]:
@@ -90,3 +92,109 @@ def test_whatever_pymavlink_raises_on_the_slow_path_is_one_counted_rejection(err
         assert checker.reason == ("bad_crc" if crc else "parse_errors")
         assert (stats.bad_crc, stats.parse_errors) == ((k, 0) if crc else (0, k))
         assert stats.unknown_msgid == 0
+
+
+def _v2_attitude_seq(seq: int) -> bytes:
+    mav = mavlink2.MAVLink(None, srcSystem=2, srcComponent=1)
+    mav.seq = seq
+    return mavlink2.MAVLink_attitude_message(seq, 0.1, -0.2, 0.5, 0.0, 0.0, 0.1).pack(mav)
+
+
+# Each datagram holds exactly one run of bytes that frames as no packet, at the place
+# each branch of RxChecker._frames handles: that run is one parse error, and the whole
+# packets around it pass (none lost by a stop or a skip past the next marker).
+_ONE, _TWO = _v2_attitude_seq(0), _v2_attitude_seq(1)
+_UNFRAMED = {
+    "garbage before a packet": (b"\x00\x01\x02" + _ONE, 1),
+    "garbage between packets": (_ONE + b"\x55\x55" + _TWO, 2),
+    # a V2 marker whose "incompat flags" (the real packet's length, 28) are not ours:
+    # the resync must look again from the byte after it, where the packet starts
+    "a marker with bad flags right before a packet": (b"\xfd" + _ONE, 1),
+    "a V2 marker and 2 bytes at the end": (_ONE + b"\xfd\x05", 1),
+    "a V1 marker alone at the end": (_ONE + b"\xfe", 1),
+    "a truncated packet at the end": (_ONE + _TWO[:-1], 1),
+}
+
+
+@pytest.mark.parametrize("name", list(_UNFRAMED))
+def test_each_run_of_unframed_bytes_is_one_parse_error_and_the_packets_around_it_pass(name):
+    data, whole = _UNFRAMED[name]
+    checker, stats = _checker()
+    for k in (1, 2):  # the count adds one per datagram, never resets or doubles
+        got = checker.parse(data)
+        assert [p.values[0] for p in got] == [0, 1][:whole]  # time_boot_ms = seq here
+        assert stats.parse_errors == k
+        assert stats.bad_crc == stats.unknown_msgid == 0
+
+
+def _signer(ts: int, link_id: int = 0, seq: int = 0) -> mavlink2.MAVLink:
+    """A sender (2, 1) signing with KEY: its next packet carries timestamp ts."""
+    mav = mavlink2.MAVLink(None, srcSystem=2, srcComponent=1)
+    mav.signing.secret_key, mav.signing.sign_outgoing = KEY, True
+    mav.signing.link_id, mav.signing.timestamp, mav.seq = link_id, ts, seq
+    return mav
+
+
+def _att(mav: mavlink2.MAVLink, t: int = 7) -> bytes:
+    return mavlink2.MAVLink_attitude_message(t, 0.1, -0.2, 0.5, 0.0, 0.0, 0.1).pack(mav)
+
+
+def _signed_checker(local_ts: int) -> tuple[RxChecker, LinkStats, mavlink2.MAVLink]:
+    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    mav.signing.timestamp = local_ts
+    stats = LinkStats()
+    return RxChecker(KEY, mav, stats), stats, mav
+
+
+def test_the_replay_window_at_its_edges_and_the_timestamps_it_keeps():
+    """A new stream passes at exactly NEW_STREAM_MAX_AGE behind the local signing time and
+    is a replay one unit older; a known stream must advance by at least one unit; the
+    local time follows an accepted timestamp ahead of it. The local time is set a day
+    ahead of the wall clock, so that the clock plays no part (the edge is exact)."""
+    local = signing_timestamp_now() + 100_000 * 86_400
+    checker, stats, mav = _signed_checker(local)
+    edge = local - NEW_STREAM_MAX_AGE
+    old = _att(_signer(edge - 1, link_id=1))
+    assert checker.parse(old) == [] and checker.reason == "replayed"
+    assert stats.replayed == 1 and (1, 2, 1) not in checker._streams
+    [p] = checker.parse(_att(_signer(edge)))
+    assert p.signed and p.link_id == 0 and checker._streams[(0, 2, 1)] == edge
+    assert mav.signing.timestamp == local  # behind the local time: it stays
+    # the same timestamp again (other content, next seq): a replay; one unit later: not
+    assert checker.parse(_att(_signer(edge, seq=1), t=8)) == []
+    assert checker.reason == "replayed" and stats.replayed == 2
+    assert len(checker.parse(_att(_signer(edge + 1, seq=1), t=8))) == 1
+    assert checker._streams[(0, 2, 1)] == edge + 1
+    [p] = checker.parse(_att(_signer(local + 5, seq=2), t=9))  # ahead of the local time
+    assert mav.signing.timestamp == local + 5 and checker._streams[(0, 2, 1)] == local + 5
+    assert (stats.rx_packets, stats.replayed, stats.bad_signature) == (3, 2, 0)
+
+
+def test_with_signing_on_every_unsigned_packet_is_unsigned_rejected_by_name():
+    """MAVLink 1 (no signature at all; its byte 2 is the sequence, odd or even) and an
+    unsigned MAVLink 2 packet: counted unsigned_rejected, never bad_signature."""
+    checker, stats, _ = _signed_checker(signing_timestamp_now())
+    v1 = mavlink1.MAVLink(None, srcSystem=2, srcComponent=1)
+    for k, seq in enumerate((0, 1, 2, 3), start=1):
+        v1.seq = seq
+        pkt = mavlink1.MAVLink_attitude_message(7, 0.1, -0.2, 0.5, 0.0, 0.0, 0.1).pack(v1)
+        assert pkt[2] == seq and checker.parse(pkt) == []
+        assert checker.reason == "unsigned_rejected" and stats.unsigned_rejected == k
+    assert checker.parse(_v2_attitude()) == [] and checker.reason == "unsigned_rejected"
+    assert (stats.unsigned_rejected, stats.bad_signature) == (5, 0)
+    bad = bytearray(_att(_signer(signing_timestamp_now())))
+    bad[-1] ^= 0x01
+    assert checker.parse(bytes(bad)) == [] and checker.reason == "bad_signature"
+    assert (stats.unsigned_rejected, stats.bad_signature) == (5, 1)
+
+
+def test_a_signed_packet_of_the_slow_path_is_marked_signed_with_its_link_id():
+    """STATUSTEXT (a string field) is decoded by pymavlink: its message object carries the
+    signature's verdict and link id, as the fast path's Packet does."""
+    checker, _, _ = _signed_checker(signing_timestamp_now())
+    pkt = mavlink2.MAVLink_statustext_message(6, b"hello").pack(
+        _signer(signing_timestamp_now(), link_id=3))
+    assert (pkt[7] | pkt[8] << 8 | pkt[9] << 16) not in SPECS  # the slow path is taken
+    [p] = checker.parse(pkt)
+    assert p.signed and p.link_id == 3
+    assert p.message().get_signed() and p.message().get_link_id() == 3

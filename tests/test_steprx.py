@@ -12,11 +12,13 @@ from __future__ import annotations
 
 import hashlib
 import math
+import struct
 import sys
 import types
 from pathlib import Path
 
 import pytest
+from fastcrc import crc16
 
 from auvlog.codec import pack_values
 from auvlog.link import Link
@@ -236,6 +238,97 @@ def test_without_a_key_the_lean_path_takes_unsigned_steps():
         bad = bytearray(plain.encode(_sensors(2)))
         bad[14] ^= 0x01
         _refused(chk, step, bytes(bad), "bad_crc")
+
+
+def _frame(spec, payload: bytes, seq: int, ts: int, link_id: int = 0) -> bytes:
+    """One signed MAVLink 2 packet from the plant, built byte by byte (any payload
+    length, any link id), with a valid CRC and signature."""
+    mid = spec.msgid
+    body = bytes([0xFD, len(payload), 1, 0, seq & 0xFF, *PLANT,
+                  mid & 0xFF, (mid >> 8) & 0xFF, mid >> 16]) + payload
+    crc = crc16.mcrf4xx(spec.crc_extra, crc16.mcrf4xx(body[1:], 0xFFFF))
+    body += struct.pack("<H", crc) + bytes([link_id]) + ts.to_bytes(6, "little")
+    return body + hashlib.sha256(KEY + body).digest()[:6]
+
+
+def _step(chk: RxChecker, payloads, link_ids=(0, 0), seq_from: int = 1) -> bytes:
+    """The plant's next datagram (ATTITUDE, LOCAL_POSITION_NED) with these payloads: in
+    sequence from the last one + seq_from, each timestamp one unit after the last."""
+    seq, ts = chk._last_seq[PLANT], max(chk._streams.values())
+    return b"".join(_frame(spec, p, seq + seq_from + k, ts + 1 + k, link)
+                    for k, (spec, p, link) in enumerate(zip(SPECS, payloads, link_ids,
+                                                                strict=True)))
+
+
+def _payloads(k: int) -> list[bytes]:
+    return [m.spec.wire.pack(*m.values) for m in _sensors(k)]
+
+
+def _parse_twin(chk: RxChecker, data: bytes) -> tuple[list, RxChecker]:
+    """What parse makes of data from chk's state (on a copy of it)."""
+    twin, _ = _receiver()
+    twin._streams, twin._last_seq = dict(chk._streams), dict(chk._last_seq)
+    return [p.values for p in twin.parse(data)], twin
+
+
+def test_the_hand_built_step_is_taken_and_one_byte_payloads_too(sender):
+    """A payload cut to its first byte (all the rest zeros, dropped by the sender) is as
+    valid as a whole one: the lean path takes it with parse's values."""
+    chk, step = _started(sender)
+    data = _step(chk, _payloads(2))
+    want, _ = _parse_twin(chk, data)
+    assert step.check(data) and step.values == want
+    data = _step(chk, [b"\x05", b"\x06"])
+    want, _ = _parse_twin(chk, data)
+    assert want[0][0] == 5 and want[1][0] == 6 and not any(want[0][1:])
+    assert step.check(data) and step.values == want
+
+
+def test_a_payload_longer_than_its_type_goes_to_parse(sender):
+    """One byte more than the type's payload (signed, CRC right): parse takes the type's
+    bytes and drops the rest; the lean path leaves it to parse, without raising."""
+    chk, step = _started(sender)
+    whole = _payloads(2)
+    data = _step(chk, [p + b"\x01" for p in whole])
+    want, _ = _parse_twin(chk, data)
+    assert not step.check(data)
+    assert [p.values for p in chk.parse(data)] == want == [
+        spec.wire.unpack(p) for spec, p in zip(SPECS, whole, strict=True)]
+
+
+def test_a_second_packet_on_another_link_id_goes_to_parse(sender):
+    """The two packets of a step on two signing streams: the second is a new stream,
+    parse's to judge against the clock (it is fresh here: accepted as its own stream)."""
+    chk, step = _started(sender)
+    data = _step(chk, _payloads(2), link_ids=(0, 7))
+    streams = dict(chk._streams)
+    assert not step.check(data) and chk._streams == streams
+    assert len(chk.parse(data)) == 2 and (7, *PLANT) in chk._streams
+
+
+def test_a_sender_in_a_run_of_duplicates_goes_to_parse(sender):
+    """After duplicates (seqs at or behind the last one, fresh and signed), the next step
+    in sequence is parse's: it ends the run (a restart is counted by runs in a row)."""
+    chk, step = _started(sender)
+    dup = _step(chk, _payloads(2), seq_from=-1)  # the last seq - 1 and the last seq
+    assert not step.check(dup)
+    assert len(chk.parse(dup)) == 2 and chk.stats.duplicates == 2
+    assert chk._behind_run[PLANT] == 2
+    data = _step(chk, _payloads(3))
+    assert not step.check(data)
+    assert len(chk.parse(data)) == 2 and chk._behind_run[PLANT] == 0
+    assert step.check(_step(chk, _payloads(4)))  # the run over: lean again
+
+
+@pytest.mark.parametrize("tail", [b"\xfd", b"\xfd\x1c", b"\xfe"])
+def test_a_marker_in_the_trailing_bytes_goes_to_parse(sender, tail):
+    """A packet marker (and a length) after the step's packets, too short to be a
+    header: the lean path refuses it without reading past the end; parse takes the two
+    packets and counts the tail as one parse error."""
+    chk, step = _started(sender)
+    data = _step(chk, _payloads(2)) + tail
+    _refused(chk, step, data, "parse_errors")
+    assert chk.stats.parse_errors == 1 and chk.stats.rx_packets == 2 * 3
 
 
 def _plant_stub() -> PlantProcess:
