@@ -321,14 +321,18 @@ def test_a_sender_in_a_run_of_duplicates_goes_to_parse(sender):
 
 
 @pytest.mark.parametrize("tail", [b"\xfd", b"\xfd\x1c", b"\xfe"])
-def test_a_marker_in_the_trailing_bytes_goes_to_parse(sender, tail):
-    """A packet marker (and a length) after the step's packets, too short to be a
-    header: the lean path refuses it without reading past the end; parse takes the two
-    packets and counts the tail as one parse error."""
+@pytest.mark.parametrize("where", ["after the step", "for its second packet"])
+def test_a_marker_too_short_for_a_header_goes_to_parse(sender, tail, where):
+    """A packet marker (and a length) too short to be a header, after the step's packets
+    or where its second packet should start: the lean path refuses it without reading
+    past the end; parse takes the whole packets and counts the tail as one parse error."""
     chk, step = _started(sender)
-    data = _step(chk, _payloads(2)) + tail
-    _refused(chk, step, data, "parse_errors")
-    assert chk.stats.parse_errors == 1 and chk.stats.rx_packets == 2 * 3
+    data = _step(chk, _payloads(2))
+    if where != "after the step":
+        data = data[:data[1] + 25]  # the attitude alone
+    _refused(chk, step, data + tail, "parse_errors")
+    assert chk.stats.parse_errors == 1
+    assert chk.stats.rx_packets == 2 * 2 + (2 if where == "after the step" else 1)
 
 
 def _plant_stub() -> PlantProcess:
