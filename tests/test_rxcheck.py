@@ -100,30 +100,33 @@ def _v2_attitude_seq(seq: int) -> bytes:
     return mavlink2.MAVLink_attitude_message(seq, 0.1, -0.2, 0.5, 0.0, 0.0, 0.1).pack(mav)
 
 
-# Each datagram holds exactly one run of bytes that frames as no packet, at the place
+# Each datagram holds one run of bytes that frames as no packet (two in the last), at the place
 # each branch of RxChecker._frames handles: that run is one parse error, and the whole
 # packets around it pass (none lost by a stop or a skip past the next marker).
 _ONE, _TWO = _v2_attitude_seq(0), _v2_attitude_seq(1)
 _UNFRAMED = {
-    "garbage before a packet": (b"\x00\x01\x02" + _ONE, 1),
-    "garbage between packets": (_ONE + b"\x55\x55" + _TWO, 2),
+    "garbage before a packet": (b"\x00\x01\x02" + _ONE, 1, 1),
+    "garbage between packets": (_ONE + b"\x55\x55" + _TWO, 2, 1),
     # a V2 marker whose "incompat flags" (the real packet's length, 28) are not ours:
     # the resync must look again from the byte after it, where the packet starts
-    "a marker with bad flags right before a packet": (b"\xfd" + _ONE, 1),
-    "a V2 marker and 2 bytes at the end": (_ONE + b"\xfd\x05", 1),
-    "a V1 marker alone at the end": (_ONE + b"\xfe", 1),
-    "a truncated packet at the end": (_ONE + _TWO[:-1], 1),
+    "a marker with bad flags right before a packet": (b"\xfd" + _ONE, 1, 1),
+    "a V2 marker and 2 bytes at the end": (_ONE + b"\xfd\x05", 1, 1),
+    "a V1 marker alone at the end": (_ONE + b"\xfe", 1, 1),
+    "a truncated packet at the end": (_ONE + _TWO[:-1], 1, 1),
+    # the bad-flags marker is one run; the scan resumes after it and the lone marker
+    # 2 bytes on is another (a check of "3 bytes left" as "<= 3" would stop at the first)
+    "a marker with bad flags, then a lone marker at the end": (_ONE + b"\xfd\x05\xfd", 1, 2),
 }
 
 
 @pytest.mark.parametrize("name", list(_UNFRAMED))
 def test_each_run_of_unframed_bytes_is_one_parse_error_and_the_packets_around_it_pass(name):
-    data, whole = _UNFRAMED[name]
+    data, whole, runs = _UNFRAMED[name]  # runs: parse errors per datagram
     checker, stats = _checker()
-    for k in (1, 2):  # the count adds one per datagram, never resets or doubles
+    for k in (1, 2):  # the count adds one per run, never resets or doubles
         got = checker.parse(data)
         assert [p.values[0] for p in got] == [0, 1][:whole]  # time_boot_ms = seq here
-        assert stats.parse_errors == k
+        assert stats.parse_errors == k * runs
         assert stats.bad_crc == stats.unknown_msgid == 0
 
 
