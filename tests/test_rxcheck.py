@@ -7,6 +7,8 @@ auvlog.codec unpacks itself take the fast path; MAVLink 1 packets go to pymavlin
 
 from __future__ import annotations
 
+import threading
+
 import pytest
 from pymavlink.dialects.v10 import common as mavlink1
 
@@ -35,6 +37,26 @@ def _flip(pkt: bytes, index: int) -> bytes:
     b = bytearray(pkt)
     b[index] ^= 0x01  # one bit: the smallest corruption the CRC must see
     return bytes(b)
+
+
+def test_the_framing_scan_ends_on_every_kind_of_datagram():
+    """A scan of the datagram that stops advancing (a resync onto the byte it is on, a
+    ``continue`` where the scan must stop) hangs every test that meets it, instead of
+    failing one. So the cases of this module run first (this test is the file's first:
+    with ``pytest -x`` it fails before any test that would hang), on a thread, against a
+    generous 10 s deadline for what takes microseconds."""
+    datagrams = [_v2_attitude(), _v1_attitude(), *(d for d, _, _ in _UNFRAMED.values())]
+    done: list[int] = []
+
+    def scan() -> None:
+        for data in datagrams:
+            _checker()[0].parse(data)
+            done.append(1)
+
+    t = threading.Thread(target=scan, daemon=True)  # a hung scan must not hold pytest
+    t.start()
+    t.join(10.0)
+    assert len(done) == len(datagrams), f"parse did not end on datagram {len(done)}"
 
 
 @pytest.mark.parametrize("make", [_v2_attitude, _v1_attitude], ids=["v2-fast", "v1-pymavlink"])
