@@ -223,3 +223,34 @@ def test_a_signed_packet_of_the_slow_path_is_marked_signed_with_its_link_id():
     [p] = checker.parse(pkt)
     assert p.signed and p.link_id == 3
     assert p.message().get_signed() and p.message().get_link_id() == 3
+
+
+# Sender (2, 1)'s sequence numbers, one packet per datagram, and the (lost_by_sequence,
+# duplicates) counted by hand from LinkStats' rules: a forward jump by g + 1 loses g, a
+# late packet within 128 that fills a gap takes its loss back, a packet at or behind the
+# last (at most 127 behind) that fills none is a duplicate, RESYNC_AFTER (8) of those in a
+# row re-synchronise the sender (their duplicates taken back).
+_SEQUENCES = {
+    # 254, 255, 0 lost across the wrap; 254 and 0 come late; 1 again is a duplicate
+    "late fills across the wrap": ([252, 253, 1, 254, 0, 1], 1, 1),
+    "a late fill of a recent gap": ([100, 103, 101], 1, 0),
+    # 129 after 0 is 127 behind it (gap 128), not 128 ahead: a duplicate, nothing lost
+    "a jump of 129 is a packet 127 behind": ([0, 129], 0, 1),
+    # 8 in a row re-synchronise (0 duplicates); 7 more are duplicates; 53 then loses 51, 52
+    "a restart, then 7 duplicates, then a jump": ([50] + [50] * 8 + [50] * 7 + [53], 2, 7),
+    # the late 11 ends the run of duplicates: the 7 after it are not an 8-long run
+    "a late fill ends a run of duplicates": ([10, 13, 13, 11] + [13] * 7, 1, 8),
+    # 1 lost; once 128 behind it is lost for good, so after the wrap 1 again (in order,
+    # then once more) is a duplicate, not a late fill
+    "a gap 128 behind is lost for good": ([0, *range(2, 256), 0, 1, 1], 1, 1),
+}
+
+
+@pytest.mark.parametrize("name", list(_SEQUENCES))
+def test_loss_and_duplicates_are_the_hand_count(name):
+    seqs, lost, dups = _SEQUENCES[name]
+    checker, stats = _checker()
+    for s in seqs:
+        assert len(checker.parse(_v2_attitude_seq(s))) == 1
+    assert (stats.lost_by_sequence, stats.duplicates) == (lost, dups)
+    assert stats.rx_packets == len(seqs)
