@@ -29,6 +29,7 @@ import rerun as rr
 from auvlog.mcaplog import RUN_FILES, McapTail
 from auvlog.record import read_record
 from auvlog.replay.blueprint import build_blueprint
+from auvlog.replay.overview import log_pictures
 from auvlog.replay.rerun_export import ReplayRun, _RunBuilder, run_labels
 from auvlog.replay.sinks import new_recording, open_sinks, send_header
 
@@ -145,7 +146,8 @@ class _Poller:
                  t_start: float) -> None:
         self.rec, self.res, self.t_start = rec, res, t_start
         self.builder = _RunBuilder(run, f"/runs/{run.label}", 0, False)
-        self.sent_panels: dict[str, list[str]] | None = None
+        self.sent_panels: tuple | None = None
+        self.pictures: list[str] = []
         epoch = run.manifest.get("run_epoch_ns")
         send_header(rec, run.label, epoch if isinstance(epoch, int) else None)
 
@@ -158,11 +160,15 @@ class _Poller:
             self.builder.run.notes[:] = _notes(tails)
         self.builder.feed(topics, final=final)
         batches = self.builder.take()
+        if final:  # the run is whole: its overview pictures, as the offline replay has them
+            self.pictures = log_pictures(self.rec, self.builder.run.path, self.builder.root)
         panels = self.builder.run_panels()
-        if batches and panels.panels != self.sent_panels:
+        panels.pictures = self.pictures
+        shown = (panels.panels, panels.pictures)
+        if (batches or self.pictures) and shown != self.sent_panels:
             self.rec.send_blueprint(build_blueprint([panels]), make_active=True,
                                     make_default=True)
-            self.sent_panels = panels.panels
+            self.sent_panels = shown
             self.res.blueprints += 1
         rows: dict[str, int] = {}
         for b in batches:
